@@ -63,7 +63,7 @@ def _screen_best(task, wp, joints, lo, hi, n=240):
 
 def landscape(task, out, m: int = 6) -> None:
     """IPOPT + exact refinement from every point of an m^3 grid of the bound box (private helpers)."""
-    import woodctl.reference as ref
+    import woodctl.reference.ipopt353 as ref
 
     wp, vmax, amax, lo, hi = ref._check_353_inputs(task)
     g = np.linspace(lo, hi, m)

@@ -7,7 +7,7 @@ import pytest
 
 from woodctl.bus.setpoints import build_table
 from woodctl.errors import TaskError, VerificationError
-from woodctl.plan import JointLimits, Plan
+from woodctl.trajectory import JointLimits, Plan
 from woodctl.spline import PiecewisePolynomial
 
 

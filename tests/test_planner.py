@@ -127,7 +127,7 @@ def test_bad_arguments(paper_task):
 
 
 def test_plan_json_round_trip(tmp_path, paper_task):
-    from woodctl.plan import Plan
+    from woodctl.trajectory import Plan
 
     p = plan(paper_task, method="fixed", times=[2.3189, 2.9540, 2.6047])
     f = tmp_path / "p.json"

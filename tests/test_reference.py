@@ -27,11 +27,11 @@ import numpy as np
 import pytest
 
 from woodctl.errors import InfeasibleError, TaskError, UsageError
-from woodctl.plan import REL_TOL, Plan
+from woodctl.trajectory import REL_TOL, Plan
 from woodctl.spline import PiecewisePolynomial, coeffs_353, peaks_353
 from woodctl.task import load_task
 
-reference = pytest.importorskip("woodctl.reference")
+reference = pytest.importorskip("woodctl.reference.ipopt353")
 from woodctl.reference import ReferenceResult, plan_ipopt, plan_jerk, solve_353  # noqa: E402
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]

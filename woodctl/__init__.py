@@ -28,10 +28,9 @@ def __getattr__(name: str) -> Any:
         from . import task as _t
         return getattr(_t, name)
     if name == "plan":
-        # the module woodctl.plan is callable: woodctl.plan(task, ...) plans (see plan.py)
-        import importlib
-        return importlib.import_module(".plan", __name__)
+        from .planner import plan as _plan
+        return _plan
     if name == "Plan":
-        from .plan import Plan as _P
+        from .trajectory import Plan as _P
         return _P
     raise AttributeError(f"module 'woodctl' has no attribute {name!r}")

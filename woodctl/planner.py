@@ -15,7 +15,7 @@ from typing import Any, Sequence
 import numpy as np
 
 from .errors import TaskError, UsageError
-from .plan import Plan, limits_of
+from .trajectory import Plan, limits_of
 from .spline import PiecewisePolynomial, coeffs_353
 from .task import Task
 from .timing import CONSTRAINTS, TimingProblem, combine_max, polish as _polish

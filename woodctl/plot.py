@@ -113,7 +113,7 @@ def plot_plan(plan, ax=None, samples: int = 2001, title: str | None = None):
 
     Parameters
     ----------
-    plan : woodctl.plan.Plan
+    plan : woodctl.trajectory.Plan
     ax : sequence of 3 matplotlib Axes, optional
     samples : int
         Points per curve (drawing only; limits are checked exactly elsewhere).
@@ -162,7 +162,7 @@ def plot_cartesian(plan, task, ax=None, samples: int = 1001):
 
     Parameters
     ----------
-    plan : woodctl.plan.Plan
+    plan : woodctl.trajectory.Plan
     task : woodctl.task.Task
         Supplies the MDH chain and the base/tool offsets.
     ax : a 3-D matplotlib Axes, optional

@@ -36,6 +36,7 @@ __all__ = [
     "coeffs_353",
     "peaks_353",
     "poly_abs_max",
+    "poly_min_max",
     "real_roots_cubic",
 ]
 
@@ -185,6 +186,31 @@ def poly_abs_max(c: np.ndarray, T: np.ndarray) -> np.ndarray:
     return vals.max(axis=-1)
 
 
+def poly_min_max(c: np.ndarray, T: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Exact ``min p`` and ``max p`` over ``tau in [0, T]`` for ascending polynomials ``c``.
+
+    Parameters
+    ----------
+    c : ndarray, shape (..., K)
+        Ascending power coefficients.
+    T : ndarray, shape (...) or broadcastable
+        Interval lengths (> 0).
+
+    Returns
+    -------
+    lo, hi : ndarray, shape (...)
+        Over the end points and the real roots of ``p'`` inside the interval
+        (companion eigenvalues, Newton-polished).
+    """
+    c = np.asarray(c, dtype=float)
+    T = np.broadcast_to(np.asarray(T, dtype=float), c.shape[:-1])
+    pts = [np.zeros(c.shape[:-1] + (1,)), T[..., None]]
+    if c.shape[-1] >= 3:
+        pts.append(np.clip(_companion_roots(_polyder(c)), 0.0, T[..., None]))
+    vals = _polyval(c[..., None, :], np.concatenate(pts, axis=-1))
+    return vals.min(axis=-1), vals.max(axis=-1)
+
+
 # ---------------------------------------------------------------------------
 # PiecewisePolynomial
 # ---------------------------------------------------------------------------
@@ -279,6 +305,14 @@ class PiecewisePolynomial:
     def peaks(self, max_order: int = 3) -> np.ndarray:
         """Exact maxima of ``|v|, |a|, |j|`` per joint over the whole trajectory, shape (J, max_order)."""
         return self.piece_peaks(max_order).max(axis=1)
+
+    def position_range(self) -> np.ndarray:
+        """Exact smallest and largest position per joint over the whole trajectory, shape (J, 2).
+
+        At the piece ends and the real roots of the velocity inside each piece (never sampled).
+        """
+        lo, hi = poly_min_max(self.coeffs, np.broadcast_to(self.durations, self.coeffs.shape[:2]))
+        return np.stack([lo.min(axis=1), hi.max(axis=1)], axis=-1)
 
     def continuity_defect(self, max_order: int = 2) -> np.ndarray:
         """Largest jump of ``q^(nu)`` at interior breaks, ``nu = 0..max_order``, shape (J, max_order+1)."""

@@ -19,7 +19,7 @@ def run(ns: argparse.Namespace) -> int:
     import pathlib
 
     from ..errors import TaskError, UsageError
-    from ..plan import Plan
+    from ..trajectory import Plan
     from ..task import load_task
 
     p = Plan.from_json(ns.plan)

@@ -78,14 +78,19 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def load_inputs(ns: argparse.Namespace) -> tuple[Any, Any]:
-    """(plan, task) from the flags; TaskError (exit 2) names the file and field."""
-    from ..plan import Plan
+    """(plan, task) from the flags; TaskError (exit 2) names the file and field.
+
+    The plan returned carries the task's limits and ranges (the machine it
+    runs on): every later check (exact verification, setpoint table, monitor)
+    uses them, never the copy inside the plan file.
+    """
+    import dataclasses
+
     from ..task import load_task
+    from ..trajectory import Plan
     task = load_task(ns.task)
     plan = Plan.from_json(ns.plan)
-    if plan.n_joints != task.n_joints:
-        raise UsageError(f"{ns.plan}: the plan has {plan.n_joints} joints, the task {ns.task} has {task.n_joints}")
-    return plan, task
+    return dataclasses.replace(plan, joints=plan.limits_for(task)), task
 
 
 def summary_lines(prep, heading: str = "") -> list[str]:

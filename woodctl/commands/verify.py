@@ -17,19 +17,18 @@ def run(ns: argparse.Namespace) -> int:
     import dataclasses
 
     from ..errors import TaskError
-    from ..plan import Plan, limits_of
+    from ..trajectory import Plan
     from ..task import load_task
     from .plan import peaks_table
 
     p = Plan.from_json(ns.plan)
     if ns.task:
         task = load_task(ns.task)
-        if task.n_joints != p.n_joints:
-            raise TaskError(f"{ns.task}: robot.joints: {task.n_joints} joints, plan {ns.plan} has {p.n_joints}")
+        joints = p.limits_for(task)           # exit 2 when the task's joints are not the plan's
         if task.waypoints.shape != p.waypoints.shape:
             raise TaskError(f"{ns.task}: task.waypoints: {task.waypoints.shape[0]} path points, "
                             f"plan {ns.plan} has {p.waypoints.shape[0]}")
-        p = dataclasses.replace(p, joints=limits_of(task.joints), waypoints=task.waypoints)
+        p = dataclasses.replace(p, joints=joints, waypoints=task.waypoints)
     rep = p.verify()
     print(f"plan {ns.plan}: method {p.method}, mode {p.mode}, total {p.total_time:.4f} s, "
           f"{p.coefficients.shape[1]} pieces")

@@ -18,55 +18,92 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from .errors import TaskError
+from .errors import LimitExcess, TaskError
 from .spline import PiecewisePolynomial
 
-__all__ = ["Plan", "JointLimits", "VerificationReport", "FORMAT", "METHODS", "MODES", "REL_TOL"]
+__all__ = ["Plan", "JointLimits", "VerificationReport", "FORMAT", "METHODS", "MODES", "REL_TOL", "RANGE_TOL",
+           "limits_of"]
 
 FORMAT = "woodctl.plan/1"
 METHODS = ("goldspso", "pso", "spso", "cfpso", "goldsa", "ipopt", "jerk", "fixed")
 MODES = ("sync", "per-joint", "fixed")
 #: Relative tolerance of the exact limit check (peak <= limit * (1 + REL_TOL)).
 REL_TOL = 1e-9
+#: Tolerance of the travel-range check, relative to the range's width (at least 1 m or rad): rounding only.
+RANGE_TOL = 1e-12
 
 
 @dataclass(frozen=True)
 class JointLimits:
-    """Name and drive limits of one joint (SI units; ``j_max`` may be None)."""
+    """Name, drive limits and travel range of one joint (SI units).
+
+    ``j_max`` and ``range`` may be None (unknown: not checked).  ``unit`` is
+    ``"m"`` or ``"rad"`` (``""`` when unknown).
+    """
 
     name: str
     v_max: float
     a_max: float
     j_max: float | None = None
+    range: tuple[float, float] | None = None
+    unit: str = ""
 
 
 @dataclass(frozen=True)
 class VerificationReport:
-    """Exact peaks against limits.
+    """Exact peaks and position extremes against limits and ranges.
 
     Attributes
     ----------
+    joints : tuple of JointLimits, length J
+        The limits checked against (the task's when one was given).
     peaks : ndarray, shape (J, 3)
         Max |v|, |a|, |j| per joint.
     ratios : ndarray, shape (J, 3)
         Peak divided by limit (NaN where no limit).
+    position : ndarray, shape (J, 2)
+        Exact smallest and largest position per joint.
+    excess : tuple of LimitExcess
+        Every exceeded limit or range end, with its figures.
     violations : list of str
-        One readable line per exceeded limit (empty when feasible).
+        One readable line per exceeded limit (``excess`` described), plus
+        non-finite coefficients (empty when feasible).
     waypoint_error : float
         Largest distance between the plan at ``waypoint_times`` and ``waypoints``.
+    continuity_defect : float
+        Largest jump of q, v or a at an interior break.
     """
 
     joints: tuple[JointLimits, ...]
     peaks: np.ndarray
     ratios: np.ndarray
+    position: np.ndarray
+    excess: tuple[LimitExcess, ...]
     violations: list[str]
     waypoint_error: float
     continuity_defect: float
 
     @property
     def feasible(self) -> bool:
-        """True when no exact peak exceeds its limit."""
+        """True when no exact peak exceeds its limit and no joint leaves its range."""
         return not self.violations
+
+
+def _excess(joints: Sequence[JointLimits], pk: np.ndarray, pos: np.ndarray) -> list[LimitExcess]:
+    """Every limit of ``joints`` that the peaks ``pk`` (J, 3) or the positions ``pos`` (J, 2) exceed."""
+    out = []
+    for i, jt in enumerate(joints):
+        for k, (name, lim) in enumerate((("v_max", jt.v_max), ("a_max", jt.a_max), ("j_max", jt.j_max))):
+            if lim is not None and pk[i, k] > lim * (1.0 + REL_TOL):
+                out.append(LimitExcess(i, jt.name, name, float(pk[i, k]), float(lim), jt.unit))
+        if jt.range is not None:
+            lo, hi = jt.range
+            tol = RANGE_TOL * max(1.0, hi - lo)
+            if pos[i, 0] < lo - tol:
+                out.append(LimitExcess(i, jt.name, "range_min", float(pos[i, 0]), float(lo), jt.unit))
+            if pos[i, 1] > hi + tol:
+                out.append(LimitExcess(i, jt.name, "range_max", float(pos[i, 1]), float(hi), jt.unit))
+    return out
 
 
 @dataclass
@@ -96,6 +133,7 @@ class Plan:
     mode: str = "fixed"
     per_joint: list[dict[str, Any]] | None = None
     info: dict[str, Any] = field(default_factory=dict)
+    source: str = "<plan>"
 
     # -- derived ---------------------------------------------------------
     @property
@@ -123,33 +161,58 @@ class Plan:
         """Number of joints."""
         return len(self.joints)
 
-    def verify(self) -> VerificationReport:
-        """Exact check of every joint's peaks against its limits."""
-        pk = self.pp.peaks(3)
-        lim = np.array([[j.v_max, j.a_max, np.nan if j.j_max is None else j.j_max] for j in self.joints])
-        with np.errstate(invalid="ignore"):
+    def verify(self, task: Any = None) -> VerificationReport:
+        """Exact check of every joint's peaks and positions against its limits and range.
+
+        Parameters
+        ----------
+        task : woodctl.task.Task, optional
+            The machine the plan runs on: its limits and ranges are used (the
+            copy inside the plan is informational).  Its joint count and names
+            must match the plan's.  Without it, the plan's own limits (and
+            ranges, when the plan file has them) are used.
+
+        Raises
+        ------
+        TaskError
+            (exit 2) the task's joints differ from the plan's in number or names.
+        """
+        joints = self.joints if task is None else self.limits_for(task)
+        with np.errstate(all="ignore"):
+            pk = self.pp.peaks(3)
+            pos = self.pp.position_range()
+            lim = np.array([[j.v_max, j.a_max, np.nan if j.j_max is None else j.j_max] for j in joints])
             ratios = pk / lim
-        names = ("velocity", "acceleration", "jerk")
-        units = ("/s", "/s^2", "/s^3")
-        viol = []
-        for i, jt in enumerate(self.joints):
-            for k in range(3):
-                if not math.isnan(lim[i, k]) and pk[i, k] > lim[i, k] * (1.0 + REL_TOL):
-                    viol.append(
-                        f"joint {i + 1} ({jt.name}) {names[k]} peak {pk[i, k]:.6g}{units[k]} exceeds "
-                        f"limit {lim[i, k]:.6g}{units[k]} ({100 * (ratios[i, k] - 1):.3g} % over)"
-                    )
-            if not np.all(np.isfinite(pk[i])):
-                viol.append(f"joint {i + 1} ({jt.name}) has non-finite coefficients")
-        wp_err = float(np.abs(self.pp(self.waypoint_times) - self.waypoints).max())
-        cont = float(self.pp.continuity_defect(2).max()) if self.pp.coeffs.shape[1] > 1 else 0.0
-        return VerificationReport(self.joints, pk, ratios, viol, wp_err, cont)
+            excess = _excess(joints, pk, pos)
+            viol = [e.describe() for e in excess]
+            for i, jt in enumerate(joints):
+                if not (np.all(np.isfinite(pk[i])) and np.all(np.isfinite(pos[i]))):
+                    viol.append(f"joint {i + 1} ({jt.name}) has non-finite coefficients")
+            wp_err = float(np.abs(self.pp(self.waypoint_times) - self.waypoints).max())
+            cont = float(self.pp.continuity_defect(2).max()) if self.pp.coeffs.shape[1] > 1 else 0.0
+        return VerificationReport(joints, pk, ratios, pos, tuple(excess), viol, wp_err, cont)
+
+    def limits_for(self, task: Any) -> tuple[JointLimits, ...]:
+        """The task's joint limits and ranges, after checking that its joints are the plan's (count, names).
+
+        Raises
+        ------
+        TaskError
+            (exit 2) naming the task file, ``robot.joints`` and the mismatch.
+        """
+        names = [j.name for j in self.joints]
+        tnames = [j.name for j in task.joints]
+        if len(tnames) != len(names):
+            raise TaskError(f"{task.source}: robot.joints: {len(tnames)} joints, plan {self.source} has {len(names)}")
+        if tnames != names:
+            raise TaskError(f"{task.source}: robot.joints: names {', '.join(tnames)} differ from plan "
+                            f"{self.source}'s {', '.join(names)}")
+        return limits_of(task.joints)
 
     @property
     def peaks(self) -> list[dict[str, float]]:
-        """Exact peaks per joint as ``[{velocity, acceleration, jerk}]``."""
-        pk = self.pp.peaks(3)
-        return [{"velocity": float(p[0]), "acceleration": float(p[1]), "jerk": float(p[2])} for p in pk]
+        """Exact peaks per joint as ``[{velocity, acceleration, jerk, position_min, position_max}]``."""
+        return _peaks_dicts(self.pp.peaks(3), self.pp.position_range())
 
     @property
     def feasible(self) -> bool:
@@ -178,14 +241,14 @@ class Plan:
             "format": FORMAT,
             "method": self.method,
             "mode": self.mode,
-            "joints": [{"name": j.name, "v_max": j.v_max, "a_max": j.a_max, "j_max": j.j_max} for j in self.joints],
+            "joints": [_joint_dict(j) for j in self.joints],
             "waypoints": self.waypoints.tolist(),
             "waypoint_times": self.waypoint_times.tolist(),
             "breaks": self.breaks.tolist(),
             "coefficients": self.coefficients.tolist(),
             "segment_times": self.segment_times.tolist(),
             "total_time": self.total_time,
-            "peaks": [{"velocity": float(p[0]), "acceleration": float(p[1]), "jerk": float(p[2])} for p in rep.peaks],
+            "peaks": _peaks_dicts(rep.peaks, rep.position),
             "feasible": rep.feasible,
         }
         if self.per_joint is not None:
@@ -228,7 +291,18 @@ class Plan:
                 if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
                     raise fail(f"joints[{i}].{k}", f"must be a finite number > 0, got {v!r}")
                 vals[k] = float(v)
-            joints.append(JointLimits(str(j.get("name", f"J{i + 1}")), vals["v_max"], vals["a_max"], vals["j_max"]))
+            rng = j.get("range")
+            if rng is not None:
+                if (not isinstance(rng, list) or len(rng) != 2
+                        or any(isinstance(x, bool) or not isinstance(x, (int, float)) or not math.isfinite(x)
+                               for x in rng) or not rng[0] < rng[1]):
+                    raise fail(f"joints[{i}].range", f"must be [lower, upper] with finite lower < upper, got {rng!r}")
+                rng = (float(rng[0]), float(rng[1]))
+            unit = j.get("unit", "")
+            if unit not in ("", "m", "rad"):
+                raise fail(f"joints[{i}].unit", f"must be 'm' or 'rad', got {unit!r}")
+            joints.append(JointLimits(str(j.get("name", f"J{i + 1}")), vals["v_max"], vals["a_max"], vals["j_max"],
+                                      rng, unit))
         J = len(joints)
 
         def arr(key: str, ndim: int) -> np.ndarray:
@@ -259,7 +333,7 @@ class Plan:
         if mode not in MODES:
             raise fail("mode", f"must be one of {', '.join(MODES)}, got {mode!r}")
         return cls(PiecewisePolynomial(breaks, coeffs), tuple(joints), wp, wpt, method, mode,
-                   d.get("per_joint"), d.get("info", {}) or {})
+                   d.get("per_joint"), d.get("info", {}) or {}, source)
 
     @classmethod
     def from_json(cls, path: str | Path) -> "Plan":
@@ -287,25 +361,20 @@ def _json_default(o: Any) -> Any:
 
 
 def limits_of(joints: Sequence[Any]) -> tuple[JointLimits, ...]:
-    """JointLimits from task joints (anything with name, v_max, a_max, j_max)."""
-    return tuple(JointLimits(j.name, float(j.v_max), float(j.a_max), None if j.j_max is None else float(j.j_max))
-                 for j in joints)
+    """JointLimits from task joints (name, v_max, a_max, j_max, range and unit)."""
+    return tuple(JointLimits(j.name, float(j.v_max), float(j.a_max), None if j.j_max is None else float(j.j_max),
+                             (float(j.range[0]), float(j.range[1])), j.unit) for j in joints)
 
 
-# ``from woodctl import plan`` must give the planning function (DESIGN 3.4),
-# while this module is ``woodctl.plan`` (DESIGN 2).  Importing a submodule
-# sets it as an attribute of the package, so the two names collide; the
-# module is made callable instead: ``woodctl.plan(task, ...)`` is
-# :func:`woodctl.planner.plan`, and ``woodctl.plan.Plan`` is the result class.
-import sys as _sys  # noqa: E402
-import types as _types  # noqa: E402
+def _joint_dict(j: JointLimits) -> dict[str, Any]:
+    d: dict[str, Any] = {"name": j.name, "v_max": j.v_max, "a_max": j.a_max, "j_max": j.j_max}
+    if j.range is not None:
+        d["range"] = list(j.range)
+    if j.unit:
+        d["unit"] = j.unit
+    return d
 
 
-class _CallableModule(_types.ModuleType):
-    def __call__(self, *args: Any, **kwargs: Any) -> "Plan":
-        from .planner import plan as _plan
-
-        return _plan(*args, **kwargs)
-
-
-_sys.modules[__name__].__class__ = _CallableModule
+def _peaks_dicts(pk: np.ndarray, pos: np.ndarray) -> list[dict[str, float]]:
+    return [{"velocity": float(p[0]), "acceleration": float(p[1]), "jerk": float(p[2]),
+             "position_min": float(x[0]), "position_max": float(x[1])} for p, x in zip(pk, pos)]
