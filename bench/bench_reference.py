@@ -36,7 +36,8 @@ sys.path.insert(0, str(ROOT / "bench"))
 
 from toppra_ref import toppra_plan  # noqa: E402
 
-from woodctl.reference import SCREEN_LOG, SCREEN_N, U_GRID, plan_ipopt, plan_jerk, solve_353  # noqa: E402
+from woodctl.planner import plan_ipopt, plan_jerk  # noqa: E402
+from woodctl.reference import SCREEN_LOG, SCREEN_N, U_GRID, solve_353  # noqa: E402
 from woodctl.errors import InfeasibleError  # noqa: E402
 from woodctl.spline import peaks_353  # noqa: E402
 from woodctl.task import load_task  # noqa: E402

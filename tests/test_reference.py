@@ -32,7 +32,8 @@ from woodctl.spline import PiecewisePolynomial, coeffs_353, peaks_353
 from woodctl.task import load_task
 
 reference = pytest.importorskip("woodctl.reference.ipopt353")
-from woodctl.reference import ReferenceResult, plan_ipopt, plan_jerk, solve_353  # noqa: E402
+from woodctl.planner import plan_ipopt, plan_jerk  # noqa: E402
+from woodctl.reference import ReferenceResult, solve_353  # noqa: E402
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 SYNC_OPT = 7.4756

@@ -1,26 +1,29 @@
-"""``woodctl.plan(task, ...)``: one entry point for every planning method.
+"""``woodctl.plan(task, ...)``: one entry point for every planning method; it builds every Plan.
 
 Methods: the five swarms (``goldspso``, ``pso``, ``spso``, ``cfpso``,
 ``goldsa``) on the 3-5-3 timing problem, ``fixed`` (given segment times),
 ``ipopt`` (exact CasADi/IPOPT reference) and ``jerk`` (jerk-limited
 time-optimal planner).  The last two import CasADi, lazily, through
-:mod:`woodctl.reference`.
+:mod:`woodctl.reference`, which returns solution data; the plans are made here.
 """
 
 from __future__ import annotations
 
+import math
 import time
 from typing import Any, Sequence
 
 import numpy as np
 
 from .errors import TaskError, UsageError
+from .tolerance import REL_TOL
 from .trajectory import Plan, limits_of
 from .spline import PiecewisePolynomial, coeffs_353
 from .task import Task
 from .timing import CONSTRAINTS, TimingProblem, combine_max, polish as _polish
 
-__all__ = ["plan", "plan_from_times", "timing_problem", "SWARM_METHODS", "ALL_METHODS", "MODES"]
+__all__ = ["plan", "plan_from_times", "plan_ipopt", "plan_jerk", "timing_problem", "SWARM_METHODS", "ALL_METHODS",
+           "MODES"]
 
 SWARM_METHODS = ("goldspso", "pso", "spso", "cfpso", "goldsa")
 ALL_METHODS = SWARM_METHODS + ("ipopt", "jerk", "fixed")
@@ -129,8 +132,6 @@ def plan(
     if times is not None:
         raise UsageError(f"--times: only with --method fixed, got --method {method}")
     if method == "jerk":
-        from .reference import plan_jerk
-
         kw: dict[str, Any] = {"jerk_scale": jerk_scale}
         if jerk_intervals is not None:
             kw["K"] = jerk_intervals
@@ -138,8 +139,6 @@ def plan(
     if mode not in MODES:
         raise UsageError(f"--mode: must be one of {', '.join(MODES)}, got {mode!r}")
     if method == "ipopt":
-        from .reference import plan_ipopt
-
         return plan_ipopt(task, mode=mode)
     if constraints not in CONSTRAINTS:
         raise UsageError(f"--constraints: must be one of {', '.join(CONSTRAINTS)}, got {constraints!r}")
@@ -195,3 +194,78 @@ def plan(
     combined = combine_max(np.array(all_t))
     info.update(evaluations=evals, seconds=time.perf_counter() - t0, combination="max over joints per segment")
     return plan_from_times(task, combined, method, "per-joint", per_joint=per_joint, info=info)
+
+
+def plan_ipopt(task: Task, mode: str = "sync") -> Plan:
+    """The exact 3-5-3 optimum (:func:`woodctl.reference.solve_353`) as a Plan (``method="ipopt"``).
+
+    Parameters
+    ----------
+    task : Task
+    mode : {"sync", "per-joint"}
+        ``"per-joint"`` returns the paper's combination: each segment time is
+        the maximum over the joints of their exact per-joint optima, and
+        ``per_joint`` lists those optima.  ``info["combination_feasible"]``
+        says whether the combination meets every joint's limits (it is not
+        guaranteed by construction).
+
+    Returns
+    -------
+    Plan
+        ``breaks = waypoint_times = [0, t1, t1+t2, t1+t2+t3]``, coefficients (J, 3, 6).
+    """
+    from .reference import ratios_353, solve_353
+
+    res = solve_353(task, mode)
+    info: dict[str, Any] = {
+        "solver": "ipopt",
+        "iterations": res.iterations,
+        "solve_seconds": res.solve_seconds,
+        "starts": res.info["starts"],
+        "solves": res.info["solves"],
+    }
+    if mode == "sync":
+        info["local_optima"] = [{"segment_times": t.tolist(), "total_time": tot} for t, tot in res.local_optima]
+        return plan_from_times(task, res.times, "ipopt", "sync", info=info)
+    comb = res.times.max(axis=0)
+    R = ratios_353(comb, task.waypoints, task.v_max, task.a_max)
+    info["combination_feasible"] = bool(np.all(R <= 1.0 + REL_TOL))
+    info["combination_max_ratio"] = float(R.max())
+    info["local_optima"] = [[{"segment_times": t.tolist(), "total_time": tot} for t, tot in opt]
+                            for opt in res.local_optima]
+    per_joint = [{"segment_times": res.times[j].tolist(), "total_time": float(res.totals[j])}
+                 for j in range(res.times.shape[0])]
+    return plan_from_times(task, comb, "ipopt", "per-joint", per_joint=per_joint, info=info)
+
+
+def plan_jerk(task: Task, K: int = 20, jerk_scale: float | None = None, warm_start: Any = None) -> Plan:
+    """Jerk-limited time-optimal plan (:func:`woodctl.reference.solve_jerk`), ``method="jerk"``.
+
+    Parameters
+    ----------
+    task : Task
+        Any number (>= 2) of path points; ``j_max`` per joint unless ``jerk_scale`` is given.
+    K : int
+        Intervals of constant jerk per segment.
+    jerk_scale : float, optional
+        Use ``j_max = jerk_scale * a_max`` for every joint (overrides the task's ``j_max``; for studies).
+        The plan's joint limits carry these ``j_max``.
+    warm_start : Plan or sequence of float, optional
+        See :func:`woodctl.reference.solve_jerk`.
+
+    Returns
+    -------
+    Plan
+        ``mode="sync"``; all interval boundaries as breaks, ``waypoint_times = breaks[::K]``.
+    """
+    from .reference import solve_jerk
+
+    if jerk_scale is not None:
+        if isinstance(jerk_scale, bool) or not isinstance(jerk_scale, (int, float)) or not math.isfinite(
+                jerk_scale) or jerk_scale <= 0:
+            raise UsageError(f"--jerk-scale: must be a finite number > 0, got {jerk_scale!r}")
+        task = task.with_jerk_scale(float(jerk_scale))
+    sol = solve_jerk(task, K=K, warm_start=warm_start)
+    return Plan(PiecewisePolynomial(sol.breaks, sol.coeffs), limits_of(task.joints),
+                np.asarray(task.waypoints, float).copy(), sol.waypoint_times, method="jerk", mode="sync",
+                info=sol.info)

@@ -20,6 +20,7 @@ import numpy as np
 
 from .errors import LimitExcess, TaskError
 from .spline import PiecewisePolynomial
+from .tolerance import RANGE_TOL, REL_TOL
 
 __all__ = ["Plan", "JointLimits", "VerificationReport", "FORMAT", "METHODS", "MODES", "REL_TOL", "RANGE_TOL",
            "limits_of"]
@@ -27,10 +28,6 @@ __all__ = ["Plan", "JointLimits", "VerificationReport", "FORMAT", "METHODS", "MO
 FORMAT = "woodctl.plan/1"
 METHODS = ("goldspso", "pso", "spso", "cfpso", "goldsa", "ipopt", "jerk", "fixed")
 MODES = ("sync", "per-joint", "fixed")
-#: Relative tolerance of the exact limit check (peak <= limit * (1 + REL_TOL)).
-REL_TOL = 1e-9
-#: Tolerance of the travel-range check, relative to the range's width (at least 1 m or rad): rounding only.
-RANGE_TOL = 1e-12
 
 
 @dataclass(frozen=True)

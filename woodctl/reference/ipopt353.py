@@ -18,11 +18,11 @@ from typing import Any, Sequence
 import numpy as np
 
 from ..errors import InfeasibleError, TaskError, UsageError
-from ..spline import PiecewisePolynomial, _quintic_normalized, coeffs_353, junction_states, peaks_353, real_roots_cubic
-from ..trajectory import REL_TOL, Plan, limits_of
+from ..spline import _quintic_normalized, junction_states, peaks_353, real_roots_cubic
+from ..tolerance import REL_TOL
 from ._casadi import CACHE as _CACHE, IPOPT_BASE as _IPOPT_BASE, OK_STATUS as _OK, ca
 
-__all__ = ["ReferenceResult", "solve_353", "plan_ipopt", "U_GRID", "SCREEN_N", "SCREEN_LOG", "MAX_STARTS"]
+__all__ = ["ReferenceResult", "solve_353", "ratios_353", "U_GRID", "SCREEN_N", "SCREEN_LOG", "MAX_STARTS"]
 
 #: Number of fixed interior constraint points ``u_k = k/(U_GRID+1)`` on the quintic.
 U_GRID = 15
@@ -189,7 +189,7 @@ def _cubic_bounds(wp: np.ndarray, vmax: np.ndarray, amax: np.ndarray, lo: float)
     return lb, why
 
 
-def _ratios_353(times: np.ndarray, wp: np.ndarray, vmax: np.ndarray, amax: np.ndarray) -> np.ndarray:
+def ratios_353(times: np.ndarray, wp: np.ndarray, vmax: np.ndarray, amax: np.ndarray) -> np.ndarray:
     """Exact peak ratios ``(v/v_max, a/a_max)``, shape (..., J, 2)."""
     pk = peaks_353(times, wp)
     return pk / np.stack([vmax, amax], axis=-1)
@@ -283,7 +283,7 @@ def _screen_353(wp, vmax, amax, lo, hi, lb):
         The best feasible grid point, or the least-violating one.
     """
     D, nb = _screen_grids(lo, hi)
-    R = _ratios_353(D, wp, vmax, amax)                                     # (N, J, 2)
+    R = ratios_353(D, wp, vmax, amax)                                     # (N, J, 2)
     sigma = np.maximum(R[..., 0], np.sqrt(R[..., 1])).max(-1)              # scale making d feasible
     total = np.maximum(sigma, (lb / D).max(-1))                            # then the lower bounds
     ok = total * D.max(-1) <= hi * (1.0 + 1e-12)
@@ -293,7 +293,7 @@ def _screen_353(wp, vmax, amax, lo, hi, lb):
         vals = val
     else:
         pts = np.clip(D * (hi / D.max(-1))[:, None], lb, hi)
-        Rb = _ratios_353(pts, wp, vmax, amax)
+        Rb = ratios_353(pts, wp, vmax, amax)
         val = np.maximum(Rb[..., 0], np.sqrt(Rb[..., 1])).max(-1)          # least violation
         vals = np.full(val.size, np.inf)
     starts: list[tuple[np.ndarray, float]] = []
@@ -375,13 +375,13 @@ def _solve_start(solver, pvec_base, J, wp, vmax, amax, lbt, ubt, t_start):
                 restrictive = True
         if restrictive:
             continue
-        R = _ratios_353(t, wp, vmax, amax)                                  # (J, 2)
+        R = ratios_353(t, wp, vmax, amax)                                  # (J, 2)
         s = max(1.0, float(R[:, 0].max()), math.sqrt(float(R[:, 1].max())))
         if s - 1.0 <= REL_TOL:
             # remove the residual exactly by the scaling law, as far as the upper bounds allow
             # (a residual <= REL_TOL passes the exact check even unscaled)
             ts = t * min(s, float((ubt / t).min()))
-            R2 = _ratios_353(ts, wp, vmax, amax)
+            R2 = ratios_353(ts, wp, vmax, amax)
             if np.all(R2 <= 1.0 + REL_TOL):
                 return {"ok": True, "status": status, "iters": iters, "solves": solves, "x": ts,
                         "rounds": rnd, "scale": s, "ratios": R2,
@@ -463,7 +463,7 @@ def _solve_problem(joint_idx: list[int], task: Any, wp, vmax, amax, lo, hi) -> d
         if all(np.abs(r["x"] - o[0]).max() > DISTINCT_TOL for o in optima):
             optima.append((r["x"].copy(), float(r["x"].sum())))
     if not optima:
-        R = _ratios_353(t_least, W, V, A)
+        R = ratios_353(t_least, W, V, A)
         eff = np.stack([R[:, 0], np.sqrt(R[:, 1])], -1)
         jl, k = np.unravel_index(int(np.argmax(eff)), eff.shape)
         j = joint_idx[jl]
@@ -532,51 +532,3 @@ def solve_353(task: Any, mode: str = "sync") -> ReferenceResult:
         return ReferenceResult(mode, p["times"], p["total"], p["optima"], p["iters"], elapsed, info)
     return ReferenceResult(mode, np.stack([p["times"] for p in probs]), np.array([p["total"] for p in probs]),
                            [p["optima"] for p in probs], sum(p["iters"] for p in probs), elapsed, info)
-
-
-def _plan_353(task: Any, times: np.ndarray, mode: str, info: dict, per_joint=None) -> Plan:
-    C = coeffs_353(np.asarray(times, float), task.waypoints)            # (J, 3, 6)
-    breaks = np.concatenate([[0.0], np.cumsum(times)])
-    return Plan(pp=PiecewisePolynomial(breaks, C), joints=limits_of(task.joints),
-                waypoints=np.asarray(task.waypoints, float), waypoint_times=breaks, method="ipopt",
-                mode=mode, per_joint=per_joint, info=info)
-
-
-def plan_ipopt(task: Any, mode: str = "sync") -> Plan:
-    """The exact 3-5-3 optimum as a :class:`~woodctl.trajectory.Plan` (``method="ipopt"``).
-
-    Parameters
-    ----------
-    task : woodctl.task.Task
-    mode : {"sync", "per-joint"}
-        ``"per-joint"`` returns the paper's combination: each segment time is
-        the maximum over the joints of their exact per-joint optima, and
-        ``per_joint`` lists those optima.  ``info["combination_feasible"]``
-        says whether the combination meets every joint's limits (it is not
-        guaranteed by construction).
-
-    Returns
-    -------
-    Plan
-        ``breaks = waypoint_times = [0, t1, t1+t2, t1+t2+t3]``, coefficients (J, 3, 6).
-    """
-    res = solve_353(task, mode)
-    info: dict[str, Any] = {
-        "solver": "ipopt",
-        "iterations": res.iterations,
-        "solve_seconds": res.solve_seconds,
-        "starts": res.info["starts"],
-        "solves": res.info["solves"],
-    }
-    if mode == "sync":
-        info["local_optima"] = [{"segment_times": t.tolist(), "total_time": tot} for t, tot in res.local_optima]
-        return _plan_353(task, res.times, "sync", info)
-    comb = res.times.max(axis=0)
-    R = _ratios_353(comb, task.waypoints, task.v_max, task.a_max)
-    info["combination_feasible"] = bool(np.all(R <= 1.0 + REL_TOL))
-    info["combination_max_ratio"] = float(R.max())
-    info["local_optima"] = [[{"segment_times": t.tolist(), "total_time": tot} for t, tot in opt]
-                            for opt in res.local_optima]
-    per_joint = [{"segment_times": res.times[j].tolist(), "total_time": float(res.totals[j])}
-                 for j in range(res.times.shape[0])]
-    return _plan_353(task, comb, "per-joint", info, per_joint)

@@ -11,17 +11,17 @@ from __future__ import annotations
 
 import math
 import time
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
 from ..errors import InfeasibleError, TaskError, UsageError
-from ..spline import PiecewisePolynomial
-from ..trajectory import Plan, limits_of
+from ..spline import PiecewisePolynomial, coeffs_353
 from ._casadi import CACHE as _CACHE, IPOPT_BASE as _IPOPT_BASE, OK_STATUS as _OK, ca
-from .ipopt353 import _plan_353, solve_353
+from .ipopt353 import solve_353
 
-__all__ = ["plan_jerk", "T_MIN", "JERK_MAX_SCALE"]
+__all__ = ["JerkSolution", "solve_jerk", "T_MIN", "JERK_MAX_SCALE"]
 
 #: Smallest segment duration of the jerk planner, s.
 T_MIN = 1e-3
@@ -167,15 +167,37 @@ def _quintic_rest_guess(wp, vmax, amax, jmax, K, T=None):
     return T, q, v, a
 
 
-def _guess_from_plan(plan: Plan, K: int):
-    """Durations and node states sampled from a plan through the same path points."""
-    wpt = np.asarray(plan.waypoint_times, float)
+def _guess_from_trajectory(pp: PiecewisePolynomial, waypoint_times: np.ndarray, K: int):
+    """Durations and node states sampled from a trajectory through the same path points."""
+    wpt = np.asarray(waypoint_times, float)
     T = np.diff(wpt)
     tn = np.concatenate([wpt[k] + T[k] * np.arange(K) / K for k in range(T.size)] + [wpt[-1:]])
-    return T, plan.pp(tn, 0).T, plan.pp(tn, 1).T, plan.pp(tn, 2).T
+    return T, pp(tn, 0).T, pp(tn, 1).T, pp(tn, 2).T
 
 
-def plan_jerk(task: Any, K: int = 20, jerk_scale: float | None = None, warm_start: Any = None) -> Plan:
+@dataclass
+class JerkSolution:
+    """A jerk-limited trajectory, exact-feasible against the task it was solved for.
+
+    Attributes
+    ----------
+    breaks : ndarray, shape (S K + 1,)
+        Interval boundaries, s.
+    coeffs : ndarray, shape (J, S K, 4)
+        Ascending power coefficients in local time of every interval.
+    waypoint_times : ndarray, shape (S + 1,)
+        Times at which the path points are passed (``breaks[::K]``), s.
+    info : dict
+        Solver statistics (see :func:`solve_jerk`).
+    """
+
+    breaks: np.ndarray
+    coeffs: np.ndarray
+    waypoint_times: np.ndarray
+    info: dict[str, Any] = field(default_factory=dict)
+
+
+def solve_jerk(task: Any, K: int = 20, warm_start: Any = None) -> JerkSolution:
     """Jerk-limited time-optimal trajectory through the path points (IPOPT, exact verification).
 
     Parameters
@@ -186,10 +208,9 @@ def plan_jerk(task: Any, K: int = 20, jerk_scale: float | None = None, warm_star
         segment durations are free (``>= T_MIN``).
     K : int
         Intervals of constant jerk per segment (equal within a segment).
-    jerk_scale : float, optional
-        Use ``j_max = jerk_scale * a_max`` for every joint (overrides the task's ``j_max``).
     warm_start : Plan or sequence of float, optional
-        Initial guess: a plan through the same path points (its states are
+        Initial guess: a plan (anything with ``pp``, ``waypoints``,
+        ``waypoint_times`` and ``method``) through the same path points (its states are
         sampled at the new nodes), or segment durations (then a rest-at-every-
         point quintic profile with those durations).  Default: the 3-5-3
         synchronized optimum (:func:`solve_353`) when there are 4 path points
@@ -198,11 +219,10 @@ def plan_jerk(task: Any, K: int = 20, jerk_scale: float | None = None, warm_star
 
     Returns
     -------
-    Plan
-        ``method="jerk"``, ``mode="sync"``; ``breaks`` are all interval
-        boundaries (S K + 1), ``waypoint_times = breaks[::K]``, coefficients
-        (J, S K, 4) in local time; exact-feasible (jerk included) and C2.
-        ``info``: ``K``, ``iterations`` (all attempts), ``status``, ``scale``
+    JerkSolution
+        ``breaks`` are all interval boundaries (S K + 1), ``waypoint_times =
+        breaks[::K]``, coefficients (J, S K, 4) in local time; exact-feasible
+        (jerk included) and C2.  ``info``: ``K``, ``iterations`` (all attempts), ``status``, ``scale``
         (final exact time scaling, ``1 <= scale <= 1 + JERK_MAX_SCALE``),
         ``solve_seconds`` (IPOPT + exact post-processing), ``warm_start`` (the
         guess that succeeded), ``attempts``, ``warm_start_seconds`` (building
@@ -212,9 +232,9 @@ def plan_jerk(task: Any, K: int = 20, jerk_scale: float | None = None, warm_star
     Raises
     ------
     TaskError
-        A joint has no ``j_max`` and no ``jerk_scale`` is given.
+        A joint has no ``j_max``.
     UsageError
-        Bad ``K`` or ``jerk_scale``, or a warm-start plan through other path points.
+        Bad ``K``, or a warm-start plan through other path points.
     InfeasibleError
         IPOPT fails (infeasible, iteration limit), or its point needs more than
         the tolerated final scaling to meet the limits exactly.
@@ -222,11 +242,6 @@ def plan_jerk(task: Any, K: int = 20, jerk_scale: float | None = None, warm_star
     if isinstance(K, bool) or not isinstance(K, (int, np.integer)) or K < 1:
         raise UsageError(f"K: must be an integer >= 1, got {K!r}")
     K = int(K)
-    if jerk_scale is not None:
-        if isinstance(jerk_scale, bool) or not isinstance(jerk_scale, (int, float)) or not math.isfinite(
-                jerk_scale) or jerk_scale <= 0:
-            raise UsageError(f"--jerk-scale: must be a finite number > 0, got {jerk_scale!r}")
-        task = task.with_jerk_scale(float(jerk_scale))
     for i, jt in enumerate(task.joints):
         if jt.j_max is None:
             raise TaskError(f"{task.source}: robot.joints[{i}].j_max: missing; needed by --method jerk, "
@@ -241,10 +256,11 @@ def plan_jerk(task: Any, K: int = 20, jerk_scale: float | None = None, warm_star
     # ---- initial guesses: the primary one, then (deterministic fallback) the rest-at-points profile
     tw = time.perf_counter()
     guesses: list[tuple[str, Any]] = []
-    if isinstance(warm_start, Plan):
+    if hasattr(warm_start, "pp"):
         if warm_start.waypoints.shape != wp.shape or np.abs(warm_start.waypoints - wp).max() > 1e-9:
             raise UsageError("warm_start: the plan passes other path points than the task")
-        guesses.append((f"plan ({warm_start.method})", _guess_from_plan(warm_start, K)))
+        guesses.append((f"plan ({warm_start.method})",
+                        _guess_from_trajectory(warm_start.pp, warm_start.waypoint_times, K)))
     elif warm_start is not None:
         Tw = np.asarray(warm_start, float).ravel()
         if Tw.size != S or not np.all(np.isfinite(Tw)) or np.any(Tw <= 0):
@@ -253,7 +269,9 @@ def plan_jerk(task: Any, K: int = 20, jerk_scale: float | None = None, warm_star
     elif P == 4:
         try:
             res = solve_353(task, "sync")
-            guesses.append(("3-5-3 sync optimum", _guess_from_plan(_plan_353(task, res.times, "sync", {}), K)))
+            wpt = np.concatenate([[0.0], np.cumsum(res.times)])
+            pp = PiecewisePolynomial(wpt, coeffs_353(res.times, wp))
+            guesses.append(("3-5-3 sync optimum", _guess_from_trajectory(pp, wpt, K)))
         except InfeasibleError:
             pass
     rest = _quintic_rest_guess(wp, vmax, amax, jmax, K)
@@ -289,8 +307,7 @@ def plan_jerk(task: Any, K: int = 20, jerk_scale: float | None = None, warm_star
         "attempts": attempts,
         "j_max": jmax.tolist(),
     }
-    return Plan(pp=PiecewisePolynomial(breaks, C), joints=limits_of(task.joints), waypoints=wp,
-                waypoint_times=breaks[::K].copy(), method="jerk", mode="sync", info=info)
+    return JerkSolution(breaks, C, breaks[::K].copy(), info)
 
 
 def _solve_jerk(solver: Any, guess: tuple, wp: np.ndarray, vmax: np.ndarray, amax: np.ndarray,
