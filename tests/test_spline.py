@@ -125,10 +125,10 @@ def test_paper_joint1_times_violate_acceleration():
 # --------------------------------------------------------------------------- Peaks353 (the swarm's hot path)
 def _general_peaks(T, q):
     """|v|, |a| peaks by the general companion-root path of PiecewisePolynomial.peaks, batched over samples."""
-    from woodctl.spline import _polyder
+    from woodctl.spline import polyder
     C = coeffs_353(T, q)                                      # (n, J, 3, 6)
     dur = np.broadcast_to(T[:, None, :], C.shape[:3])
-    return np.stack([poly_abs_max(_polyder(C, nu), dur).max(axis=-1) for nu in (1, 2)], axis=-1)
+    return np.stack([poly_abs_max(polyder(C, nu), dur).max(axis=-1) for nu in (1, 2)], axis=-1)
 
 
 def _near_degenerate_times(q, n, rng):

@@ -18,7 +18,7 @@ from typing import Any, Sequence
 import numpy as np
 
 from ..errors import InfeasibleError, TaskError, UsageError
-from ..spline import _quintic_normalized, junction_states, peaks_353, real_roots_cubic
+from ..spline import junction_states, peaks_353, quintic_normalized, real_roots_cubic
 from ..tolerance import REL_TOL
 from ._casadi import CACHE as _CACHE, IPOPT_BASE as _IPOPT_BASE, OK_STATUS as _OK, ca
 
@@ -98,7 +98,7 @@ class ReferenceResult:
 def _quintic_sym(t: Any, q: Sequence[Any]) -> tuple[Any, ...]:
     """Normalized quintic coefficients (b1, b2, c3, c4, c5) for symbolic times and path values."""
     _, _, v0, a0, v1, a1 = junction_states(t[0], t[2], q)
-    return _quintic_normalized(t[1], q[1], q[2], v0, a0, v1, a1)
+    return quintic_normalized(t[1], q[1], q[2], v0, a0, v1, a1)
 
 
 def _nprime(c: Sequence[Any], u: Any) -> Any:
