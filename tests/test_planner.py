@@ -14,7 +14,7 @@ import pytest
 from woodctl import plan
 from woodctl.errors import InfeasibleError, TaskError, UsageError
 from woodctl.planner import plan_from_times, timing_problem
-from woodctl.spline import peaks_353
+from woodctl.spline import PiecewisePolynomial, coeffs_353, peaks_353
 
 SYNC_OPT = 7.4756
 PER_JOINT_OPT = [7.2401, 7.1906, 6.8804, 6.8672]
@@ -79,8 +79,16 @@ def test_scale_objective_candidates_are_exactly_feasible(paper_task):
     r = np.maximum(pk[..., 0] / paper_task.v_max, pk[..., 1] / paper_task.a_max).max(axis=1)
     r = r[rep[ok].min(axis=1) > 1.0 + 1e-9]
     np.testing.assert_allclose(r, 1.0, rtol=1e-9)
-    np.testing.assert_allclose(f[ok], rep[ok].sum(axis=1), rtol=1e-12)
-    assert np.all(f[~ok] > 15.0)
+    # the travel range, by the general piecewise-polynomial roots (independent of the timing problem's check)
+    rng = np.array([j.range for j in paper_task.joints])
+    inside = np.array([np.all((p := PiecewisePolynomial(np.r_[0, np.cumsum(x)],
+                                                         coeffs_353(x, paper_task.waypoints)).position_range())[:, 0]
+                              >= rng[:, 0]) and np.all(p[:, 1] <= rng[:, 1]) for x in t])
+    assert 0.1 < (~inside).mean() < 0.9            # the range binds for a part of the box on this task
+    good = ok & inside
+    np.testing.assert_allclose(f[good], rep[good].sum(axis=1), rtol=1e-12)
+    assert np.all(f[~good] > 15.0)                 # worse than any feasible plan
+    assert np.array_equal(prob.feasible(rep), good)
 
 
 def test_penalty_orders_infeasible_after_feasible(paper_task):

@@ -11,6 +11,7 @@ import pytest
 from woodctl.errors import UsageError
 from woodctl.swarm import (METHODS, SwarmResult, circle_map, circle_sequence, constriction, default_params,
                            minimize, s_curve_inertia)
+from woodctl.methods import SWARM_METHODS
 from woodctl.swarm._core import TAU, GoldenSection
 
 
@@ -26,7 +27,7 @@ def quadratic(c, w=None):
 
 # --------------------------------------------------------------------------- API
 def test_methods_and_result_shapes():
-    assert METHODS == ("pso", "spso", "cfpso", "goldsa", "goldspso")
+    assert METHODS == SWARM_METHODS and set(METHODS) == {"pso", "spso", "cfpso", "goldsa", "goldspso"}
     f = quadratic([0.1, 0.2])
     r = minimize(f, -1, 1, method="pso", particles=6, iterations=7, dim=2, seed=0)
     assert isinstance(r, SwarmResult)

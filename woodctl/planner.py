@@ -15,25 +15,25 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from .errors import TaskError, UsageError
-from .tolerance import REL_TOL
+from .errors import InfeasibleError, UsageError
+from .tolerance import TIME_TOL
 from .trajectory import Plan, limits_of
-from .spline import PiecewisePolynomial, coeffs_353
-from .task import Task
-from .timing import CONSTRAINTS, TimingProblem, combine_max, polish as _polish
+from .spline import PiecewisePolynomial, check_four_points, coeffs_353
+from .task import MAX_ITERATIONS, MAX_PARTICLES, Task
+from .methods import CONSTRAINTS, COORDS, METHODS, MODES
+from .timing import TimingProblem, combine_max, polish as _polish
 
-__all__ = ["plan", "plan_from_times", "plan_ipopt", "plan_jerk", "timing_problem", "SWARM_METHODS", "ALL_METHODS",
-           "MODES"]
+__all__ = ["plan", "plan_from_times", "plan_ipopt", "plan_jerk", "timing_problem", "swarm_memory_bytes", "MEMORY_LIMIT"]
 
-SWARM_METHODS = ("goldspso", "pso", "spso", "cfpso", "goldsa")
-ALL_METHODS = SWARM_METHODS + ("ipopt", "jerk", "fixed")
-MODES = ("sync", "per-joint")
+#: Largest estimated memory a swarm plan may allocate (``--particles`` x ``--iterations``), bytes.
+MEMORY_LIMIT = 2 << 30
 
 
 def timing_problem(task: Task, constraints: str = "scale") -> TimingProblem:
-    """The 3-5-3 timing problem of a task (all joints)."""
-    return TimingProblem(task.waypoints, task.v_max, task.a_max, task.segment_time_bounds, constraints,
-                         [j.name for j in task.joints])
+    """The 3-5-3 timing problem of a task (all joints, their limits and travel ranges)."""
+    return TimingProblem(check_four_points(task.waypoints, task.source), task.v_max, task.a_max,
+                         task.segment_time_bounds, constraints, [j.name for j in task.joints],
+                         [j.unit for j in task.joints], np.array([j.range for j in task.joints], dtype=float))
 
 
 def plan_from_times(task: Task, times: Sequence[float], method: str = "fixed", mode: str = "fixed",
@@ -48,15 +48,57 @@ def plan_from_times(task: Task, times: Sequence[float], method: str = "fixed", m
         Segment durations, s.
     """
     t = np.asarray(times, dtype=float)
-    if task.waypoints.shape[0] != 4:
-        raise TaskError(f"{task.source}: task.waypoints: the 3-5-3 spline needs exactly 4 path points, "
-                        f"got {task.waypoints.shape[0]} (use --method jerk for other counts)")
+    wp = check_four_points(task.waypoints, task.source)
     if t.shape != (3,) or not np.all(np.isfinite(t)) or np.any(t <= 0):
         raise UsageError(f"--times: need three positive segment times, got {list(np.atleast_1d(t))}")
-    C = coeffs_353(t, task.waypoints)  # (J, 3, 6)
+    C = coeffs_353(t, wp)  # (J, 3, 6)
     breaks = np.concatenate([[0.0], np.cumsum(t)])
-    return Plan(PiecewisePolynomial(breaks, C), limits_of(task.joints), task.waypoints.copy(), breaks,
+    return Plan(PiecewisePolynomial(breaks, C), limits_of(task.joints), wp.copy(), breaks,
                 method=method, mode=mode, per_joint=per_joint, info=info or {})
+
+
+def _check_times(task: Task, times: Sequence[float]) -> list[float]:
+    """``--times`` inside ``task.segment_time_bounds`` (exit 2 otherwise)."""
+    t = [float(x) for x in times]
+    lo, hi = task.segment_time_bounds
+    if len(t) != 3 or not all(math.isfinite(x) and x > 0 for x in t):
+        raise UsageError(f"--times: need three positive segment times, got {t}")
+    bad = [x for x in t if not lo * (1 - TIME_TOL) <= x <= hi * (1 + TIME_TOL)]
+    if bad:
+        raise UsageError(f"--times: {bad[0]:g} s is outside task.segment_time_bounds [{lo:g}, {hi:g}] s "
+                         f"of {task.source}")
+    return t
+
+
+def _swarm_settings(task: Task, seed: Any, particles: Any, iterations: Any) -> tuple[int, int, int]:
+    """Seed, particles and iterations (flags over the task's ``[optimizer]``), checked and capped."""
+    vals = []
+    for flag, v, default, lo, hi in (("--seed", seed, task.optimizer.seed, 0, None),
+                                     ("--particles", particles, task.optimizer.particles, 2, MAX_PARTICLES),
+                                     ("--iterations", iterations, task.optimizer.iterations, 1, MAX_ITERATIONS)):
+        v = default if v is None else v
+        if isinstance(v, bool) or not isinstance(v, (int, np.integer)):
+            raise UsageError(f"{flag}: must be an integer, got {v!r}")
+        if v < lo or (hi is not None and v > hi):
+            raise UsageError(f"{flag}: must be in [{lo}, {hi if hi is not None else 'inf'}], got {v}")
+        vals.append(int(v))
+    seed_, n, T = vals
+    need = swarm_memory_bytes(n, T, task.n_joints)
+    if need > MEMORY_LIMIT:
+        raise UsageError(f"--particles: {n} particles x {T} iterations need about {need / 2**30:.1f} GiB "
+                         f"(limit {MEMORY_LIMIT / 2**30:.0f} GiB)")
+    return seed_, n, T
+
+
+def swarm_memory_bytes(particles: int, iterations: int, joints: int) -> int:
+    """Estimate of the memory one swarm plan allocates (per-joint mode: ``joints`` runs), bytes.
+
+    The swarm's state (about 12 arrays of particles x 3 numbers per run), the
+    peak kernel's scratch (about 64 numbers per particle and joint) and the
+    convergence history (one number per iteration and run).
+    """
+    runs = joints
+    return 8 * (runs * particles * 3 * 12 + particles * joints * 64 * 2 + runs * (iterations + 1)) + (4 << 20)
 
 
 def _swarm(problem_f, D: int, lo: float, hi: float, method: str, particles: int, iterations: int,
@@ -87,7 +129,7 @@ def plan(
     ----------
     task : Task
     method : str
-        One of ``goldspso, pso, spso, cfpso, goldsa, ipopt, jerk, fixed``.
+        One of :data:`woodctl.methods.METHODS`.
     mode : {"sync", "per-joint"}
         Synchronized timing (one set of segment times against every joint) or
         the paper's per-joint optimisation with max-of-segments combination.
@@ -95,13 +137,13 @@ def plan(
     seed : int, optional
         Swarm seed (default: the task's ``[optimizer] seed``).
     times : sequence of 3 floats, optional
-        Segment times for ``method="fixed"``.
+        Segment times for ``method="fixed"``, inside ``task.segment_time_bounds``.
     constraints : {"scale", "penalty"}
-        Constraint handling of the swarm objective (see :mod:`woodctl.timing`).
+        Constraint handling of the swarm objective (``docs/timing.md``).
     polish : bool
         Refine the swarm's best with :func:`woodctl.timing.polish`.
     coords : {"centered", "native"}
-        Coordinates the swarm update runs in (see :mod:`woodctl.swarm`).
+        Coordinates the swarm update runs in (``docs/swarm.md``).
     particles, iterations : int, optional
         Override the task's ``[optimizer]`` settings.
     jerk_scale : float, optional
@@ -112,7 +154,8 @@ def plan(
     Returns
     -------
     Plan
-        Its ``feasible`` is the exact check; swarm statistics are in ``info``.
+        Every 3-5-3 method but ``fixed`` returns an exactly feasible plan
+        (limits and travel ranges); swarm statistics are in ``info``.
 
     Raises
     ------
@@ -121,69 +164,71 @@ def plan(
     TaskError
         The task does not suit the method (exit 2).
     InfeasibleError
-        No times inside the bounds meet the limits (exit 3).
+        No times inside the bounds meet the limits and ranges (exit 3).
     """
-    if method not in ALL_METHODS:
-        raise UsageError(f"--method: must be one of {', '.join(ALL_METHODS)}, got {method!r}")
-    if method == "fixed":
-        if times is None:
-            raise UsageError("--times: required with --method fixed (e.g. --times 5,5,5)")
-        return plan_from_times(task, times, "fixed", "fixed")
-    if times is not None:
+    if method not in METHODS:
+        raise UsageError(f"--method: must be one of {', '.join(METHODS)}, got {method!r}")
+    if times is not None and method != "fixed":
         raise UsageError(f"--times: only with --method fixed, got --method {method}")
     if method == "jerk":
         kw: dict[str, Any] = {"jerk_scale": jerk_scale}
         if jerk_intervals is not None:
             kw["K"] = jerk_intervals
         return plan_jerk(task, **kw)
+    check_four_points(task.waypoints, task.source)
+    if method == "fixed":
+        if times is None:
+            raise UsageError("--times: required with --method fixed (e.g. --times 5,5,5)")
+        return plan_from_times(task, _check_times(task, times), "fixed", "fixed")
     if mode not in MODES:
         raise UsageError(f"--mode: must be one of {', '.join(MODES)}, got {mode!r}")
     if method == "ipopt":
         return plan_ipopt(task, mode=mode)
     if constraints not in CONSTRAINTS:
         raise UsageError(f"--constraints: must be one of {', '.join(CONSTRAINTS)}, got {constraints!r}")
-    if coords not in ("centered", "native"):
-        raise UsageError(f"--coords: must be centered or native, got {coords!r}")
-    seed = task.optimizer.seed if seed is None else int(seed)
-    particles = task.optimizer.particles if particles is None else int(particles)
-    iterations = task.optimizer.iterations if iterations is None else int(iterations)
-    if particles < 2:
-        raise UsageError(f"--particles: must be >= 2, got {particles}")
-    if iterations < 1:
-        raise UsageError(f"--iterations: must be >= 1, got {iterations}")
-    if task.waypoints.shape[0] != 4:
-        raise TaskError(f"{task.source}: task.waypoints: the 3-5-3 spline needs exactly 4 path points, "
-                        f"got {task.waypoints.shape[0]} (use --method jerk for other counts)")
-    prob = timing_problem(task, constraints)
-    lo, hi = prob.lo, prob.hi
-    t0 = time.perf_counter()
+    if coords not in COORDS:
+        raise UsageError(f"--coords: must be one of {', '.join(COORDS)}, got {coords!r}")
+    seed, particles, iterations = _swarm_settings(task, seed, particles, iterations)
     info: dict[str, Any] = {"constraints": constraints, "polish": polish, "coords": coords, "seed": seed,
                             "particles": particles, "iterations": iterations}
-    if mode == "sync":
-        res = _swarm(lambda X: prob.evaluate(X[0])[None], 3, lo, hi, method, particles, iterations, seed, None, coords)
-        x, fx, evals = np.asarray(res.x, dtype=float), float(res.f), int(res.evaluations)
-        info["swarm_best"] = fx
-        info["history"] = np.asarray(res.history, dtype=float).tolist()
-        if polish:
-            x, fx, pe = _polish(prob.evaluate, x, lo, hi, seed=seed)
-            evals += pe
-        t = prob.final_times(x)
-        if not bool(prob.feasible(t)):
-            raise prob.infeasible_error(t)
-        info.update(evaluations=evals, seconds=time.perf_counter() - t0)
-        return plan_from_times(task, t, method, "sync", info=info)
-    # per-joint: J independent swarms advancing together as J runs
+    run = _plan_sync if mode == "sync" else _plan_per_joint
+    return run(task, timing_problem(task, constraints), method, info)
+
+
+def _plan_sync(task: Task, prob: TimingProblem, method: str, info: dict[str, Any]) -> Plan:
+    """One swarm over the synchronized problem, then the polish and the exact check."""
+    t0 = time.perf_counter()
+    seed = info["seed"]
+    res = _swarm(prob.objective(), 3, prob.lo, prob.hi, method, info["particles"], info["iterations"], seed, None,
+                 info["coords"])
+    x, fx, evals = np.asarray(res.x, dtype=float), float(res.f), int(res.evaluations)
+    info["swarm_best"] = fx
+    info["history"] = np.asarray(res.history, dtype=float).tolist()
+    if info["polish"]:
+        x, fx, pe = _polish(prob.objective(), x, prob.lo, prob.hi, seed=seed)
+        evals += pe
+    t = prob.final_times(x)
+    if not bool(prob.feasible(t)):
+        raise prob.infeasible_error(t)
+    info.update(evaluations=evals, seconds=time.perf_counter() - t0)
+    return plan_from_times(task, t, method, "sync", info=info)
+
+
+def _plan_per_joint(task: Task, prob: TimingProblem, method: str, info: dict[str, Any]) -> Plan:
+    """J independent swarms advancing together as J runs, each polished; the max-of-segments combination."""
+    t0 = time.perf_counter()
+    seed = info["seed"]
     subs = prob.per_joint()
-    res = _swarm(prob.per_joint_batch(), 3, lo, hi, method, particles, iterations, seed, len(subs), coords)
+    res = _swarm(prob.per_joint_batch(), 3, prob.lo, prob.hi, method, info["particles"], info["iterations"], seed,
+                 len(subs), info["coords"])
     xs = np.atleast_2d(np.asarray(res.x, dtype=float))
     hist = np.atleast_2d(np.asarray(res.history, dtype=float))
     evals = int(res.evaluations)
-    per_joint = []
-    all_t = []
+    per_joint, all_t = [], []
     for j, sp in enumerate(subs):
         x = xs[j]
-        if polish:
-            x, _, pe = _polish(sp.evaluate, x, lo, hi, seed=seed + j)
+        if info["polish"]:
+            x, _, pe = _polish(sp.objective(), x, prob.lo, prob.hi, seed=seed + j)
             evals += pe
         t = sp.final_times(x)
         if not bool(sp.feasible(t)):
@@ -192,8 +237,18 @@ def plan(
         per_joint.append({"name": sp.names[0], "segment_times": t.tolist(), "total_time": float(t.sum()),
                           "history": hist[j].tolist()})
     combined = combine_max(np.array(all_t))
+    _check_combination(prob, combined, "the per-joint swarm optima")
     info.update(evaluations=evals, seconds=time.perf_counter() - t0, combination="max over joints per segment")
     return plan_from_times(task, combined, method, "per-joint", per_joint=per_joint, info=info)
+
+
+def _check_combination(prob: TimingProblem, combined: np.ndarray, what: str) -> None:
+    """The max-of-segments combination must meet every joint's limits and range (not guaranteed): exit 3."""
+    e = prob.worst_excess(combined)
+    if e is not None:
+        raise InfeasibleError(
+            f"{what} combined the paper's way (max per segment, {', '.join(f'{x:.4g}' for x in combined)} s) "
+            f"break a limit: {e.describe()} (use --mode sync)")
 
 
 def plan_ipopt(task: Task, mode: str = "sync") -> Plan:
@@ -205,16 +260,15 @@ def plan_ipopt(task: Task, mode: str = "sync") -> Plan:
     mode : {"sync", "per-joint"}
         ``"per-joint"`` returns the paper's combination: each segment time is
         the maximum over the joints of their exact per-joint optima, and
-        ``per_joint`` lists those optima.  ``info["combination_feasible"]``
-        says whether the combination meets every joint's limits (it is not
-        guaranteed by construction).
+        ``per_joint`` lists those optima.  The combination is not feasible by
+        construction: when it breaks a limit or range, InfeasibleError (exit 3).
 
     Returns
     -------
     Plan
         ``breaks = waypoint_times = [0, t1, t1+t2, t1+t2+t3]``, coefficients (J, 3, 6).
     """
-    from .reference import ratios_353, solve_353
+    from .reference import solve_353
 
     res = solve_353(task, mode)
     info: dict[str, Any] = {
@@ -227,10 +281,12 @@ def plan_ipopt(task: Task, mode: str = "sync") -> Plan:
     if mode == "sync":
         info["local_optima"] = [{"segment_times": t.tolist(), "total_time": tot} for t, tot in res.local_optima]
         return plan_from_times(task, res.times, "ipopt", "sync", info=info)
-    comb = res.times.max(axis=0)
-    R = ratios_353(comb, task.waypoints, task.v_max, task.a_max)
-    info["combination_feasible"] = bool(np.all(R <= 1.0 + REL_TOL))
+    comb = combine_max(res.times)
+    prob = timing_problem(task)
+    R = prob.ratios(comb)
     info["combination_max_ratio"] = float(R.max())
+    _check_combination(prob, comb, "the per-joint IPOPT optima")
+    info["combination_feasible"] = True
     info["local_optima"] = [[{"segment_times": t.tolist(), "total_time": tot} for t, tot in opt]
                             for opt in res.local_optima]
     per_joint = [{"segment_times": res.times[j].tolist(), "total_time": float(res.totals[j])}

@@ -21,12 +21,17 @@ import numpy as np
 from .errors import TaskError
 from .robot import MDHJoint, ik_woodworking
 
-__all__ = ["Joint", "Task", "CanConfig", "OptimizerConfig", "load_task", "task_from_dict", "DEFAULT_TASK"]
+__all__ = ["Joint", "Task", "CanConfig", "OptimizerConfig", "load_task", "task_from_dict", "DEFAULT_TASK", "MAX_PARTICLES",
+           "MAX_ITERATIONS"]
 
 #: The embedded default task (the paper's), shipped inside the package.
 DEFAULT_TASK = Path(__file__).with_name("data") / "paper.toml"
 
 JOINT_TYPES = ("prismatic", "revolute")
+#: Largest swarm population (``[optimizer] particles``, ``--particles``).
+MAX_PARTICLES = 100_000
+#: Largest swarm iteration count (``[optimizer] iterations``, ``--iterations``).
+MAX_ITERATIONS = 10_000_000
 
 
 @dataclass(frozen=True)
@@ -401,8 +406,8 @@ def task_from_dict(data: Mapping[str, Any], source: str = "<task>") -> Task:
         raise ctx.fail("optimizer", f"must be a table, got {_short(opt_raw)}")
     _check_keys(ctx, opt_raw, {"particles", "iterations", "seed"}, "optimizer")
     opt = OptimizerConfig(
-        particles=ctx.integer(opt_raw, "particles", "optimizer", 50, lo=2, hi=100000),
-        iterations=ctx.integer(opt_raw, "iterations", "optimizer", 300, lo=1, hi=10_000_000),
+        particles=ctx.integer(opt_raw, "particles", "optimizer", 50, lo=2, hi=MAX_PARTICLES),
+        iterations=ctx.integer(opt_raw, "iterations", "optimizer", 300, lo=1, hi=MAX_ITERATIONS),
         seed=ctx.integer(opt_raw, "seed", "optimizer", 1, lo=0),
     )
     can = _parse_can(ctx, data.get("can", {}), joints)

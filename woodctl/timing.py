@@ -1,59 +1,14 @@
-"""Segment-time problems of the 3-5-3 spline as batch objective functions.
+"""Segment-time problems of the 3-5-3 spline as batch objective functions (numpy only).
 
-Problem (the paper's equation (31)): choose segment times ``t = (t1, t2, t3)``
-inside the bounds box ``[lo, hi]^3`` minimising ``t1 + t2 + t3`` subject to
-``max |v| <= v_max`` and ``max |a| <= a_max``.  Peaks are exact
-(:func:`woodctl.spline.peaks_353`, polynomial roots).
-
-Formulations
-------------
-``per-joint``
-    Each joint alone (the paper's way).  The paper then combines the joints
-    by taking, for each segment, the maximum over the joints
-    (:func:`combine_max`): the motion passes all path points together, but the
-    combination is not itself optimal and not guaranteed feasible — it is
-    checked exactly like every plan.
-``sync``
-    One ``t`` against every joint's limits at once: the right formulation for
-    a motion in which all joints pass each path point at the same instant.
-
-Constraint handling (``constraints=``)
---------------------------------------
-``"scale"`` (default) — exact time scaling.  For a rest-to-rest spline
-through fixed points, the 3-5-3 solution for times ``s·t`` is ``q(τ/s)``:
-velocity divides by ``s``, acceleration by ``s²``, jerk by ``s³``.  Every
-candidate ``t`` therefore maps in closed form to the shortest feasible plan on
-its own ray::
-
-    s* = max_j max(v_peak_j / v_max_j, sqrt(a_peak_j / a_max_j))
-    s  = max(s*, lo / min(t))        (stay inside the lower bound)
-    f  = s · sum(t)                  if max(s·t) <= hi
-
-and a ray that leaves the box before it becomes feasible scores
-``3·hi·(max(s·t)/hi)`` > ``3·hi`` (worse than every feasible point).  Every
-candidate the swarm scores is then a feasible plan, and the search is over
-directions only.  The plan is built from the scaled times ``s·t``
-(:meth:`TimingProblem.repair`).
-
-``"penalty"`` — the paper's way, made explicit: a feasible ``t`` scores
-``sum(t)``; an infeasible one scores ``3·hi·(1 + V)`` with
-``V = Σ_j Σ_{v,a} max(0, peak/limit − 1)`` the total relative violation.
-Since every feasible point scores at most ``3·hi``, any violation scores
-worse than any feasible point, and among infeasible points less violation is
-better.
-
-Polish
-------
-:func:`polish` refines the swarm's best with a seeded, batched
-random-direction pattern search (numpy only): each step scores the compass
-directions and a fan of random unit directions around the incumbent in one
-batch call, moves to the best improvement, and halves the step when nothing
-improves, down to ``1e-8`` s (on the paper's task, 30 seeds, the totals
-then agree with a ``1e-13`` run to 2e-8 s).  It is the analogue of scipy's
-``differential_evolution(polish=True)``; ``woodctl plan`` turns it on,
-faithful reproductions leave it off.
-
-Only numpy is imported here.
+Choose segment times ``t = (t1, t2, t3)`` in the bounds box minimising
+``t1 + t2 + t3`` subject to the exact ``|v| <= v_max``, ``|a| <= a_max`` and
+the travel ranges (the paper's equation (31), per joint or synchronized).
+Constraint handling ``scale`` (exact time scaling: every candidate stands for
+the shortest feasible plan on its ray) or ``penalty`` (the paper's way).
+The range depends on the direction of ``t`` only, so it is a penalty under
+both.  The objectives offer a lower bound plus an exact refinement, so a
+swarm pays for the range only where a candidate could become a best.
+Formulations, derivations and the polish: ``docs/timing.md``.
 """
 
 from __future__ import annotations
@@ -63,12 +18,15 @@ from typing import Callable
 
 import numpy as np
 
-from .errors import InfeasibleError, TaskError
-from .spline import Peaks353
+from .errors import InfeasibleError, LimitExcess, TaskError
+from .methods import CONSTRAINTS
+from .spline import Peaks353, check_four_points
+from .spline.range353 import Range353
+from .tolerance import REL_TOL, TIME_TOL
 
-__all__ = ["TimingProblem", "polish", "combine_max", "CONSTRAINTS"]
+__all__ = ["TimingProblem", "polish", "combine_max"]
 
-CONSTRAINTS = ("scale", "penalty")
+LIMITS = ("v_max", "a_max")
 
 
 @dataclass
@@ -86,12 +44,17 @@ class TimingProblem:
     constraints : {"scale", "penalty"}
     names : list of str, optional
         Joint names for messages.
+    units : list of str, optional
+        ``"m"`` or ``"rad"`` per joint, for messages.
+    ranges : ndarray, shape (J, 2), optional
+        Travel range per joint; None: not constrained.
 
     Notes
     -----
     ``evaluate`` accepts any batch shape ``(..., 3)`` and returns ``(...)``.
-    ``per_run`` problems (one joint per swarm run) are made with
-    :meth:`per_joint_batch`.
+    ``bound`` is the objective without the range (a lower bound of it) and
+    ``refine`` adds the range where asked: the swarm and the polish use the
+    pair (see :meth:`objective`).
     """
 
     waypoints: np.ndarray
@@ -100,22 +63,26 @@ class TimingProblem:
     bounds: tuple[float, float]
     constraints: str = "scale"
     names: list[str] = field(default_factory=list)
+    units: list[str] = field(default_factory=list)
+    ranges: np.ndarray | None = None
 
     def __post_init__(self) -> None:
-        self.waypoints = np.asarray(self.waypoints, dtype=float)
-        if self.waypoints.ndim != 2 or self.waypoints.shape[0] != 4:
-            raise TaskError(
-                f"task.waypoints: the 3-5-3 spline needs exactly 4 path points, got {self.waypoints.shape[0]}"
-            )
+        self.waypoints = check_four_points(self.waypoints)
+        J = self.waypoints.shape[1]
         self.v_max = np.asarray(self.v_max, dtype=float)
         self.a_max = np.asarray(self.a_max, dtype=float)
         if self.constraints not in CONSTRAINTS:
             raise TaskError(f"--constraints: must be one of {', '.join(CONSTRAINTS)}, got {self.constraints!r}")
-        if not self.names:
-            self.names = [f"J{i + 1}" for i in range(self.waypoints.shape[1])]
+        self.names = list(self.names) or [f"J{i + 1}" for i in range(J)]
+        self.units = list(self.units) or [""] * J
         self.lo, self.hi = float(self.bounds[0]), float(self.bounds[1])
-        self._hi_tol = self.hi * (1.0 + 1e-12)
+        self._hi_tol = self.hi * (1.0 + TIME_TOL)
         self._ratios = Peaks353(self.waypoints, self.v_max, self.a_max, lower=self.lo)
+        self._range: Range353 | None = None
+        if self.ranges is not None:
+            self.ranges = np.asarray(self.ranges, dtype=float).reshape(J, 2)
+            rc = Range353(self.waypoints, self.ranges, (self.lo, self.hi))
+            self._range = rc if rc.checks_anything else None
 
     @property
     def dim(self) -> int:
@@ -138,28 +105,63 @@ class TimingProblem:
         s = np.maximum(self.scale_needed(t), self.lo / t.min(axis=-1))
         return t * s[..., None]
 
+    def range_excess(self, t: np.ndarray) -> np.ndarray:
+        """How far the spline leaves the ranges, shape (...): 0 exactly when inside (see ``Range353``)."""
+        t = np.asarray(t, dtype=float)
+        return np.zeros(t.shape[:-1]) if self._range is None else self._range.excess(t)
+
     def feasible(self, t: np.ndarray) -> np.ndarray:
-        """Exact feasibility of times ``t`` (bounds and limits), shape (...)."""
+        """Exact feasibility of times ``t`` (bounds, limits, ranges), shape (...)."""
         t = np.asarray(t, dtype=float)
         r = self.ratios(t)
-        inside = np.all((t >= self.lo * (1 - 1e-12)) & (t <= self.hi * (1 + 1e-12)), axis=-1)
-        return inside & np.all(r <= 1.0 + 1e-9, axis=(-1, -2))
+        inside = np.all((t >= self.lo * (1 - TIME_TOL)) & (t <= self._hi_tol), axis=-1)
+        return inside & np.all(r <= 1.0 + REL_TOL, axis=(-1, -2)) & (self.range_excess(t) == 0.0)
 
     # -- objective ------------------------------------------------------------
     def evaluate(self, t: np.ndarray) -> np.ndarray:
-        """Objective for a batch of candidates, shape (..., 3) → (...)."""
+        """Objective for a batch of candidates, shape (..., 3) → (...), range included."""
         t = np.asarray(t, dtype=float)
+        flat = t.reshape(-1, 3)
+        f = self.bound(flat)
+        self.refine(flat, f, None)
+        return f.reshape(t.shape[:-1])
+
+    __call__ = evaluate
+
+    def bound(self, t: np.ndarray) -> np.ndarray:
+        """The objective without the range term, shape (n, 3) → (n,): a lower bound of :meth:`evaluate`."""
         if self.constraints == "scale":
-            if t.ndim == 2:
-                return self._evaluate_scale(t)
-            return self._evaluate_scale(t.reshape(-1, 3)).reshape(t.shape[:-1])
-        hi3 = 3.0 * self.hi
+            return self._evaluate_scale(t)
         r = self.ratios(t)
         viol = np.maximum(r - 1.0, 0.0).sum(axis=(-1, -2))
-        return np.where(viol > 0.0, hi3 * (1.0 + viol), t.sum(axis=-1))
+        return np.where(viol > 0.0, 3.0 * self.hi * (1.0 + viol), t.sum(axis=-1))
+
+    def refine(self, t: np.ndarray, f: np.ndarray, need: np.ndarray | None) -> None:
+        """Add the range term in place to ``f`` (n,) where ``need`` (n,) is True (None: everywhere).
+
+        A candidate whose path leaves a range scores ``max(f, 3 hi) + 3 hi V`` with ``V`` its range excess:
+        worse than every feasible candidate (which score at most ``3 hi``), less excess better.
+        """
+        if self._range is None:
+            return
+        if need is None:
+            sub = t
+        else:
+            idx = np.flatnonzero(need)
+            if idx.size == 0:
+                return
+            sub = t[idx]
+        e = self._range.excess_T(sub.T)
+        if e is None:
+            return
+        bad = np.flatnonzero(e > 0.0)
+        if bad.size == 0:
+            return
+        rows = bad if need is None else idx[bad]
+        f[rows] = np.maximum(f[rows], 3.0 * self.hi) + 3.0 * self.hi * e[bad]
 
     def _evaluate_scale(self, t: np.ndarray) -> np.ndarray:
-        """The ``scale`` objective for t of shape (n, 3): nine numpy calls besides the peaks."""
+        """The ``scale`` bound for t of shape (n, 3): nine numpy calls besides the peaks."""
         tT = t.T
         s = self._ratios.scale_T(tT)                  # max(s*, lo / min t): feasible and inside the lower bound
         total = np.add(tT[0], tT[1])
@@ -174,48 +176,90 @@ class TimingProblem:
             np.copyto(total, w, where=out)
         return total
 
-    __call__ = evaluate
+    def objective(self) -> "LazyObjective":
+        """The objective as a bound plus refinement, for :func:`woodctl.swarm.minimize` and :func:`polish`."""
+        return LazyObjective([self])
 
     def final_times(self, t: np.ndarray) -> np.ndarray:
         """Times of the plan a candidate stands for: scaled under ``scale``, as-is under ``penalty``."""
         t = np.asarray(t, dtype=float)
         return self.repair(t) if self.constraints == "scale" else t
 
+    # -- messages -------------------------------------------------------------
+    def worst_excess(self, t: np.ndarray) -> LimitExcess | None:
+        """The largest exceeded limit or range end at times ``t`` (3,), or None when feasible."""
+        t = np.asarray(t, dtype=float)
+        if self._range is not None and self._range.excess(t) > 0:
+            pos = self._range.extremes(t)
+            over = np.stack([self.ranges[:, 0] - pos[:, 0], pos[:, 1] - self.ranges[:, 1]], axis=-1)
+            j, k = np.unravel_index(int(np.argmax(over / (self.ranges[:, 1:] - self.ranges[:, :1]))), over.shape)
+            return LimitExcess(int(j), self.names[j], ("range_min", "range_max")[k], float(pos[j, k]),
+                               float(self.ranges[j, k]), self.units[j])
+        r = self.ratios(t)
+        if np.all(r <= 1.0 + REL_TOL):
+            return None
+        j, k = np.unravel_index(int(np.argmax(r)), r.shape)
+        lim = (self.v_max, self.a_max)[k][j]
+        return LimitExcess(int(j), self.names[j], LIMITS[k], float(r[j, k] * lim), float(lim), self.units[j])
+
     def infeasible_error(self, t: np.ndarray) -> InfeasibleError:
         """The exit-3 error for a best candidate ``t`` that is still infeasible.
 
-        Names the joint and the limit that binds at the largest admissible
-        scaling of ``t`` (as far as the upper bound allows).
+        For a range, the path at ``t`` itself (scaling does not move it); for
+        a limit, the one that binds at the largest admissible scaling of ``t``
+        (as far as the upper bound allows).
         """
         t = np.asarray(t, dtype=float)
+        if self._range is not None and self._range.excess(t) > 0:
+            e = self.worst_excess(t)
+            assert e is not None
+            return InfeasibleError(
+                f"no segment times in [{self.lo:g}, {self.hi:g}] s keep the 3-5-3 inside the travel ranges: at the "
+                f"best times found ({', '.join(f'{x:.4g}' for x in t)} s) {e.describe()} (widen "
+                f"robot.joints[{e.joint}].range, change the path points, or use --method jerk)")
         t = t * (self.hi / t.max())
-        r = self.ratios(t)
-        j, k = np.unravel_index(np.argmax(r), r.shape)
-        lim = ("v_max", "a_max")[k]
+        e = self.worst_excess(t)
+        what = f"{e.describe()} (raise task.segment_time_bounds or robot.joints[{e.joint}].{e.limit})" if e else \
+            "the limits are met only outside the box"
         return InfeasibleError(
             f"no segment times in [{self.lo:g}, {self.hi:g}] s meet the limits: at the best times found, "
-            f"stretched to the upper bound ({', '.join(f'{x:.4g}' for x in t)} s), joint {j + 1} "
-            f"({self.names[j]}) still reaches {r[j, k]:.4g}x its {lim} "
-            f"(raise task.segment_time_bounds or robot.joints[{j}].{lim})"
-        )
+            f"stretched to the upper bound ({', '.join(f'{x:.4g}' for x in t)} s), {what}")
 
     def per_joint(self) -> list["TimingProblem"]:
         """One single-joint problem per joint."""
         return [TimingProblem(self.waypoints[:, [j]], self.v_max[[j]], self.a_max[[j]], self.bounds,
-                              self.constraints, [self.names[j]]) for j in range(self.waypoints.shape[1])]
+                              self.constraints, [self.names[j]], [self.units[j]],
+                              None if self.ranges is None else self.ranges[[j]])
+                for j in range(self.waypoints.shape[1])]
 
-    def per_joint_batch(self) -> Callable[[np.ndarray], np.ndarray]:
-        """Objective for ``runs = J`` swarm runs, run ``r`` optimising joint ``r`` alone.
+    def per_joint_batch(self) -> "LazyObjective":
+        """Objective for ``runs = J`` swarm runs, run ``r`` optimising joint ``r`` alone: (J, N, 3) → (J, N)."""
+        return LazyObjective(self.per_joint())
 
-        Returns a callable mapping X of shape (J, N, 3) to (J, N).
-        """
-        subs = self.per_joint()
 
-        def f(X: np.ndarray) -> np.ndarray:
-            # one call per joint: J is tiny (4) and fixed; no loop over particles
-            return np.stack([p.evaluate(X[i]) for i, p in enumerate(subs)])
+class LazyObjective:
+    """Batch objective over ``R`` runs: a cheap lower bound, made exact by :meth:`refine` where needed.
 
-        return f
+    ``obj(X)`` with X of shape (R, N, 3) returns (R, N) bounds (limits only);
+    ``obj.refine(X, F, need)`` adds the range term in place where ``need``
+    (R, N) is True.  A swarm refines only candidates whose bound beats their
+    personal best (every other decision is the same for bound and exact
+    value, since the range term only adds): results are those of the exact
+    objective.  Problem ``r`` scores run ``r``; R = 1 for one problem.
+    """
+
+    def __init__(self, problems: list[TimingProblem]):
+        self.problems = problems
+
+    def __call__(self, X: np.ndarray) -> np.ndarray:
+        # one call per run: R is 1 or the (small, fixed) joint count; no loop over particles
+        return np.stack([p.bound(X[i]) for i, p in enumerate(self.problems)])
+
+    def refine(self, X: np.ndarray, F: np.ndarray, need: np.ndarray | None) -> None:
+        """Make ``F`` exact in place where ``need`` is True (None: everywhere)."""
+        for i, p in enumerate(self.problems):
+            if need is None or need[i].any():
+                p.refine(X[i], F[i], None if need is None else need[i])
 
 
 def combine_max(times: np.ndarray) -> np.ndarray:
@@ -248,7 +292,9 @@ def polish(
     Parameters
     ----------
     f : callable
-        Batch objective, (K, D) → (K,).
+        Batch objective, (K, D) → (K,); or a :class:`LazyObjective` of one
+        problem (then only candidates whose bound beats the incumbent are
+        refined: the same steps as with the exact objective).
     x0 : ndarray, shape (D,)
         Start (e.g. the swarm's best).
     lower, upper : float
@@ -271,9 +317,19 @@ def polish(
     evaluations : int
     """
     rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
+    if isinstance(f, LazyObjective):
+        lazy = f
+
+        def score(c: np.ndarray, best: float) -> np.ndarray:
+            F = lazy(c[None])
+            lazy.refine(c[None], F, F < best)
+            return F[0]
+    else:
+        def score(c: np.ndarray, best: float) -> np.ndarray:
+            return f(c)
     x = np.clip(np.asarray(x0, dtype=float), lower, upper)
     D = x.size
-    fx = float(f(x[None])[0])
+    fx = float(score(x[None], np.inf)[0])
     h = 0.05 * (upper - lower) if step is None else float(step)
     evals = 1
     compass = np.concatenate([np.eye(D), -np.eye(D)])
@@ -294,7 +350,7 @@ def polish(
         np.multiply(dirs[j], h, out=cand)
         cand += x
         np.clip(cand, lower, upper, out=cand)
-        fc = f(cand)
+        fc = score(cand, fx)
         evals += K
         i = int(np.argmin(fc))
         if fc[i] < fx:

@@ -19,15 +19,14 @@ from typing import Any, Sequence
 import numpy as np
 
 from .errors import LimitExcess, TaskError
+from .methods import METHODS, PLAN_MODES
 from .spline import PiecewisePolynomial
 from .tolerance import RANGE_TOL, REL_TOL
 
-__all__ = ["Plan", "JointLimits", "VerificationReport", "FORMAT", "METHODS", "MODES", "REL_TOL", "RANGE_TOL",
+__all__ = ["Plan", "JointLimits", "VerificationReport", "FORMAT", "REL_TOL", "RANGE_TOL",
            "limits_of"]
 
 FORMAT = "woodctl.plan/1"
-METHODS = ("goldspso", "pso", "spso", "cfpso", "goldsa", "ipopt", "jerk", "fixed")
-MODES = ("sync", "per-joint", "fixed")
 
 
 @dataclass(frozen=True)
@@ -327,8 +326,8 @@ class Plan:
         mode = d.get("mode", "fixed")
         if method not in METHODS:
             raise fail("method", f"must be one of {', '.join(METHODS)}, got {method!r}")
-        if mode not in MODES:
-            raise fail("mode", f"must be one of {', '.join(MODES)}, got {mode!r}")
+        if mode not in PLAN_MODES:
+            raise fail("mode", f"must be one of {', '.join(PLAN_MODES)}, got {mode!r}")
         return cls(PiecewisePolynomial(breaks, coeffs), tuple(joints), wp, wpt, method, mode,
                    d.get("per_joint"), d.get("info", {}) or {}, source)
 

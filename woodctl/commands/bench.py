@@ -28,9 +28,11 @@ from typing import Any, Sequence, TextIO
 import numpy as np
 
 from ..errors import UsageError
+from ..methods import COORDS, SWARM_METHODS
 
 #: Algorithms in the paper's Table 3 column order; the index seeds each pair.
 ALGORITHMS: tuple[str, ...] = ("pso", "cfpso", "spso", "goldsa", "goldspso")
+assert sorted(ALGORITHMS) == sorted(SWARM_METHODS)
 FUNCTIONS: tuple[str, ...] = ("F1", "F2", "F3", "F4", "F5", "F6", "F7", "F8")
 BENCH_TITLES: dict[str, str] = {"F1": "sphere", "F2": "Schwefel 2.22", "F3": "Schwefel 2.21", "F4": "step",
                                 "F5": "quartic + noise", "F6": "Ackley", "F7": "Griewank",
@@ -175,8 +177,8 @@ def _list_flag(flag: str, value: str, known: Sequence[str], upper: bool) -> tupl
 def parse_config(ns: argparse.Namespace) -> Config:
     """Validate the flags; raise :class:`UsageError` naming the flag and value."""
     coords = str(ns.coords).strip().lower()
-    if coords not in ("centered", "native"):
-        raise UsageError(f"--coords must be centered or native, got {ns.coords!r}")
+    if coords not in COORDS:
+        raise UsageError(f"--coords must be one of {', '.join(COORDS)}, got {ns.coords!r}")
     out = str(ns.out)
     if not out.strip():
         raise UsageError("--out must be a directory name, got ''")

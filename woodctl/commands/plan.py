@@ -5,25 +5,24 @@ from __future__ import annotations
 import argparse
 import sys
 
+from ..methods import CONSTRAINTS, COORDS, METHODS, MODES
 from ._common import parse_floats, positive_int, table
-
-METHODS = ("goldspso", "pso", "spso", "cfpso", "goldsa", "ipopt", "jerk", "fixed")
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     """Register the flags of ``woodctl plan``."""
     p.add_argument("task", metavar="TASK", help="task file (TOML)")
     p.add_argument("--method", default="goldspso", choices=METHODS, help="planner (default goldspso)")
-    p.add_argument("--mode", default="sync", choices=("sync", "per-joint"),
+    p.add_argument("--mode", default="sync", choices=MODES,
                    help="sync: one set of segment times for all joints; per-joint: the paper's way")
-    p.add_argument("--constraints", default="scale", choices=("scale", "penalty"),
+    p.add_argument("--constraints", default="scale", choices=CONSTRAINTS,
                    help="swarm constraint handling (default scale: exact time scaling)")
     p.add_argument("--times", metavar="T1,T2,T3", help="segment times for --method fixed, s")
     p.add_argument("--seed", type=int, default=None, help="swarm seed (default: the task's)")
     p.add_argument("--particles", type=positive_int("--particles"), default=None)
     p.add_argument("--iterations", type=positive_int("--iterations"), default=None)
     p.add_argument("--no-polish", action="store_true", help="do not refine the swarm's best (faithful runs)")
-    p.add_argument("--coords", default="centered", choices=("centered", "native"),
+    p.add_argument("--coords", default="centered", choices=COORDS,
                    help="coordinates of the swarm update (native = the paper's literal form)")
     p.add_argument("--jerk-scale", type=float, default=None, metavar="S",
                    help="--method jerk: j_max = S * a_max for every joint (overrides the task's j_max)")

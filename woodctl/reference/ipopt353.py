@@ -19,6 +19,7 @@ import numpy as np
 
 from ..errors import InfeasibleError, TaskError, UsageError
 from ..spline import junction_states, peaks_353, quintic_normalized, real_roots_cubic
+from ..methods import MODES
 from ..tolerance import REL_TOL
 from ._casadi import CACHE as _CACHE, IPOPT_BASE as _IPOPT_BASE, OK_STATUS as _OK, ca
 
@@ -504,8 +505,8 @@ def solve_353(task: Any, mode: str = "sync") -> ReferenceResult:
     InfeasibleError
         No start gives an exact-feasible optimum (names the binding joint and limit).
     """
-    if mode not in ("sync", "per-joint"):
-        raise UsageError(f"--mode: must be 'sync' or 'per-joint', got {mode!r}")
+    if mode not in MODES:
+        raise UsageError(f"--mode: must be one of {', '.join(MODES)}, got {mode!r}")
     wp, vmax, amax, lo, hi = _check_353_inputs(task)
     t0 = time.perf_counter()
     J = wp.shape[1]

@@ -14,7 +14,7 @@ import numpy as np
 
 from ..errors import TaskError
 
-__all__ = ["check_four_points", "junction_states", "quintic_normalized", "coeffs_353", "peaks_353"]
+__all__ = ["check_four_points", "junction_states", "quintic_normalized", "quintic_basis", "coeffs_353", "peaks_353"]
 
 
 def check_four_points(waypoints: Any, source: str = "") -> np.ndarray:
@@ -74,6 +74,35 @@ def quintic_normalized(t2, p0, p1, v0, a0, v1, a1):
     c3 = 10.0 * d - 4.0 * e + 0.5 * f
     c4 = -15.0 * d + 7.0 * e - f
     c5 = 6.0 * d - 3.0 * e + 0.5 * f
+    return b1, b2, c3, c4, c5
+
+
+def quintic_basis(waypoints: np.ndarray) -> tuple[np.ndarray, ...]:
+    """Coefficients ``b1, b2, c3, c4, c5`` of the normalized quintic as linear forms in the time ratios.
+
+    With ``rho1 = t2/t1`` and ``rho3 = t2/t3`` every coefficient of ``n(u) = q1 + b1 u + b2 u^2 + c3 u^3
+    + c4 u^4 + c5 u^5`` (``u = tau/t2``) is ``w @ (1, rho1, rho1^2, rho3, rho3^2)`` (``docs/spline.md``).
+
+    Parameters
+    ----------
+    waypoints : ndarray, shape (4, J)
+
+    Returns
+    -------
+    b1, b2, c3, c4, c5 : ndarray, each shape (5, J)
+        Rows: the basis ``(1, rho1, rho1^2, rho3, rho3^2)``; columns: joints (units of q).
+    """
+    q = check_four_points(waypoints)
+    D1, D2, D3 = q[1] - q[0], q[2] - q[1], q[3] - q[2]
+    z = np.zeros(q.shape[1])
+    b1 = np.stack([z, 3 * D1, z, z, z])
+    b2 = np.stack([z, z, 3 * D1, z, z])
+    d = np.stack([D2, -3 * D1, -3 * D1, z, z])
+    e = np.stack([z, -3 * D1, -6 * D1, 3 * D3, z])
+    f = np.stack([z, z, -6 * D1, z, -6 * D3])
+    c3 = 10 * d - 4 * e + 0.5 * f
+    c4 = -15 * d + 7 * e - f
+    c5 = 6 * d - 3 * e + 0.5 * f
     return b1, b2, c3, c4, c5
 
 

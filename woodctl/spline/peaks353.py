@@ -13,7 +13,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from .construct353 import check_four_points
+from .construct353 import check_four_points, quintic_basis
 from .poly import poly_abs_max
 
 __all__ = ["Peaks353"]
@@ -148,18 +148,8 @@ class Peaks353:
     def __init__(self, waypoints: np.ndarray, v_max: np.ndarray | None = None, a_max: np.ndarray | None = None,
                  lower: float | None = None):
         q = check_four_points(waypoints)
-        D1, D2, D3 = q[1] - q[0], q[2] - q[1], q[3] - q[2]
         J = q.shape[1]
-        z = np.zeros(J)
-        # rows: basis (1, rho1, rho1^2, rho3, rho3^2); columns: joints
-        b1 = np.stack([z, 3 * D1, z, z, z])
-        b2 = np.stack([z, z, 3 * D1, z, z])
-        d = np.stack([D2, -3 * D1, -3 * D1, z, z])
-        e = np.stack([z, -3 * D1, -6 * D1, 3 * D3, z])
-        f = np.stack([z, z, -6 * D1, z, -6 * D3])
-        c3 = 10 * d - 4 * e + 0.5 * f
-        c4 = -15 * d + 7 * e - f
-        c5 = 6 * d - 3 * e + 0.5 * f
+        b1, b2, c3, c4, c5 = quintic_basis(q)      # rows: basis (1, rho1, rho1^2, rho3, rho3^2); columns: joints
         vs = np.ones(J) if v_max is None else 1.0 / np.asarray(v_max, dtype=float)
         as_ = np.ones(J) if a_max is None else 1.0 / np.asarray(a_max, dtype=float)
         # n'(u) / v_max = V0 + V1 u + V2 u^2 + V3 u^3 + V4 u^4, each V_k of shape (5 basis, J)
@@ -330,6 +320,15 @@ class Peaks353:
             out[:, self._active, 0] = vp.T
             out[:, self._active, 1] = ap.T
         return out.reshape(lead + (self.J, 2))
+
+    def basis(self, n: int) -> np.ndarray | None:
+        """The ratio basis ``(1, rho1, rho3, rho1^2, rho3^2)`` of the last call with ``n`` candidates, (5, n).
+
+        A view into scratch memory, valid until the next call with ``n``
+        candidates in this thread; None when no such call ran the kernel.
+        """
+        w = self._work.get((n, threading.get_ident()))
+        return None if w is None else w.phi
 
     def scale(self, times: np.ndarray) -> np.ndarray:
         """``s* = max_j max(v_j / v_max_j, sqrt(a_j / a_max_j))`` per candidate, shape (...).

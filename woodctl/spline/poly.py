@@ -154,7 +154,7 @@ def poly_abs_max(c: np.ndarray, T: np.ndarray) -> np.ndarray:
     return vals.max(axis=-1)
 
 
-def poly_min_max(c: np.ndarray, T: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def poly_min_max(c: np.ndarray, T: np.ndarray, where: bool = False) -> tuple[np.ndarray, ...]:
     """Exact ``min p`` and ``max p`` over ``tau in [0, T]`` for ascending polynomials ``c``.
 
     Parameters
@@ -163,18 +163,26 @@ def poly_min_max(c: np.ndarray, T: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         Ascending power coefficients.
     T : ndarray, shape (...) or broadcastable
         Interval lengths (> 0).
+    where : bool
+        Also return where the extremes are.
 
     Returns
     -------
     lo, hi : ndarray, shape (...)
         Over the end points and the real roots of ``p'`` inside the interval
         (companion eigenvalues, Newton-polished).
+    tau_lo, tau_hi : ndarray, shape (...)
+        Only with ``where=True``: the points of ``[0, T]`` where ``lo`` and ``hi`` are reached.
     """
     c = np.asarray(c, dtype=float)
     T = np.broadcast_to(np.asarray(T, dtype=float), c.shape[:-1])
     pts = [np.zeros(c.shape[:-1] + (1,)), T[..., None]]
     if c.shape[-1] >= 3:
         pts.append(np.clip(companion_roots(polyder(c)), 0.0, T[..., None]))
-    vals = polyval(c[..., None, :], np.concatenate(pts, axis=-1))
-    return vals.min(axis=-1), vals.max(axis=-1)
-
+    x = np.concatenate(pts, axis=-1)
+    vals = polyval(c[..., None, :], x)
+    if not where:
+        return vals.min(axis=-1), vals.max(axis=-1)
+    i, k = vals.argmin(axis=-1)[..., None], vals.argmax(axis=-1)[..., None]
+    return (np.take_along_axis(vals, i, -1)[..., 0], np.take_along_axis(vals, k, -1)[..., 0],
+            np.take_along_axis(x, i, -1)[..., 0], np.take_along_axis(x, k, -1)[..., 0])

@@ -18,9 +18,8 @@ import numpy as np
 
 from ..errors import UsageError
 
-__all__ = ["SwarmResult", "Method", "State", "run", "make_seed_sequence", "COORDS"]
+__all__ = ["SwarmResult", "Method", "SwarmState", "run", "make_seed_sequence"]
 
-COORDS: tuple[str, ...] = ("centered", "native")
 
 #: Target size (bytes) of one block of pre-drawn uniform numbers.
 RANDOM_BLOCK_BYTES = 4 << 20
@@ -58,7 +57,7 @@ class SwarmResult:
     coords: str = "centered"
 
 
-class State:
+class SwarmState:
     """Mutable arrays of one batched optimisation (internal coordinates).
 
     ``Z`` positions (R, N, D); ``V`` velocities or None; ``P``/``Pf`` personal
@@ -107,15 +106,15 @@ class Method:
         """Check and complete the parameters (derived values); return the dict used."""
         return params
 
-    def random_shape(self, st: State) -> tuple[int, ...]:
+    def random_shape(self, st: SwarmState) -> tuple[int, ...]:
         """Shape of the uniforms one iteration consumes: ``(n_random, R, N, D)`` by default."""
         return (self.n_random, st.R, st.N, st.D)
 
-    def prepared_shape(self, st: State) -> tuple[int, ...] | None:
+    def prepared_shape(self, st: SwarmState) -> tuple[int, ...] | None:
         """Shape of the per-iteration array :meth:`step` gets, when :meth:`prepare_block` derives one."""
         return None
 
-    def prepare_block(self, st: State, drawn: np.ndarray, out: np.ndarray) -> None:
+    def prepare_block(self, st: SwarmState, drawn: np.ndarray, out: np.ndarray) -> None:
         """Derive ``out`` (K, *prepared_shape) from a block of uniforms ``drawn`` (K, *random_shape).
 
         Called once per block of ``K`` iterations, so per-iteration work on
@@ -124,14 +123,14 @@ class Method:
         depend on the block size.
         """
 
-    def init_positions(self, st: State, rng: np.random.Generator) -> None:
+    def init_positions(self, st: SwarmState, rng: np.random.Generator) -> None:
         """Fill ``st.Z`` (and ``st.V``): uniform random in the box by default."""
         u = rng.random(st.Z.shape)
         span = np.subtract(st.hi, st.lo)
         np.multiply(u, span, out=st.Z)
         st.Z += st.lo
 
-    def init_velocity(self, st: State, rng: np.random.Generator) -> None:
+    def init_velocity(self, st: SwarmState, rng: np.random.Generator) -> None:
         """Velocities uniform in ``[-vmax, vmax]`` (velocity methods only)."""
         v = rng.random(st.Z.shape)
         v *= 2.0
@@ -139,7 +138,7 @@ class Method:
         v *= st.vmax
         st.V = v
 
-    def step(self, st: State, it: int, rnd: np.ndarray) -> None:  # pragma: no cover - abstract
+    def step(self, st: SwarmState, it: int, rnd: np.ndarray) -> None:  # pragma: no cover - abstract
         """Update ``st.Z`` in place for iteration ``it`` (1-based); ``rnd``: U[0,1) of :meth:`random_shape`."""
         raise NotImplementedError
 
@@ -150,7 +149,7 @@ ONE_MINUS_TAU = 1.0 - TAU
 _EPS = float(np.finfo(float).eps)
 
 
-def cognitive_social(st: "State", rnd: np.ndarray) -> np.ndarray:
+def cognitive_social(st: "SwarmState", rnd: np.ndarray) -> np.ndarray:
     """``c1 r1 (P - X) + c2 r2 (G - X)`` into a scratch buffer (PSO, CFPSO, SPSO).
 
     ``rnd[0]``, ``rnd[1]`` are the uniforms r1, r2 of this iteration.
@@ -412,7 +411,7 @@ def run(method: Method, objective: Callable[[np.ndarray], Any], lower: np.ndarra
         half = _uniform(half)
         mid = None if mid is None else _uniform(mid)
 
-    st = State(R, N, D, T, lo, hi, params)
+    st = SwarmState(R, N, D, T, lo, hi, params)
     if method.uses_velocity:
         vmax = params["vmax_frac"] * (hi_i - lo_i)
         st.vmax = vmax[0] if np.all(vmax == vmax[0]) else vmax
@@ -429,14 +428,21 @@ def run(method: Method, objective: Callable[[np.ndarray], Any], lower: np.ndarra
     xview = xbuf.view()
     xview.flags.writeable = False
 
-    def evaluate() -> np.ndarray:
+    refine = getattr(objective, "refine", None)
+
+    def evaluate(threshold: np.ndarray | None = None) -> np.ndarray:
         if xbuf is not st.Z:
             np.multiply(st.Z, half, out=xbuf)
             if mid is not None:                      # rounding may step an ulp outside
                 np.add(xbuf, mid, out=xbuf)
                 np.minimum(xbuf, up_x, out=xbuf)
                 np.maximum(xbuf, lo_x, out=xbuf)
-        return _clean(objective(xview), R, N)
+        F = _clean(objective(xview), R, N)
+        if refine is not None:                       # a lower bound, made exact where it could matter
+            need = None if threshold is None else F < threshold
+            if need is None or need.any():
+                refine(xview, F, need)
+        return F
 
     rows = np.arange(R)
     F = evaluate()
@@ -476,7 +482,7 @@ def run(method: Method, objective: Callable[[np.ndarray], Any], lower: np.ndarra
         method.step(st, it, blocks.next())          # type: ignore[union-attr]
         np.maximum(Z, lo, out=Z)                     # Step 5: clamp to the box (= np.clip)
         np.minimum(Z, hi, out=Z)
-        F = evaluate()
+        F = evaluate(st.Pf if method.uses_pbest else Gf[:, None])
         if one:
             f = F[0]
             i0 = int(f.argmin())

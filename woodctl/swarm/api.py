@@ -9,7 +9,8 @@ from typing import Any, Callable
 import numpy as np
 
 from ..errors import UsageError
-from ._core import COORDS, Method, SwarmResult, make_seed_sequence, run
+from ..methods import COORDS, SWARM_METHODS
+from ._core import Method, SwarmResult, make_seed_sequence, run
 from .goldsa import GoldSA
 from .goldspso import GoldSPSO
 from .pso import CFPSO, BasicPSO
@@ -25,8 +26,9 @@ _IMPL: dict[str, type[Method]] = {
     "goldspso": GoldSPSO,
 }
 
-#: Method names accepted by :func:`minimize`.
-METHODS: tuple[str, ...] = ("pso", "spso", "cfpso", "goldsa", "goldspso")
+#: Method names accepted by :func:`minimize` (:data:`woodctl.methods.SWARM_METHODS`).
+METHODS: tuple[str, ...] = SWARM_METHODS
+assert set(_IMPL) == set(METHODS)
 
 
 def get_method(name: str) -> Method:

@@ -19,14 +19,14 @@ import math
 
 import numpy as np
 
-from ._core import TAU, GoldenSection, Method, State
+from ._core import TAU, GoldenSection, Method, SwarmState
 
 __all__ = ["GoldSA", "GoldenMethod", "GoldenSection", "TAU", "golden_sine_term"]
 
 _TWO_PI = 2.0 * math.pi
 
 
-def golden_sine_term(st: State, s: np.ndarray, u2: np.ndarray) -> np.ndarray:
+def golden_sine_term(st: SwarmState, s: np.ndarray, u2: np.ndarray) -> np.ndarray:
     """``U2 sin R1 |x1 G - x2 X|`` into ``st.buf[0]`` (returned), from ``s = sin R1`` and ``u2``.
 
     The factor pi of ``R2 = pi u2`` is left to the callers (they fold it into
@@ -50,14 +50,14 @@ class GoldenMethod(Method):
     uses_golden = True
     choices = {"random_per": ("particle", "component")}
 
-    def random_shape(self, st: State) -> tuple[int, ...]:
+    def random_shape(self, st: SwarmState) -> tuple[int, ...]:
         per_dim = st.D if st.params.get("random_per") == "component" else 1
         return (self.n_random, st.R, st.N, per_dim)
 
-    def prepared_shape(self, st: State) -> tuple[int, ...]:
+    def prepared_shape(self, st: SwarmState) -> tuple[int, ...]:
         return (3, st.R, st.N, st.D)
 
-    def prepare_block(self, st: State, drawn: np.ndarray, out: np.ndarray) -> None:
+    def prepare_block(self, st: SwarmState, drawn: np.ndarray, out: np.ndarray) -> None:
         """Rows of an iteration: ``sin R1`` (``R1 = 2 pi u1``), ``u2``, ``|sin R1|``, each (R, N, D).
 
         Per-particle draws are broadcast over the dimensions here, once per
@@ -78,7 +78,7 @@ class GoldSA(GoldenMethod):
     defaults = {"a0": -math.pi, "b0": math.pi, "random_per": "particle"}
     uses_pbest = False
 
-    def step(self, st: State, it: int, rnd: np.ndarray) -> None:
+    def step(self, st: SwarmState, it: int, rnd: np.ndarray) -> None:
         b = golden_sine_term(st, rnd[0], rnd[1])
         st.Z *= rnd[2]                           # X |sin R1|
         b *= math.pi                             # R2 = pi U2

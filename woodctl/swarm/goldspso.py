@@ -23,7 +23,7 @@ from typing import Any
 
 import numpy as np
 
-from ._core import State
+from ._core import SwarmState
 from .goldsa import GoldenMethod, golden_sine_term
 
 __all__ = ["GoldSPSO", "circle_map", "circle_sequence", "s_curve_inertia"]
@@ -64,14 +64,14 @@ class GoldSPSO(GoldenMethod):
     defaults = {"c1": 1.0, "c2": 1.0, "lam": 0.7298, "w_max": 0.9, "w_min": 0.4,
                 "a0": -math.pi, "b0": math.pi, "random_per": "particle"}
 
-    def init_positions(self, st: State, rng: np.random.Generator) -> None:
+    def init_positions(self, st: SwarmState, rng: np.random.Generator) -> None:
         k1 = rng.random((st.R, st.D))
         k = circle_sequence(k1, st.N)            # (N, R, D)
         span = np.subtract(st.hi, st.lo)
         np.multiply(k.transpose(1, 0, 2), span, out=st.Z)
         st.Z += st.lo
 
-    def step(self, st: State, it: int, rnd: np.ndarray) -> None:
+    def step(self, st: SwarmState, it: int, rnd: np.ndarray) -> None:
         p: dict[str, Any] = st.params
         lam = p["lam"]
         w = s_curve_inertia(it, st.T, p["w_min"], p["w_max"])

@@ -27,7 +27,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import UsageError
-from ._core import Method, State, cognitive_social
+from ._core import Method, SwarmState, cognitive_social
 
 __all__ = ["BasicPSO", "CFPSO", "constriction"]
 
@@ -47,11 +47,11 @@ class _VelocityPSO(Method):
         if not p["vmax_frac"] > 0:
             raise UsageError(f"{self.name} parameter vmax_frac must be > 0, got {p['vmax_frac']!r}")
 
-    def init_velocity(self, st: State, rng: np.random.Generator) -> None:
+    def init_velocity(self, st: SwarmState, rng: np.random.Generator) -> None:
         super().init_velocity(st, rng)
         st.vmax_lo = -st.vmax
 
-    def _move(self, st: State) -> None:
+    def _move(self, st: SwarmState) -> None:
         V = st.V
         np.clip(V, st.vmax_lo, st.vmax, out=V)
         st.Z += V
@@ -67,7 +67,7 @@ class BasicPSO(_VelocityPSO):
         self._check(params)
         return params
 
-    def step(self, st: State, it: int, rnd: np.ndarray) -> None:
+    def step(self, st: SwarmState, it: int, rnd: np.ndarray) -> None:
         t = cognitive_social(st, rnd)
         w = st.params["w"]
         if w != 1.0:
@@ -91,7 +91,7 @@ class CFPSO(_VelocityPSO):
             params["chi"] = constriction(phi)
         return params
 
-    def step(self, st: State, it: int, rnd: np.ndarray) -> None:
+    def step(self, st: SwarmState, it: int, rnd: np.ndarray) -> None:
         t = cognitive_social(st, rnd)
         st.V += t
         st.V *= st.params["chi"]

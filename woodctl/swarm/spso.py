@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-from ._core import Method, State, cognitive_social
+from ._core import Method, SwarmState, cognitive_social
 
 __all__ = ["SPSO", "linear_inertia"]
 
@@ -31,7 +31,7 @@ class SPSO(Method):
     defaults = {"c1": 2.0, "c2": 2.0, "w_max": 0.9, "w_min": 0.4}
     n_random = 2
 
-    def step(self, st: State, it: int, rnd: np.ndarray) -> None:
+    def step(self, st: SwarmState, it: int, rnd: np.ndarray) -> None:
         p: dict[str, Any] = st.params
         w = linear_inertia(it, st.T, p["w_min"], p["w_max"])
         t = cognitive_social(st, rnd)
