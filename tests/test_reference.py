@@ -187,7 +187,8 @@ def test_scaling_law_of_the_353_spline(paper_task):
 def test_too_small_upper_bound_is_infeasible_naming_a_joint(paper_task):
     task = dataclasses.replace(paper_task, segment_time_bounds=(0.5, 1.2))
     for mode in ("sync", "per-joint"):
-        with pytest.raises(InfeasibleError, match=r"joint \d \((X|Z|A|B)\) (v_max|a_max)") as ei:
+        with pytest.raises(InfeasibleError, match=r"joint \d \((X|Z|A|B)\) (velocity|acceleration) peak [0-9.]+ "
+                                                  r"\S+ exceeds limit [0-9.]+ \S+ \([0-9.]+ % over\)") as ei:
             plan_ipopt(task, mode=mode)
         assert ei.value.exit_code == 3
         assert "\n" not in str(ei.value)
@@ -196,7 +197,8 @@ def test_too_small_upper_bound_is_infeasible_naming_a_joint(paper_task):
 def test_infeasible_by_the_quintic_names_a_joint(paper_task):
     # the cubic bounds fit (t1 >= 2.07, t3 >= 1.99) but no quintic fits in 2.2 s
     task = dataclasses.replace(paper_task, segment_time_bounds=(1.0, 2.2))
-    with pytest.raises(InfeasibleError, match=r"joint \d \((X|Z|A|B)\) reaches [0-9.]+ x (v_max|a_max)"):
+    with pytest.raises(InfeasibleError, match=r"least-violating times .* joint \d \((X|Z|A|B)\) "
+                                              r"(velocity|acceleration) peak [0-9.]+ \S+ exceeds limit"):
         solve_353(task, "sync")
 
 
