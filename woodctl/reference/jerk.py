@@ -18,7 +18,7 @@ import numpy as np
 
 from ..errors import InfeasibleError, TaskError, UsageError
 from ..spline import PiecewisePolynomial, coeffs_353
-from ._casadi import CACHE as _CACHE, IPOPT_BASE as _IPOPT_BASE, OK_STATUS as _OK, ca
+from ._casadi import CACHE as _CACHE, IPOPT_BASE as _IPOPT_BASE, OK_STATUS as _OK, ca, interruptible, ipopt_call, nlpsol
 from .ipopt353 import solve_353
 
 __all__ = ["JerkSolution", "solve_jerk", "T_MIN", "JERK_MAX_SCALE"]
@@ -86,7 +86,7 @@ def _jerk_solver(J: int, S: int, K: int) -> tuple[Any, float]:
     nlp = {"x": x, "p": p, "f": ca.sum1(T), "g": ca.vertcat(*g)}
     opts = dict(_IPOPT_BASE)
     opts.update({"ipopt.tol": 1e-10, "ipopt.max_iter": 3000, "ipopt.mu_strategy": "adaptive"})
-    solver = ca.nlpsol("woodctl_jerk", "ipopt", nlp, opts)
+    solver = nlpsol("woodctl_jerk", nlp, opts)
     _CACHE[key] = solver
     return solver, time.perf_counter() - t0
 
@@ -280,18 +280,21 @@ def solve_jerk(task: Any, K: int = 20, warm_start: Any = None) -> JerkSolution:
                     _quintic_rest_guess(wp, vmax, amax, jmax, K, 1.5 * rest[0])))
     warm_seconds = time.perf_counter() - tw
 
-    solver, setup = _jerk_solver(J, S, K)
-    t_start = time.perf_counter()
-    attempts = []
-    iters = 0
-    for ws_name, guess in guesses:
-        out = _solve_jerk(solver, guess, wp, vmax, amax, jmax, K)
-        iters += out["iters"]
-        attempts.append({"warm_start": ws_name, "status": out["status"], "iterations": out["iters"]})
-        if out["ok"]:
-            break
-    else:
-        raise InfeasibleError(out["message"](task))
+    with interruptible("jerk planner") as mon:
+        solver, setup = _jerk_solver(J, S, K)
+        mon.check()
+        t_start = time.perf_counter()
+        attempts = []
+        iters = 0
+        for ws_name, guess in guesses:
+            mon.stage = f"start {len(attempts) + 1} ({ws_name})"
+            out = _solve_jerk(solver, guess, wp, vmax, amax, jmax, K)
+            iters += out["iters"]
+            attempts.append({"warm_start": ws_name, "status": out["status"], "iterations": out["iters"]})
+            if out["ok"]:
+                break
+        else:
+            raise InfeasibleError(out["message"](task))
     breaks, C, s, status = out["breaks"], out["C"], out["scale"], out["status"]
     solve_seconds = time.perf_counter() - t_start
     info = {
@@ -351,11 +354,10 @@ def _solve_jerk(solver: Any, guess: tuple, wp: np.ndarray, vmax: np.ndarray, ama
     p = np.concatenate([vmax, amax, jmax])
     lbg = np.zeros(J * 7 * N)
     ubg = np.tile(np.r_[np.zeros(3 * N), np.full(4 * N, np.inf)], J)
-    r = solver(x0=x, p=p, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
-    st = solver.stats()
+    r, st = ipopt_call(solver, x0=x, p=p, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
     status = st.get("return_status", "unknown")
     iters = int(st.get("iter_count", 0))
-    xs = np.asarray(r["x"], float).ravel()
+    xs = r["x"]
     if status not in _OK:
         return {"ok": False, "status": status, "iters": iters,
                 "message": lambda task: _jerk_failure(task, status, xs, S, N, nb)}
