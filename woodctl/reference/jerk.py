@@ -1,10 +1,13 @@
 """Jerk-limited time-optimal trajectory through any number of path points (CasADi/IPOPT, exact verification).
 
-Piecewise-constant jerk on ``K`` equal intervals per segment, multiple
-shooting with the exact cubic state update, segment durations free;
-``|v|`` is certified on whole intervals by the Lukacs certificate of a
-nonnegative quadratic.  The result is re-propagated, corrected and time-scaled
-so that it is exact-feasible in floating point.  Derivation in ``docs/reference.md``.
+Piecewise-constant jerk on ``K`` equal intervals per segment, segment durations free, ``|v|`` and the
+travel range certified on whole intervals (:mod:`._jerk_nlp`).  Default strategy ``"window"``:
+fixed-size windows of :data:`WINDOW` segments solved in sequence, each from the exact state where
+the previous one committed its first :data:`COMMIT` segments and ending at rest (so every window
+is feasible and the cost is linear in the number of path points); ``"global"``: one NLP over the
+whole task (the reference).  The result is re-propagated, corrected segment by segment and
+time-scaled so that it is exact-feasible in floating point.  Derivation and measurements:
+``docs/reference.md``, ``docs/results.md``.
 """
 
 from __future__ import annotations
@@ -17,87 +20,45 @@ from typing import Any
 import numpy as np
 
 from ..errors import InfeasibleError, TaskError, UsageError
-from ..spline import PiecewisePolynomial, coeffs_353
-from ._casadi import CACHE as _CACHE, IPOPT_BASE as _IPOPT_BASE, OK_STATUS as _OK, ca, interruptible, ipopt_call, nlpsol
+from ..spline import PiecewisePolynomial, coeffs_353, poly_min_max
+from ..tolerance import RANGE_TOL
+from ._casadi import interruptible
+from ._jerk_nlp import jerk_solver, solve_segments
 from .ipopt353 import solve_353
 
-__all__ = ["JerkSolution", "solve_jerk", "T_MIN", "JERK_MAX_SCALE"]
+__all__ = ["JerkSolution", "solve_jerk", "T_MIN", "JERK_MAX_SCALE", "WINDOW", "COMMIT", "STRATEGIES",
+           "DEFAULT_STRATEGY", "MEMORY_BUDGET", "nlp_memory_estimate"]
 
 #: Smallest segment duration of the jerk planner, s.
 T_MIN = 1e-3
 #: Largest final exact time scaling ``s - 1`` of the jerk planner (IPOPT's residual); more is reported as a failure.
 JERK_MAX_SCALE = 1e-6
-
-# ---------------------------------------------------------------------------
-# jerk-limited time-optimal planner
-# ---------------------------------------------------------------------------
-
-def _jerk_solver(J: int, S: int, K: int) -> tuple[Any, float]:
-    """Cached multiple-shooting NLP for ``J`` joints, ``S`` segments, ``K`` intervals per segment.
-
-    Variables ``x = [T_1..T_S, then per joint: q (N+1), v/v_max (N+1),
-    a/a_max (N+1), j/j_max (N), mu+ (N), mu- (N)]`` with ``N = S K``;
-    parameters ``[v_max (J), a_max (J), j_max (J)]``.
-
-    Rows, per joint, in blocks of ``N`` (one row per interval): the exact
-    cubic update of q, v/v_max and a/a_max (``= 0``), then the exact interior
-    velocity condition.  On an interval of length ``h`` the velocity is the
-    quadratic ``v(tau) = v_n + a_n tau + j_n tau^2/2``, and by the Lukacs
-    theorem a quadratic is >= 0 on ``[0, h]`` iff it equals
-    ``[1 tau] G [1 tau]^T + lambda tau (h - tau)`` with ``G`` positive
-    semidefinite and ``lambda >= 0``.  Applied to ``v_max - v`` and
-    ``v_max + v`` with ``lambda = c mu`` (``c = j_max/(2 v_max)``, ``mu >= 0``,
-    ``alpha = a_n/v_max``) this is ``G11 = c (mu+ - j/j_max) >= 0`` and
-    ``det G / c = (1 - v/v_max)(mu+ - j/j_max) - (alpha + c mu+ h)^2/(4c) >= 0``,
-    mirrored for the lower side (``G00 = 1 -+ v/v_max >= 0`` are the node
-    bounds).  So ``|v| <= v_max`` holds on the whole interval, not at samples;
-    ``|a|`` (linear per interval) and ``|j|`` (constant) are exact at the nodes.
-    """
-    key = ("jerk", J, S, K)
-    if key in _CACHE:
-        return _CACHE[key], 0.0
-    t0 = time.perf_counter()
-    N = S * K
-    nb = 3 * (N + 1) + 3 * N
-    x = ca.SX.sym("x", S + J * nb)
-    p = ca.SX.sym("p", 3 * J)
-    T = x[:S]
-    h = ca.vertcat(*[ca.repmat(T[s] / K, K, 1) for s in range(S)])        # (N, 1)
-    g = []
-    for j in range(J):
-        o = S + j * nb
-        q = x[o:o + N + 1]
-        v = x[o + N + 1:o + 2 * (N + 1)]
-        a = x[o + 2 * (N + 1):o + 3 * (N + 1)]
-        u = x[o + 3 * (N + 1):o + 3 * (N + 1) + N]
-        mp = x[o + 3 * (N + 1) + N:o + 3 * (N + 1) + 2 * N]
-        mm = x[o + 3 * (N + 1) + 2 * N:o + nb]
-        vm, am, jm = p[j], p[J + j], p[2 * J + j]
-        c = jm / (2.0 * vm)
-        V, A, Jk = vm * v[:N], am * a[:N], jm * u
-        g.append((q[1:] - (q[:N] + h * (V + h * (A / 2 + h * Jk / 6)))) / vm)
-        g.append(v[1:] - (V + h * (A + h * Jk / 2)) / vm)
-        g.append(a[1:] - (A + h * Jk) / am)
-        alpha = A / vm
-        g.append((1.0 - v[:N]) * (mp - u) - (alpha + c * mp * h) ** 2 / (4.0 * c))
-        g.append(mp - u)
-        g.append((1.0 + v[:N]) * (mm + u) - (alpha - c * mm * h) ** 2 / (4.0 * c))
-        g.append(mm + u)
-    nlp = {"x": x, "p": p, "f": ca.sum1(T), "g": ca.vertcat(*g)}
-    opts = dict(_IPOPT_BASE)
-    opts.update({"ipopt.tol": 1e-10, "ipopt.max_iter": 3000, "ipopt.mu_strategy": "adaptive"})
-    solver = nlpsol("woodctl_jerk", nlp, opts)
-    _CACHE[key] = solver
-    return solver, time.perf_counter() - t0
+#: Segments per window of the ``"window"`` strategy, and segments committed per window.
+WINDOW = 8
+COMMIT = 4
+STRATEGIES = ("window", "global")
+DEFAULT_STRATEGY = "window"
+#: Memory the planner may use for its NLP and result, bytes; checked before anything is built.
+MEMORY_BUDGET = 1.5 * 2**30
+#: Measured NLP memory (CasADi SX graph, derivatives, IPOPT/MUMPS) per joint and interval, bytes.
+NLP_BYTES_PER_JOINT_INTERVAL = 40_000
+#: Result and post-processing memory per joint and interval, bytes.
+RESULT_BYTES_PER_JOINT_INTERVAL = 400
 
 
-def _propagate(q0: np.ndarray, jerk: np.ndarray, h: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Exact node states from rest.  q0 (J,), jerk (J, N), h (N,) -> q, v, a, each (J, N+1)."""
+def nlp_memory_estimate(J: int, S: int, K: int, strategy: str = DEFAULT_STRATEGY) -> float:
+    """Estimated peak memory of a jerk solve, bytes (the NLP of one window, or of the whole task)."""
+    S_nlp = S if strategy == "global" else min(S, WINDOW)
+    return float(J) * K * (S_nlp * NLP_BYTES_PER_JOINT_INTERVAL + S * RESULT_BYTES_PER_JOINT_INTERVAL)
+
+
+def _propagate(start: tuple, jerk: np.ndarray, h: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Exact node states.  start = (q0, v0, a0) each (J,), jerk (J, N), h (N,) -> q, v, a each (J, N+1)."""
     J, N = jerk.shape
     q = np.empty((J, N + 1))
-    v = np.zeros((J, N + 1))
-    a = np.zeros((J, N + 1))
-    q[:, 0] = q0
+    v = np.empty((J, N + 1))
+    a = np.empty((J, N + 1))
+    q[:, 0], v[:, 0], a[:, 0] = start
     for n in range(N):
         hn, jn = h[n], jerk[:, n]
         q[:, n + 1] = q[:, n] + hn * (v[:, n] + hn * (a[:, n] / 2.0 + hn * jn / 6.0))
@@ -106,34 +67,40 @@ def _propagate(q0: np.ndarray, jerk: np.ndarray, h: np.ndarray) -> tuple[np.ndar
     return q, v, a
 
 
-def _endpoint_map(h: np.ndarray, K: int) -> np.ndarray:
-    """Linear map, shape (S+2, N), from the jerks to [q at each segment end (S), v_N, a_N] from rest at 0."""
-    N = h.size
-    S = N // K
-    q, v, a = _propagate(np.zeros(N), np.eye(N), h)         # column m: unit jerk on interval m
-    return np.vstack([q[:, K * np.arange(1, S + 1)].T, v[:, -1], a[:, -1]])
+def _exact_jerk_plan(wp: np.ndarray, T: np.ndarray, jerk: np.ndarray, K: int) -> tuple[np.ndarray, np.ndarray]:
+    """Exact trajectory from durations (S,) and jerks (J, S K): breaks (S K + 1,), coefficients (J, S K, 4).
 
-
-def _exact_jerk_plan(wp: np.ndarray, T: np.ndarray, jerk: np.ndarray, K: int):
-    """Exact trajectory from durations and jerks.
-
-    The states are re-propagated in floating point from the jerks; the small
-    residuals at the path points and the final rest (IPOPT's tolerance) are
-    removed by the minimum-norm jerk correction (the map is linear in the
-    jerks for fixed durations).  Returns breaks (N+1,), coefficients (J, N, 4).
+    Segment by segment from the exact state where the previous one ended: the states are
+    re-propagated in floating point and the segment's jerks get the minimum-norm correction (linear
+    in the jerks for fixed durations) that puts it on its end point; the last ``L = ceil(3 / K)``
+    segments are corrected together so that the motion also ends at rest.  Cost linear in S K.
     """
     S = T.size
+    J = wp.shape[1]
+    L = min(S, -(-3 // K))
     h = np.repeat(T / K, K)
-    target = np.hstack([wp[1:].T, np.zeros((wp.shape[1], 2))])        # (J, S+2)
-    M = _endpoint_map(h, K)
-    for _ in range(2):
-        q, v, a = _propagate(wp[0], jerk, h)
-        now = np.hstack([q[:, K * np.arange(1, S + 1)], v[:, -1:], a[:, -1:]])
-        dj = np.linalg.lstsq(M, (target - now).T, rcond=None)[0]
-        jerk = jerk + dj.T
-    q, v, a = _propagate(wp[0], jerk, h)
-    q[:, K * np.arange(1, S + 1)] = wp[1:].T        # the last rounding (<= 1e-15) at the path points
-    C = np.stack([q[:, :-1], v[:, :-1], a[:, :-1] / 2.0, jerk / 6.0], axis=-1)
+    jerk = jerk.copy()
+    C = np.empty((J, S * K, 4))
+    state = (wp[0].copy(), np.zeros(J), np.zeros(J))
+    blocks = [(s, s + 1) for s in range(S - L)] + [(S - L, S)]
+    for s0, s1 in blocks:
+        sl = slice(s0 * K, s1 * K)
+        hb = h[sl]
+        ends = K * np.arange(1, s1 - s0 + 1)
+        last = s1 == S
+        target = wp[s0 + 1:s1 + 1].T
+        if last:
+            target = np.hstack([target, np.zeros((J, 2))])
+        zq, zv, za = _propagate((np.zeros(hb.size),) * 3, np.eye(hb.size), hb)
+        M = np.vstack([zq[:, ends].T] + ([zv[:, -1], za[:, -1]] if last else []))
+        for _ in range(2):
+            q, v, a = _propagate(state, jerk[:, sl], hb)
+            now = np.hstack([q[:, ends]] + ([v[:, -1:], a[:, -1:]] if last else []))
+            jerk[:, sl] += np.linalg.lstsq(M, (target - now).T, rcond=None)[0].T
+        q, v, a = _propagate(state, jerk[:, sl], hb)
+        q[:, ends] = wp[s0 + 1:s1 + 1].T             # the last rounding (<= 1e-15) at the path points
+        C[:, sl] = np.stack([q[:, :-1], v[:, :-1], a[:, :-1] / 2.0, jerk[:, sl] / 6.0], axis=-1)
+        state = (q[:, -1], v[:, -1], a[:, -1])
     return np.concatenate([[0.0], np.cumsum(h)]), C
 
 
@@ -197,51 +164,14 @@ class JerkSolution:
     info: dict[str, Any] = field(default_factory=dict)
 
 
-def solve_jerk(task: Any, K: int = 20, warm_start: Any = None) -> JerkSolution:
-    """Jerk-limited time-optimal trajectory through the path points (IPOPT, exact verification).
-
-    Parameters
-    ----------
-    task : woodctl.task.Task
-        Any number (>= 2) of path points and of joints; ``v_max``, ``a_max``
-        and ``j_max`` per joint.  ``segment_time_bounds`` is not used: the
-        segment durations are free (``>= T_MIN``).
-    K : int
-        Intervals of constant jerk per segment (equal within a segment).
-    warm_start : Plan or sequence of float, optional
-        Initial guess: a plan (anything with ``pp``, ``waypoints``,
-        ``waypoint_times`` and ``method``) through the same path points (its states are
-        sampled at the new nodes), or segment durations (then a rest-at-every-
-        point quintic profile with those durations).  Default: the 3-5-3
-        synchronized optimum (:func:`solve_353`) when there are 4 path points
-        and it exists, otherwise the rest-at-every-point quintic profile with
-        per-segment durations that meet every limit.
-
-    Returns
-    -------
-    JerkSolution
-        ``breaks`` are all interval boundaries (S K + 1), ``waypoint_times =
-        breaks[::K]``, coefficients (J, S K, 4) in local time; exact-feasible
-        (jerk included) and C2.  ``info``: ``K``, ``iterations`` (all attempts), ``status``, ``scale``
-        (final exact time scaling, ``1 <= scale <= 1 + JERK_MAX_SCALE``),
-        ``solve_seconds`` (IPOPT + exact post-processing), ``warm_start`` (the
-        guess that succeeded), ``attempts``, ``warm_start_seconds`` (building
-        the guesses, the 3-5-3 solve included), ``setup_seconds`` (NLP
-        construction, 0 when cached), ``j_max``.
-
-    Raises
-    ------
-    TaskError
-        A joint has no ``j_max``.
-    UsageError
-        Bad ``K``, or a warm-start plan through other path points.
-    InfeasibleError
-        IPOPT fails (infeasible, iteration limit), or its point needs more than
-        the tolerated final scaling to meet the limits exactly.
-    """
+def _check_inputs(task: Any, K: Any, strategy: str | None) -> tuple[int, str, np.ndarray, np.ndarray]:
+    """Validate K, the strategy, j_max and the path points, and the memory estimate; returns (K, strategy, wp, lim)."""
     if isinstance(K, bool) or not isinstance(K, (int, np.integer)) or K < 1:
-        raise UsageError(f"K: must be an integer >= 1, got {K!r}")
+        raise UsageError(f"--jerk-intervals: K (intervals per segment) must be an integer >= 1, got {K!r}")
     K = int(K)
+    strategy = DEFAULT_STRATEGY if strategy is None else strategy
+    if strategy not in STRATEGIES:
+        raise UsageError(f"strategy: must be one of {', '.join(STRATEGIES)}, got {strategy!r}")
     for i, jt in enumerate(task.joints):
         if jt.j_max is None:
             raise TaskError(f"{task.source}: robot.joints[{i}].j_max: missing; needed by --method jerk, "
@@ -250,11 +180,24 @@ def solve_jerk(task: Any, K: int = 20, warm_start: Any = None) -> JerkSolution:
     P, J = wp.shape
     if P < 2:
         raise TaskError(f"{task.source}: task.waypoints: needs at least 2 path points, got {P}")
-    S = P - 1
-    vmax, amax, jmax = (np.asarray(x, float) for x in (task.v_max, task.a_max, task.j_max))
+    need = nlp_memory_estimate(J, P - 1, K, strategy)
+    if need > MEMORY_BUDGET:
+        raise UsageError(f"--jerk-intervals: {K} intervals per segment ({P - 1} segments, {J} joints) would need "
+                         f"about {need / 2**30:.3g} GiB, more than the planner's {MEMORY_BUDGET / 2**30:.3g} GiB; "
+                         f"use at most {_max_k(J, P - 1, strategy)}")
+    rng = np.array([jt.range for jt in task.joints], float).T
+    lim = np.vstack([np.asarray(x, float) for x in (task.v_max, task.a_max, task.j_max)] + [rng[0], rng[1]])
+    return K, strategy, wp, lim
 
-    # ---- initial guesses: the primary one, then (deterministic fallback) the rest-at-points profile
-    tw = time.perf_counter()
+
+def _max_k(J: int, S: int, strategy: str) -> int:
+    return max(1, int(MEMORY_BUDGET // nlp_memory_estimate(J, S, 1, strategy)))
+
+
+def _guesses(task: Any, wp: np.ndarray, lim: np.ndarray, K: int, warm_start: Any, strategy: str) -> list:
+    """Initial guesses in order of trial: the primary one, then the rest-at-points profiles."""
+    S = wp.shape[0] - 1
+    vmax, amax, jmax = lim[:3]
     guesses: list[tuple[str, Any]] = []
     if hasattr(warm_start, "pp"):
         if warm_start.waypoints.shape != wp.shape or np.abs(warm_start.waypoints - wp).max() > 1e-9:
@@ -266,7 +209,7 @@ def solve_jerk(task: Any, K: int = 20, warm_start: Any = None) -> JerkSolution:
         if Tw.size != S or not np.all(np.isfinite(Tw)) or np.any(Tw <= 0):
             raise UsageError(f"warm_start: must be a Plan or {S} positive segment durations, got {warm_start!r}")
         guesses.append(("segment times", _quintic_rest_guess(wp, vmax, amax, jmax, K, Tw)))
-    elif P == 4:
+    elif S == 3 and strategy == "global":
         try:
             res = solve_353(task, "sync")
             wpt = np.concatenate([[0.0], np.cumsum(res.times)])
@@ -276,120 +219,204 @@ def solve_jerk(task: Any, K: int = 20, warm_start: Any = None) -> JerkSolution:
             pass
     rest = _quintic_rest_guess(wp, vmax, amax, jmax, K)
     guesses.append(("quintic rest-at-points", rest))
-    guesses.append(("quintic rest-at-points, 1.5x slower",
-                    _quintic_rest_guess(wp, vmax, amax, jmax, K, 1.5 * rest[0])))
-    warm_seconds = time.perf_counter() - tw
+    guesses.append(("quintic rest-at-points, 1.5x slower", _quintic_rest_guess(wp, vmax, amax, jmax, K, 1.5 * rest[0])))
+    return guesses
 
-    with interruptible("jerk planner") as mon:
-        solver, setup = _jerk_solver(J, S, K)
-        mon.check()
-        t_start = time.perf_counter()
-        attempts = []
-        iters = 0
-        for ws_name, guess in guesses:
-            mon.stage = f"start {len(attempts) + 1} ({ws_name})"
-            out = _solve_jerk(solver, guess, wp, vmax, amax, jmax, K)
-            iters += out["iters"]
-            attempts.append({"warm_start": ws_name, "status": out["status"], "iterations": out["iters"]})
+
+def _sub_guess(g: tuple, s0: int, s1: int, K: int) -> tuple:
+    """Segments s0..s1-1 of a guess (T, q, v, a)."""
+    T, q, v, a = g
+    sl = slice(s0 * K, s1 * K + 1)
+    return T[s0:s1], q[:, sl], v[:, sl], a[:, sl]
+
+
+def _in_range(out: dict, start: tuple, lim: np.ndarray, K: int) -> bool:
+    """Exact check of a solve's travel range (the NLP without the range certificate bounds only the nodes)."""
+    h = np.repeat(out["T"] / K, K)
+    q, v, a = _propagate(start, out["jerk"], h)
+    C = np.stack([q[:, :-1], v[:, :-1], a[:, :-1] / 2.0, out["jerk"] / 6.0], axis=-1)
+    lo, hi = poly_min_max(C, np.broadcast_to(h, C.shape[:2]))
+    tol = RANGE_TOL * np.maximum(1.0, lim[4] - lim[3])
+    return bool(np.all(lo.min(axis=1) >= lim[3] - tol) and np.all(hi.max(axis=1) <= lim[4] + tol))
+
+
+def _solve_one(J: int, K: int, guesses: list, wp: np.ndarray, start: tuple, lim: np.ndarray,
+               log: list) -> dict[str, Any]:
+    """Solve the NLP through ``wp`` from ``start = (q0, v0, a0)``: the guesses in turn, first without the
+    range certificate; when the exact check finds the range left, again with it (from that point first).
+    Every attempt is logged; ``setup`` is the NLP construction time."""
+    W = wp.shape[0] - 1
+    setup = 0.0
+    for with_range in (False, True):
+        solver, build = jerk_solver(J, W, K, with_range)
+        setup += build
+        for name, g in guesses:
+            out = solve_segments(solver, g, wp, start[1:], lim, K, T_MIN, with_range)
+            log.append({"warm_start": name, "status": out["status"], "iterations": out["iters"],
+                        "range_certificate": with_range})
             if out["ok"]:
                 break
-        else:
-            raise InfeasibleError(out["message"](task))
-    breaks, C, s, status = out["breaks"], out["C"], out["scale"], out["status"]
-    solve_seconds = time.perf_counter() - t_start
+        out["setup"] = setup
+        if not out["ok"]:
+            return out
+        out["warm_start"] = name
+        if with_range or _in_range(out, start, lim, K):
+            return out
+        h = np.repeat(out["T"] / K, K)
+        guesses = [("without the range certificate", (out["T"],) + _propagate(start, out["jerk"], h))] + guesses
+    return out
+
+
+def _windows(task: Any, wp: np.ndarray, lim: np.ndarray, K: int, guesses: list, mon: Any) -> dict[str, Any]:
+    """Solve window after window; returns T (S,), jerk (J, S K), the attempts and per-window iterations."""
+    S, J = wp.shape[0] - 1, wp.shape[1]
+    i, prev = 0, None
+    start = (wp[0], np.zeros(J), np.zeros(J))
+    Ts, jerks, log, per_window, setup = [], [], [], [], 0.0
+    n_win = 1 if S <= WINDOW else 1 + -(-(S - WINDOW) // COMMIT)
+    while True:
+        W = min(WINDOW, S - i)
+        last = i + W == S
+        mon.stage = f"window {len(per_window) + 1}/{n_win}"
+        mon.check()
+        cands = [(n, _sub_guess(g, i, i + W, K)) for n, g in guesses]
+        if prev is not None:
+            cands.insert(0, ("previous window", prev))
+        n_log = len(log)
+        out = _solve_one(J, K, cands, wp[i:i + W + 1], start, lim, log)
+        setup += out["setup"]
+        per_window.append(sum(a["iterations"] for a in log[n_log:]))
+        if not out["ok"]:
+            return {"ok": False, "out": out, "log": log, "window": (i, i + W), "setup": setup}
+        c = W if last else COMMIT
+        h = np.repeat(out["T"] / K, K)
+        q, v, a = _propagate(start, out["jerk"], h)
+        Ts.append(out["T"][:c])
+        jerks.append(out["jerk"][:, :c * K])
+        if last:
+            break
+        start = (wp[i + c], v[:, c * K], a[:, c * K])
+        # next window's first guess: this window's tail, then rest-to-rest through the new points
+        tail = (out["T"][c:], q[:, c * K:], v[:, c * K:], a[:, c * K:])
+        new = _sub_guess(guesses[-2][1], i + W, min(i + c + WINDOW, S), K)
+        prev = (np.concatenate([tail[0], new[0]]),) + tuple(np.hstack([t, n[:, 1:]]) for t, n in zip(tail[1:], new[1:]))
+        i += c
+    return {"ok": True, "T": np.concatenate(Ts), "jerk": np.hstack(jerks), "log": log, "per_window": per_window,
+            "setup": setup, "warm_start": out["warm_start"]}
+
+
+def _global(task: Any, wp: np.ndarray, lim: np.ndarray, K: int, guesses: list, mon: Any) -> dict[str, Any]:
+    """One NLP over the whole task (the reference strategy)."""
+    S, J = wp.shape[0] - 1, wp.shape[1]
+    mon.check()
+    log: list = []
+    out = _solve_one(J, K, guesses, wp, (wp[0], np.zeros(J), np.zeros(J)), lim, log)
+    if not out["ok"]:
+        return {"ok": False, "out": out, "log": log, "window": (0, S), "setup": out["setup"]}
+    return {"ok": True, "T": out["T"], "jerk": out["jerk"], "log": log,
+            "per_window": [sum(a["iterations"] for a in log)], "setup": out["setup"], "warm_start": out["warm_start"]}
+
+
+def solve_jerk(task: Any, K: int = 20, warm_start: Any = None, strategy: str | None = None) -> JerkSolution:
+    """Jerk-limited time-optimal trajectory through the path points (IPOPT, exact verification).
+
+    Parameters
+    ----------
+    task : woodctl.task.Task
+        Any number (>= 2) of path points and of joints; ``v_max``, ``a_max``, ``j_max`` and ``range``
+        per joint.  ``segment_time_bounds`` is not used: the durations are free (``>= T_MIN``).
+    K : int
+        Intervals of constant jerk per segment (equal within a segment).
+    warm_start : Plan or sequence of float, optional
+        Initial guess: a plan (anything with ``pp``, ``waypoints``, ``waypoint_times`` and
+        ``method``) through the same path points (its states are sampled at the new nodes), or
+        segment durations (a rest-at-every-point quintic profile with those durations).  Default:
+        the rest-at-every-point quintic profile with durations that meet every limit (for the
+        ``"global"`` strategy with 4 path points, the 3-5-3 synchronized optimum first).
+    strategy : {"window", "global"}, optional
+        ``"window"`` (default, :data:`DEFAULT_STRATEGY`): windows of :data:`WINDOW` segments in
+        sequence, :data:`COMMIT` committed per window (one window when the task is no longer);
+        ``"global"``: one NLP over the whole task (the reference; cost superlinear in the points).
+
+    Returns
+    -------
+    JerkSolution
+        ``breaks`` are all interval boundaries (S K + 1), ``waypoint_times = breaks[::K]``,
+        coefficients (J, S K, 4); exact-feasible (jerk and travel range included) and C2.  ``info``:
+        ``K``, ``strategy``, ``iterations`` (all attempts), ``window_iterations`` (per window),
+        ``windows``, ``status``, ``scale`` (final exact time scaling, ``<= 1 + JERK_MAX_SCALE``),
+        ``solve_seconds`` (IPOPT + exact post-processing), ``warm_start``, ``attempts``,
+        ``warm_start_seconds``, ``setup_seconds`` (NLP construction, 0 when cached), ``j_max``.
+
+    Raises
+    ------
+    TaskError
+        A joint has no ``j_max``, or fewer than 2 path points.
+    UsageError
+        Bad ``K`` or ``strategy``, ``K`` beyond the memory budget (named ``--jerk-intervals``), or a
+        warm-start plan through other path points.
+    InfeasibleError
+        IPOPT fails (infeasible, iteration limit), or its point needs more than the tolerated final
+        scaling, or leaves a joint's range, under the exact check.
+    Interrupted
+        SIGINT or SIGTERM during the solve (nothing is returned).
+    """
+    K, strategy, wp, lim = _check_inputs(task, K, strategy)
+    tw = time.perf_counter()
+    guesses = _guesses(task, wp, lim, K, warm_start, strategy)
+    warm_seconds = time.perf_counter() - tw
+    with interruptible("jerk planner") as mon:
+        t_start = time.perf_counter()
+        res = (_global if strategy == "global" else _windows)(task, wp, lim, K, guesses, mon)
+        if not res["ok"]:
+            raise InfeasibleError(_failure(task, res))
+        breaks, C, s = _exact_result(task, wp, lim, res, K)
+        solve_seconds = time.perf_counter() - t_start - res["setup"]
     info = {
         "solver": "ipopt",
+        "strategy": strategy,
         "K": K,
-        "iterations": iters,
-        "status": status,
+        "iterations": int(sum(a["iterations"] for a in res["log"])),
+        "window_iterations": res["per_window"],
+        "windows": len(res["per_window"]),
+        "status": res["log"][-1]["status"],
         "scale": s,
         "solve_seconds": solve_seconds,
-        "setup_seconds": setup,
-        "warm_start": ws_name,
+        "setup_seconds": res["setup"],
+        "warm_start": res["warm_start"],
         "warm_start_seconds": warm_seconds,
-        "attempts": attempts,
-        "j_max": jmax.tolist(),
+        "attempts": res["log"],
+        "j_max": lim[2].tolist(),
     }
     return JerkSolution(breaks, C, breaks[::K].copy(), info)
 
 
-def _solve_jerk(solver: Any, guess: tuple, wp: np.ndarray, vmax: np.ndarray, amax: np.ndarray,
-                jmax: np.ndarray, K: int) -> dict[str, Any]:
-    """One IPOPT solve of the jerk NLP from ``guess`` (T, q, v, a), then the exact post-processing."""
-    P, J = wp.shape
-    S = P - 1
-    N = S * K
-    T0, q0, v0, a0 = guess
-    h0 = np.repeat(T0 / K, K)
-    nb = 3 * (N + 1) + 3 * N
-    x = np.empty(S + J * nb)
-    lbx = np.empty_like(x)
-    ubx = np.empty_like(x)
-    x[:S], lbx[:S], ubx[:S] = T0, T_MIN, np.inf
-    c = jmax / (2.0 * vmax)
-    for j in range(J):
-        o = S + j * nb
-        vh = np.clip(v0[j] / vmax[j], -1, 1)
-        ah = np.clip(a0[j] / amax[j], -1, 1)
-        uh = np.clip(np.diff(a0[j]) / h0 / jmax[j], -1, 1)
-        alpha = ah[:-1] * amax[j] / vmax[j]
-        # Lukacs multipliers: the maximiser of each determinant, clipped to G11 >= 0
-        mp = np.maximum((2.0 * (1.0 - vh[:-1]) / h0 - alpha) / (c[j] * h0), np.maximum(uh, 0.0))
-        mm = np.maximum((2.0 * (1.0 + vh[:-1]) / h0 + alpha) / (c[j] * h0), np.maximum(-uh, 0.0))
-        x[o:o + N + 1] = q0[j]
-        x[o + N + 1:o + 2 * (N + 1)] = vh
-        x[o + 2 * (N + 1):o + 3 * (N + 1)] = ah
-        x[o + 3 * (N + 1):o + 3 * (N + 1) + N] = uh
-        x[o + 3 * (N + 1) + N:o + 3 * (N + 1) + 2 * N] = mp
-        x[o + 3 * (N + 1) + 2 * N:o + nb] = mm
-        lbx[o:o + N + 1], ubx[o:o + N + 1] = -np.inf, np.inf
-        lbx[o + N + 1:o + 3 * (N + 1) + N], ubx[o + N + 1:o + 3 * (N + 1) + N] = -1.0, 1.0
-        lbx[o + 3 * (N + 1) + N:o + nb], ubx[o + 3 * (N + 1) + N:o + nb] = 0.0, np.inf
-        for s in range(P):                                   # path points: fixed
-            lbx[o + s * K] = ubx[o + s * K] = x[o + s * K] = wp[s, j]
-        for blk in (1, 2):                                   # rest at both ends: fixed
-            for n in (0, N):
-                k_ = o + blk * (N + 1) + n
-                lbx[k_] = ubx[k_] = x[k_] = 0.0
-    p = np.concatenate([vmax, amax, jmax])
-    lbg = np.zeros(J * 7 * N)
-    ubg = np.tile(np.r_[np.zeros(3 * N), np.full(4 * N, np.inf)], J)
-    r, st = ipopt_call(solver, x0=x, p=p, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
-    status = st.get("return_status", "unknown")
-    iters = int(st.get("iter_count", 0))
-    xs = r["x"]
-    if status not in _OK:
-        return {"ok": False, "status": status, "iters": iters,
-                "message": lambda task: _jerk_failure(task, status, xs, S, N, nb)}
-    xs = np.clip(xs, lbx, ubx)
-    T = xs[:S]
-    jerk = np.stack([xs[S + j * nb + 3 * (N + 1):S + j * nb + 3 * (N + 1) + N] for j in range(J)]) * jmax[:, None]
-    breaks, C = _exact_jerk_plan(wp, T, jerk, K)
-    pk = PiecewisePolynomial(breaks, C).peaks(3)
-    ratios = pk / np.stack([vmax, amax, jmax], -1)
-    s = max(1.0, float(ratios[:, 0].max()), math.sqrt(float(ratios[:, 1].max())),
-            float(np.cbrt(ratios[:, 2].max())))
+def _exact_result(task: Any, wp: np.ndarray, lim: np.ndarray, res: dict, K: int) -> tuple:
+    """Exact plan from the solver's durations and jerks, time-scaled onto the limits; range checked."""
+    breaks, C = _exact_jerk_plan(wp, res["T"], res["jerk"], K)
+    pp = PiecewisePolynomial(breaks, C)
+    ratios = pp.peaks(3) / lim[:3].T
+    s = max(1.0, float(ratios[:, 0].max()), math.sqrt(float(ratios[:, 1].max())), float(np.cbrt(ratios[:, 2].max())))
     if s - 1.0 > JERK_MAX_SCALE:
         j, k = np.unravel_index(int(np.argmax(ratios)), ratios.shape)
-        return {"ok": False, "status": f"exact check rejects IPOPT's point ({status})", "iters": iters,
-                "message": lambda task: (
-                    f"{task.source}: jerk planner: IPOPT's point ({status}) exceeds joint {j + 1} "
-                    f"({task.joints[j].name}) {('v_max', 'a_max', 'j_max')[k]} by a factor "
-                    f"{ratios[j, k]:.6g} under the exact check")}
-    return {"ok": True, "status": status, "iters": iters, "breaks": breaks * s,
-            "C": C / s ** np.arange(4), "scale": s}
+        raise InfeasibleError(f"{task.source}: jerk planner: IPOPT's point ({res['log'][-1]['status']}) exceeds "
+                              f"joint {j + 1} ({task.joints[j].name}) {('v_max', 'a_max', 'j_max')[k]} by a "
+                              f"factor {ratios[j, k]:.6g} under the exact check")
+    pos = pp.position_range()
+    tol = RANGE_TOL * np.maximum(1.0, lim[4] - lim[3])
+    bad = np.flatnonzero((pos[:, 0] < lim[3] - tol) | (pos[:, 1] > lim[4] + tol))
+    if bad.size:
+        j = int(bad[0])
+        raise InfeasibleError(f"{task.source}: jerk planner: joint {j + 1} ({task.joints[j].name}) leaves its range "
+                              f"[{lim[3, j]:g}, {lim[4, j]:g}] under the exact check (from {pos[j, 0]:.9g} to "
+                              f"{pos[j, 1]:.9g})")
+    return breaks * s, C / s ** np.arange(4), s
 
 
-def _jerk_failure(task: Any, status: str, x: np.ndarray, S: int, N: int, nb: int) -> str:
-    """One-line reason for a failed jerk solve, naming the joint and limit nearest to binding."""
-    best = (-1.0, 0, "v_max")
-    for j in range(len(task.joints)):
-        o = S + j * nb
-        for k, name in ((1, "v_max"), (2, "a_max"), (3, "j_max")):
-            seg = x[o + k * (N + 1):o + k * (N + 1) + (N + 1 if k < 3 else N)]
-            m = float(np.abs(seg).max()) if seg.size else 0.0
-            if m > best[0]:
-                best = (m, j, name)
-    m, j, name = best
-    return (f"{task.source}: jerk planner: IPOPT {status}; at its last iterate joint {j + 1} "
+def _failure(task: Any, res: dict) -> str:
+    """One-line reason for a failed solve, naming the window, the joint and the limit nearest to binding."""
+    out, (s0, s1) = res["out"], res["window"]
+    j, name, m = out["peak"]
+    where = "" if (s0, s1) == (0, task.waypoints.shape[0] - 1) else f" in the window of path points {s0 + 1}-{s1 + 1}"
+    return (f"{task.source}: jerk planner: IPOPT {out['status']}{where}; at its last iterate joint {j + 1} "
             f"({task.joints[j].name}) is at {m:.3g} x {name}")

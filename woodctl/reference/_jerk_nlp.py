@@ -1,0 +1,207 @@
+"""The jerk planner's NLP over ``S`` segments: multiple shooting, exact interval certificates, one IPOPT solve.
+
+Piecewise-constant jerk on ``K`` equal intervals per segment, segment durations free; the start
+state (position, velocity, acceleration) is given, the end is at rest.  ``|v|`` and the travel range
+are certified on whole intervals by Lukacs certificates (a nonnegative quadratic, a nonnegative
+cubic); ``|a|`` and ``|j|`` are exact at the nodes.  The whole task is one such problem (the
+global strategy) or a sequence of fixed-size windows.  Derivation: ``docs/reference.md``.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any
+
+import numpy as np
+
+from ._casadi import CACHE, IPOPT_BASE, OK_STATUS, ca, ipopt_call, nlpsol
+
+__all__ = ["jerk_solver", "solve_segments", "NB", "RANGE_MARGIN"]
+
+#: Variables per joint and interval (q, v, a at nodes; jerk, 2 velocity and 4 range multipliers).
+NB = 10
+OPTS_OVERRIDE: dict = {}
+#: The range is shrunk by this fraction of its width in the NLP (IPOPT's residual stays inside).
+RANGE_MARGIN = 1e-9
+
+
+def _offsets(N: int) -> dict[str, slice]:
+    """Slices of one joint's block: q, v, a (N+1 each), u, mp, mm, ub01, ub11, lb01, lb11 (N each)."""
+    names = ["q", "v", "a", "u", "mp", "mm", "ub01", "ub11", "lb01", "lb11"]
+    sizes = [N + 1] * 3 + [N] * 7
+    out, o = {}, 0
+    for n, s in zip(names, sizes):
+        out[n] = slice(o, o + s)
+        o += s
+    return out
+
+
+def _range_rows(d0, d1, d2, d3, b01, b11) -> list:
+    """Lukacs rows of ``d0 + d1 s + d2 s^2 + d3 s^3 >= 0`` on ``s in [0, 1]`` (all ``>= 0``).
+
+    ``p = s [1 s] A [1 s]^T + (1 - s) [1 s] B [1 s]^T`` with ``A, B`` PSD, free ``B01, B11``:
+    ``B00 = d0``, ``A00 = d1 - 2 B01 + d0``, ``A01 = (d2 - B11) / 2 + B01``, ``A11 = d3 + B11``.
+    ``B00 >= 0`` and ``B11 >= 0`` are bounds; rows: ``det B``, ``A00``, ``A11``, ``det A``.
+    """
+    a00 = d1 - 2.0 * b01 + d0
+    a01 = (d2 - b11) / 2.0 + b01
+    a11 = d3 + b11
+    return [d0 * b11 - b01 ** 2, a00, a11, a00 * a11 - a01 ** 2]
+
+
+def jerk_solver(J: int, S: int, K: int, with_range: bool = True) -> tuple[Any, float]:
+    """Cached NLP for ``J`` joints, ``S`` segments, ``K`` intervals per segment; returns (solver, build s).
+
+    Variables ``x = [T_1..T_S, then per joint the block of _offsets(S K)]`` with ``v, a, u`` as ratios
+    to ``v_max, a_max, j_max``; parameters ``[v_max, a_max, j_max, q_lo, q_hi]`` (each (J,)).
+    Rows per joint, in blocks of ``N = S K``: the exact cubic update of q, v, a (``= 0``); the
+    velocity certificate (4 rows, see ``docs/reference.md``); the range certificate, upper then lower
+    side (4 rows each, :func:`_range_rows` on ``(q_hi - q(tau)) / w`` and ``(q(tau) - q_lo) / w``
+    with ``tau = s h`` and ``w`` the range's width).  Without ``with_range`` the range rows are
+    left out (their multipliers are then fixed to 0 by :func:`solve_segments`): the range is only
+    bounded at the nodes.
+    """
+    key = ("jerk", J, S, K, with_range)
+    if key in CACHE:
+        return CACHE[key], 0.0
+    t0 = time.perf_counter()
+    N = S * K
+    o = _offsets(N)
+    nb = NB * N + 3
+    x = ca.SX.sym("x", S + J * nb)
+    p = ca.SX.sym("p", 5 * J)
+    T = x[:S]
+    h = ca.vertcat(*[ca.repmat(T[s] / K, K, 1) for s in range(S)])        # (N, 1)
+    g = []
+    for j in range(J):
+        b = x[S + j * nb:S + (j + 1) * nb]
+        q, v, a, u = b[o["q"]], b[o["v"]], b[o["a"]], b[o["u"]]
+        mp, mm = b[o["mp"]], b[o["mm"]]
+        vm, am, jm, lo, hi = (p[k * J + j] for k in range(5))
+        c = jm / (2.0 * vm)
+        V, A, Jk = vm * v[:N], am * a[:N], jm * u
+        g.append((q[1:] - (q[:N] + h * (V + h * (A / 2 + h * Jk / 6)))) / vm)
+        g.append(v[1:] - (V + h * (A + h * Jk / 2)) / vm)
+        g.append(a[1:] - (A + h * Jk) / am)
+        alpha = A / vm
+        g.append((1.0 - v[:N]) * (mp - u) - (alpha + c * mp * h) ** 2 / (4.0 * c))
+        g.append(mp - u)
+        g.append((1.0 + v[:N]) * (mm + u) - (alpha - c * mm * h) ** 2 / (4.0 * c))
+        g.append(mm + u)
+        w = hi - lo
+        d1, d2, d3 = V * h / w, A * h ** 2 / (2 * w), Jk * h ** 3 / (6 * w)
+        if with_range:
+            g.extend(_range_rows((hi - q[:N]) / w, -d1, -d2, -d3, b[o["ub01"]], b[o["ub11"]]))
+            g.extend(_range_rows((q[:N] - lo) / w, d1, d2, d3, b[o["lb01"]], b[o["lb11"]]))
+    nlp = {"x": x, "p": p, "f": ca.sum1(T), "g": ca.vertcat(*g)}
+    opts = dict(IPOPT_BASE)
+    opts.update({"ipopt.tol": 1e-10, "ipopt.max_iter": 3000, "ipopt.mu_strategy": "adaptive"})
+    opts.update(OPTS_OVERRIDE)
+    solver = nlpsol(f"woodctl_jerk_{S}x{K}{'r' if with_range else ''}", nlp, opts)
+    CACHE[key] = solver
+    return solver, time.perf_counter() - t0
+
+
+def _start_point(guess: tuple, lim: np.ndarray, K: int) -> tuple[np.ndarray, list[np.ndarray]]:
+    """Initial point: durations (S,) and per joint the block (NB N + 3,) from node states (J, N+1)."""
+    T0, q0, v0, a0 = guess
+    vmax, amax, jmax, lo, hi = lim
+    h0 = np.repeat(T0 / K, K)
+    c = jmax / (2.0 * vmax)
+    blocks = []
+    for j in range(q0.shape[0]):
+        vh = np.clip(v0[j] / vmax[j], -1, 1)
+        ah = np.clip(a0[j] / amax[j], -1, 1)
+        uh = np.clip(np.diff(a0[j]) / h0 / jmax[j], -1, 1)
+        alpha = ah[:-1] * amax[j] / vmax[j]
+        # Lukacs multipliers of |v|: the maximiser of each determinant, clipped to G11 >= 0
+        mp = np.maximum((2.0 * (1.0 - vh[:-1]) / h0 - alpha) / (c[j] * h0), np.maximum(uh, 0.0))
+        mm = np.maximum((2.0 * (1.0 + vh[:-1]) / h0 + alpha) / (c[j] * h0), np.maximum(-uh, 0.0))
+        w = hi[j] - lo[j]
+        d3 = uh * jmax[j] * h0 ** 3 / (6 * w)
+        qn = np.clip(q0[j, :-1], lo[j], hi[j])
+        ub11 = np.maximum(0.0, d3) + (hi[j] - qn) / w                 # B01 = 0: det B >= 0, A11 >= 0
+        lb11 = np.maximum(0.0, -d3) + (qn - lo[j]) / w
+        z = np.zeros_like(uh)
+        blocks.append(np.concatenate([q0[j], vh, ah, uh, mp, mm, z, ub11, z, lb11]))
+    return np.asarray(T0, float), blocks
+
+
+def solve_segments(solver: Any, guess: tuple, wp: np.ndarray, start: tuple[np.ndarray, np.ndarray],
+                   lim: np.ndarray, K: int, t_min: float, with_range: bool = True) -> dict[str, Any]:
+    """One IPOPT solve through the path points ``wp`` (S+1, J) from ``start = (v0, a0)`` to rest.
+
+    Parameters
+    ----------
+    guess : (T (S,), q, v, a (J, S K + 1))
+        Initial point (node states in SI units).
+    lim : ndarray, shape (5, J)
+        ``v_max, a_max, j_max``, lower and upper range ends.
+    t_min : float
+        Smallest segment duration, s.
+    with_range : bool
+        Whether ``solver`` was built with the range certificate.
+
+    Returns
+    -------
+    dict
+        ``ok``, ``status``, ``iters``; when ok: ``T`` (S,), ``jerk`` (J, S K) in SI units; else ``x`` (the
+        last iterate) and ``peak`` ((joint, limit name, value/limit) nearest to binding).
+    """
+    P, J = wp.shape
+    S = P - 1
+    N = S * K
+    o = _offsets(N)
+    nb = NB * N + 3
+    vmax, amax, jmax, lo, hi = lim
+    marg = RANGE_MARGIN * (hi - lo)
+    T0, blocks = _start_point(guess, lim, K)
+    x = np.concatenate([T0] + blocks)
+    lbx = np.full_like(x, -np.inf)
+    ubx = np.full_like(x, np.inf)
+    lbx[:S] = t_min
+    for j in range(J):
+        base = S + j * nb
+        sl = {k: slice(base + s.start, base + s.stop) for k, s in o.items()}
+        lbx[sl["q"]], ubx[sl["q"]] = lo[j] + marg[j], hi[j] - marg[j]
+        for k in ("v", "a", "u"):
+            lbx[sl[k]], ubx[sl[k]] = -1.0, 1.0
+        for k in ("mp", "mm", "ub11", "lb11"):
+            lbx[sl[k]] = 0.0
+        if not with_range:
+            for k in ("ub01", "ub11", "lb01", "lb11"):
+                lbx[sl[k]] = ubx[sl[k]] = 0.0
+        qi = base + o["q"].start + K * np.arange(P)
+        lbx[qi] = ubx[qi] = wp[:, j]                                 # path points: fixed
+        fixed = {"v": (start[0][j] / vmax[j], 0.0), "a": (start[1][j] / amax[j], 0.0)}
+        for k, (first, last) in fixed.items():                       # start state given, rest at the end
+            lbx[sl[k].start] = ubx[sl[k].start] = first
+            lbx[sl[k].stop - 1] = ubx[sl[k].stop - 1] = last
+    x = np.clip(x, lbx, ubx)
+    rows = np.r_[np.zeros(3 * N), np.full((12 if with_range else 4) * N, np.inf)]
+    lbg = np.zeros(J * rows.size)
+    ubg = np.tile(rows, J)
+    p = np.concatenate([vmax, amax, jmax, lo + marg, hi - marg])
+    r, st = ipopt_call(solver, x0=x, p=p, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
+    status = st.get("return_status", "unknown")
+    iters = int(st.get("iter_count", 0))
+    xs = r["x"]
+    if status not in OK_STATUS:
+        return {"ok": False, "status": status, "iters": iters, "peak": _nearest_limit(xs, S, N, J)}
+    xs = np.clip(xs, lbx, ubx)
+    jerk = np.stack([xs[S + j * nb + o["u"].start:S + j * nb + o["u"].stop] for j in range(J)]) * jmax[:, None]
+    return {"ok": True, "status": status, "iters": iters, "T": xs[:S].copy(), "jerk": jerk}
+
+
+def _nearest_limit(x: np.ndarray, S: int, N: int, J: int) -> tuple[int, str, float]:
+    """The joint and limit (v_max, a_max, j_max) nearest to binding at an iterate."""
+    o = _offsets(N)
+    nb = NB * N + 3
+    best = (0, "v_max", -1.0)
+    for j in range(J):
+        for k, name in (("v", "v_max"), ("a", "a_max"), ("u", "j_max")):
+            seg = x[S + j * nb + o[k].start:S + j * nb + o[k].stop]
+            m = float(np.abs(seg).max()) if seg.size else 0.0
+            if m > best[2]:
+                best = (j, name, m)
+    return best
