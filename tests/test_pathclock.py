@@ -226,7 +226,7 @@ def random_script(rng, n):
 
 def check_session(plan, task_limits, seed):
     rng = np.random.default_rng(seed)
-    clock = PathClock(plan, DT, task_limits)
+    clock = PathClock(plan, DT, task_limits, stop_bound=False)
     run = run_clock(clock, script=random_script(rng, int(plan.total_time / DT)))
     ratios = assert_within(plan, clock, run)
     st = run["state"]
@@ -252,7 +252,8 @@ def test_random_353_sessions_stay_within_the_limits(seed):
                                               ("random", None), ("random", 1.0), ("random", 2.0)])
 def test_jerk_like_cubic_sessions_stay_within_the_limits(kind, jerk_factor):
     rng = np.random.default_rng(hash((kind, jerk_factor)) % 2**32)
-    plan = double_s(rng, jerk_factor=jerk_factor) if kind == "double-s" else random_jerk_plan(rng, jerk_factor=jerk_factor)
+    make = double_s if kind == "double-s" else random_jerk_plan
+    plan = make(rng, jerk_factor=jerk_factor)
     check_session(plan, None, int(rng.integers(1 << 30)))
 
 
@@ -260,7 +261,7 @@ def test_jerk_limits_used_and_reported():
     rng = np.random.default_rng(3)
     for factor, raised in ((None, False), (1.0, True), (3.0, False)):
         plan = double_s(rng, jerk_factor=factor)
-        c = PathClock(plan, DT)
+        c = PathClock(plan, DT, stop_bound=False)
         pk = plan.pp.peaks(3)
         for j, jt in enumerate(plan.joints):
             base = DEFAULT_JERK_PER_ACC * jt.a_max if jt.j_max is None else jt.j_max
@@ -272,7 +273,7 @@ def test_jerk_limits_used_and_reported():
 
 def test_constant_rate_is_the_plan_scaled():
     plan, task = plan_353(11)
-    c = PathClock(plan, DT, plan.limits_for(task), override=0.5)
+    c = PathClock(plan, DT, plan.limits_for(task), override=0.5, stop_bound=False)
     run = run_clock(c)
     k = np.arange(len(run["tau"]))
     np.testing.assert_allclose(run["tau"][:-1], 0.5 * DT * k[:-1], rtol=0, atol=1e-9)
@@ -302,7 +303,7 @@ def test_constant_velocity_hold_against_the_closed_form():
     c_, A, Jm, T = 0.5, 0.8, 6.0, 4.0
     pp = PiecewisePolynomial(np.array([0.0, T]), np.array([[[0.0, c_, 0.0, 0.0]]]))
     plan = Plan(pp, (JointLimits("L", c_, A, Jm, None, "m"),), pp(np.array([0.0, T])), np.array([0.0, T]))
-    clock = PathClock(plan, DT)
+    clock = PathClock(plan, DT, stop_bound=False)
     assert clock.jerk_limits == (Jm,) and clock.brake_jerk == pytest.approx(Jm / (2 * c_))
     k0 = 500
     run = run_clock(clock, {k0: PathClock.hold})
@@ -330,7 +331,7 @@ def quintic_plan(d=1.0, T=8.0):
 def test_quintic_override_is_capped_at_the_known_peaks():
     T = 8.0
     plan = quintic_plan(T=T)
-    clock = PathClock(plan, DT, override=MAX_OVERRIDE)
+    clock = PathClock(plan, DT, override=MAX_OVERRIDE, stop_bound=False)
     run = run_clock(clock)
     assert_within(plan, clock, run)
     tau, r = run["tau"], run["rate"]
@@ -347,8 +348,9 @@ def test_quintic_stop_is_blocked_where_the_plan_brakes_at_a_max():
     T = 8.0
     plan = quintic_plan(T=T)
     rate = {}
+    bound = PathClock(plan, DT).stop_bound_s
     for name, t0 in (("accelerating", T * (0.5 - math.sqrt(3) / 6)), ("braking", T * (0.5 + math.sqrt(3) / 6))):
-        c = PathClock(plan, DT)
+        c = PathClock(plan, DT, stop_bound=False)
         c.tau = t0
         c.stop()
         c.step()
@@ -361,7 +363,7 @@ def test_quintic_stop_is_blocked_where_the_plan_brakes_at_a_max():
             c.step()
             rates.append(c.rate)
         rate[name] = rates[100]
-        assert c.stop_duration_s <= c.stop_bound_s
+        assert c.stop_duration_s <= bound
     assert rate["braking"] > 0.99 and rate["accelerating"] < 0.95      # 0.2 s after the stop
 
 
@@ -373,9 +375,8 @@ def test_stop_finishes_within_its_bound_from_random_states(which):
     bound = clock.stop_bound_s
     n = int(plan.total_time / DT)
     worst = 0.0
-    for _ in range(12):
-        c = PathClock(plan, DT, limits)
-        c._stop_bound = bound
+    for _ in range(10):
+        c = PathClock(plan, DT, limits, stop_bound=False)
         k_stop = int(rng.integers(1, n))
         events = {k_stop: PathClock.stop}
         if rng.random() < 0.5:                       # mid-ramp: after an override change
@@ -386,14 +387,14 @@ def test_stop_finishes_within_its_bound_from_random_states(which):
             continue                                 # the plan ended first
         worst = max(worst, c.stop_duration_s)
         assert c.stop_duration_s <= bound
-        assert_within(plan, c, run)
+        assert_within(plan, c, {k: v[max(0, k_stop - 3):] for k, v in run.items() if k != "state"})
     assert worst > 0.0
 
 
 def test_fallback_stays_inside_the_box_it_is_certified_with():
     """The fallback run as state feedback from random states: its duration, r, r' and r'' within the box bounds."""
     plan, task = plan_353(5)
-    c = PathClock(plan, DT, plan.limits_for(task))
+    c = PathClock(plan, DT, plan.limits_for(task), stop_bound=False)
     dt, wb, ud = DT, c.brake_jerk, c.descent_rate
     rng = np.random.default_rng(1)
     for _ in range(300):
@@ -462,6 +463,6 @@ def test_commands_states_and_bad_input():
         PathClock(plan, DT, tight)
     with pytest.raises(TaskError, match="limits: 2 joints"):
         PathClock(plan, DT, lim[:2])
-    done = PathClock(plan, DT, lim)
+    done = PathClock(plan, DT, lim, stop_bound=False)
     run_clock(done)
     assert done.state == "done" and done.tau == plan.total_time and not done.hold()

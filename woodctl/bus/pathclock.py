@@ -90,9 +90,9 @@ def _cell_bounds(pp, b0: float, width: float, n: int) -> np.ndarray:
         mn, mx = poly_min_max(c, np.broadcast_to(hi - lo, (J, S)))
         out[:, :, 2 * nu] = -mn
         out[:, :, 2 * nu + 1] = mx
-    starts = np.flatnonzero(np.r_[True, cell[1:] != cell[:-1]])
-    red = np.maximum.reduceat(out, starts, axis=1)                       # (J, n, 6): every cell has a piece
-    return np.ascontiguousarray(red.transpose(1, 0, 2))
+    red = np.full((n, J, 6), -np.inf)
+    np.maximum.at(red, cell, out.transpose(1, 0, 2))                     # every cell holds a sub-interval
+    return red
 
 
 def _sparse(table: np.ndarray) -> list[array]:
@@ -120,6 +120,9 @@ class PathClock:
         ``min(override, 1)`` (the plan is at rest at tau = 0) and ramps up from there.
     max_override : float
         Largest rate :meth:`set_override` accepts (1 <= max_override <= 2).
+    stop_bound : bool
+        Compute :attr:`stop_bound_s` now (a few hundred ms: simulated stops); without it the first
+        use of :attr:`stop_bound_s` computes it, never :meth:`stop` (which must stay cheap).
 
     Attributes
     ----------
@@ -137,7 +140,7 @@ class PathClock:
     """
 
     def __init__(self, plan, cycle_s: float, limits: Sequence | None = None, override: float = 1.0,
-                 max_override: float = MAX_OVERRIDE):
+                 max_override: float = MAX_OVERRIDE, stop_bound: bool = True):
         if not (isinstance(cycle_s, (int, float)) and math.isfinite(cycle_s) and cycle_s > 0):
             raise UsageError(f"cycle: must be a finite number > 0 s, got {cycle_s!r}")
         if not (isinstance(max_override, (int, float)) and 1.0 <= max_override <= 2.0):
@@ -199,6 +202,8 @@ class PathClock:
         self._stop_cycle: int | None = None
         self._stopped_cycle: int | None = None
         self._stop_bound: float | None = None
+        if stop_bound:
+            self._stop_bound = self.stop_bound_s
 
     # ------------------------------------------------------------------ commands
     def _check_override(self, r: float, what: str) -> None:
@@ -232,13 +237,15 @@ class PathClock:
         if self._mode == _RUN:
             self._goal = float(r)
 
-    def stop(self) -> float:
-        """Path-synchronous stop (r -> 0 as fast as the limits allow, then stay); returns :attr:`stop_bound_s`."""
-        bound = self.stop_bound_s
+    def stop(self) -> float | None:
+        """Path-synchronous stop (r -> 0 as fast as the limits allow, then stay).
+
+        Returns the stop bound (s) when it was computed (see ``stop_bound``), else None; never computes it.
+        """
         if self._mode != _STOP:
             self._mode, self._goal = _STOP, 0.0
             self._stop_cycle = self.cycles
-        return bound
+        return self._stop_bound
 
     # ------------------------------------------------------------------ state
     @property
@@ -283,7 +290,7 @@ class PathClock:
             u0 = self._choose(r, u, goal)
         tau = self.tau + dt * r + dt * dt * (2.0 * u + u0) / 6.0
         r1 = r + 0.5 * dt * (u + u0)
-        if abs(r1 - goal) <= _EPS and abs(u0) <= 1e-9:
+        if abs(r1 - goal) <= _EPS and abs(u0) <= _EPS:
             r1, u0 = goal, 0.0            # landed (rounding only)
         self.rate = r1 if r1 > 0.0 else 0.0
         self.rate_dot = u0
