@@ -16,6 +16,7 @@ import sys
 import threading
 from typing import Sequence
 
+from . import __version__
 from .errors import WoodctlError, one_line
 
 COMMANDS: dict[str, str] = {
@@ -39,6 +40,7 @@ class _Parser(argparse.ArgumentParser):
 def build_parser(command: str | None = None) -> argparse.ArgumentParser:
     """Build the parser; import only ``command``'s module (none when None)."""
     parser = _Parser(prog="woodctl", description="time-optimal trajectories for woodworking manipulators")
+    parser.add_argument("--version", action="version", version=f"woodctl {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
     for name, help_text in COMMANDS.items():
         p = sub.add_parser(name, help=help_text, description=help_text)

@@ -1,0 +1,221 @@
+"""The tooling pieces: ``woodctl --version``, ``bench/run_all.py`` and the tracking figure through a stop."""
+
+from __future__ import annotations
+
+import importlib.metadata
+import importlib.util
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _run_all():
+    spec = importlib.util.spec_from_file_location("bench_run_all", ROOT / "bench" / "run_all.py")
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules["bench_run_all"] = mod
+    spec.loader.exec_module(mod)
+    return mod
+
+
+# ---------------------------------------------------------------------------- --version
+
+def test_version_is_the_installed_distribution(capsys):
+    from woodctl.cli import main
+
+    with pytest.raises(SystemExit) as exc:
+        main(["--version"])
+    assert exc.value.code == 0
+    assert capsys.readouterr().out.strip() == f"woodctl {importlib.metadata.version('woodctl')}"
+
+
+# ---------------------------------------------------------------------------- bench/run_all.py
+
+SCRIPT = """import sys, pathlib
+{decl}
+pathlib.Path(sys.argv[0]).with_suffix(".args").write_text(" ".join(sys.argv[1:]))
+{tail}
+"""
+
+
+def _bench(tmp_path: Path, name: str, decl: str = "", tail: str = "") -> Path:
+    p = tmp_path / f"{name}.py"
+    p.write_text(SCRIPT.format(decl=decl, tail=tail))
+    return p
+
+
+def test_quick_mode_convention(tmp_path):
+    ra = _run_all()
+    assert ra.quick_mode(_bench(tmp_path, "bench_a", 'QUICK_ARGS = "--runs 2 --out \'x y\'"')) == (
+        ("--runs", "2", "--out", "x y"), "QUICK_ARGS")
+    assert ra.quick_mode(_bench(tmp_path, "bench_b", 'import argparse\nargparse.ArgumentParser().add_argument('
+                                                     '"--quick")')) == (("--quick",), "--quick")
+    assert ra.quick_mode(_bench(tmp_path, "bench_plan_speed")) == (("--repeats", "3"), "fallback")
+    assert ra.quick_mode(_bench(tmp_path, "bench_c")) == (None, "none")
+    with pytest.raises(SystemExit, match="QUICK_ARGS must be a string literal"):
+        ra.quick_mode(_bench(tmp_path, "bench_d", "QUICK_ARGS = ['--x']"))
+
+
+def test_run_all_runs_passes_quick_args_skips_and_fails(tmp_path, capsys):
+    ra = _run_all()
+    _bench(tmp_path, "bench_ok", 'QUICK_ARGS = "--runs 1"')
+    _bench(tmp_path, "bench_noquick")
+    _bench(tmp_path, "bench_bad", 'QUICK_ARGS = ""', "raise SystemExit(3)")
+    assert ra.main(["--quick", "bench_ok", "bench_noquick", "bench_missing"], bench_dir=tmp_path) == 0
+    out = capsys.readouterr().out
+    assert (tmp_path / "bench_ok.args").read_text() == "--runs 1"
+    assert not (tmp_path / "bench_noquick.args").exists()
+    assert "bench_noquick: skipped in --quick" in out
+    assert "bench_missing: skipped: bench/bench_missing.py is not in this checkout" in out
+    assert ra.main(["bench_ok", "bench_bad", "bench_noquick"], bench_dir=tmp_path) == 1
+    out = capsys.readouterr().out
+    assert (tmp_path / "bench_ok.args").read_text() == ""          # full mode: the script's own defaults
+    assert (tmp_path / "bench_noquick.args").exists()
+    assert "FAILED (exit 3)" in out
+
+
+def test_run_all_timeout_and_log(tmp_path, capsys):
+    ra = _run_all()
+    _bench(tmp_path, "bench_slow", 'QUICK_ARGS = ""', "print('started', flush=True)\nimport time\ntime.sleep(30)")
+    logs = tmp_path / "logs"
+    assert ra.main(["--quick", "--timeout", "2", "--log-dir", str(logs), "bench_slow"], bench_dir=tmp_path) == 1
+    assert "stopped after 2 s" in capsys.readouterr().out
+    assert (logs / "bench_slow.txt").read_text() == "started\n"
+
+
+# ---------------------------------------------------------------------------- tracking figure through a stop
+
+STOP_S = 0.2          # every axis decelerates linearly to rest over this time after the fault
+T_FAULT = 3.0
+DT = 0.002
+
+
+@pytest.fixture(scope="module")
+def stopped_run():
+    """The paper's task at given times; the 'actual' motion follows the plan until T_FAULT, then a linear stop."""
+    from woodctl.planner import plan_from_times
+    from woodctl.task import load_task
+
+    task = load_task()
+    p = plan_from_times(task, [2.3189, 2.9540, 2.6047])
+    t = np.arange(-0.1, 4.0 + DT / 2, DT)
+    q, v, a = p.sample(np.clip(t, 0.0, None))
+    i_f = int(np.searchsorted(t, T_FAULT))
+    s = np.clip(t[i_f:] - t[i_f], 0.0, STOP_S)[:, None]
+    v_f, q_f = v[i_f], q[i_f]
+    v[i_f:] = v_f * (1 - s / STOP_S)
+    q[i_f:] = q_f + v_f * (s - s * s / (2 * STOP_S))
+    a[i_f:] = np.where(s < STOP_S, -v_f / STOP_S, 0.0)
+    cpu = np.array([1e6, 1e6, 1e5, 1e5])
+    hist = {"t": t, "actual_counts": np.round(q * cpu), "v_est": v, "a_est": a, "stream_start_s": 0.5}
+    faults = [{"time_s": 0.5 + t[i_f], "node": 2, "kind": "emcy"}]
+    return p, hist, cpu, faults, t[i_f], v_f
+
+
+def test_standstill_after_matches_the_closed_form(stopped_run):
+    from woodctl.plot import standstill_after
+
+    p, hist, _, _, t_f, v_f = stopped_run
+    v_max = np.array([j.v_max for j in p.joints])
+    frac = 0.005
+    # |v_j| = |v_f_j| (1 - s / STOP_S) falls below frac * v_max_j at s_j = STOP_S (1 - frac v_max_j / |v_f_j|)
+    s_j = STOP_S * (1 - frac * v_max / np.maximum(np.abs(v_f), 1e-300))
+    expected = t_f + max(0.0, s_j.max())
+    got = standstill_after(hist["t"], hist["v_est"], v_max, t_f, frac)
+    assert expected <= got <= expected + DT + 1e-12
+    assert standstill_after(hist["t"][:-200], hist["v_est"][:-200] + 1.0, v_max, t_f) is None
+
+
+def _lines(ax):
+    return [ln for ln in ax.get_lines() if len(ln.get_xdata()) > 2]
+
+
+def _vlines(ax):
+    return sorted(float(ln.get_xdata()[0]) for ln in ax.get_lines()
+                  if len(ln.get_xdata()) == 2 and ln.get_xdata()[0] == ln.get_xdata()[1])
+
+
+def _spans(ax):
+    """(x0, x1) of each axvspan (a Rectangle in data x since matplotlib 3.9, a Polygon before)."""
+    out = []
+    for patch in ax.patches:
+        if hasattr(patch, "get_width"):
+            out.append((float(patch.get_x()), float(patch.get_x() + patch.get_width())))
+        else:
+            xs = np.asarray(patch.get_xy())[:, 0]
+            out.append((float(xs.min()), float(xs.max())))
+    return out
+
+
+def test_tracking_figure_draws_the_stop_ramp(stopped_run):
+    from woodctl.plot import tracking_figure
+
+    p, hist, cpu, faults, t_f, _ = stopped_run
+    fig = tracking_figure(p, hist, cpu, faults=faults, stop_latency_s=0.15)
+    axes = fig.axes
+    assert len(axes) == 3 * p.n_joints                        # no path-clock row without tau / rate
+    for ax in axes:
+        actual = [ln for ln in _lines(ax) if ln.get_label() in ("actual", "estimated")]
+        assert len(actual) == 1 and float(actual[0].get_xdata()[-1]) == pytest.approx(hist["t"][-1])
+        assert _vlines(ax) == pytest.approx([t_f, t_f + 0.15])  # fault and the report's stop
+        assert _spans(ax) == [pytest.approx((t_f, t_f + 0.15))]
+    # positions after the fault: the actual curve holds the stopping motion, not the plan
+    pos = next(ln for ln in _lines(axes[0]) if ln.get_label() == "actual")
+    y = np.asarray(pos.get_ydata())
+    assert y[-1] == pytest.approx(hist["actual_counts"][-1, 0] / cpu[0])
+    assert "first fault at 3.000 s" in fig._suptitle.get_text()
+
+
+def test_tracking_figure_path_clock_row_and_intervals(stopped_run):
+    from woodctl.plot import tracking_figure
+
+    p, hist, cpu, _, _, _ = stopped_run
+    t = hist["t"]
+    rate = np.clip(1.0 - np.clip(t - 1.0, 0, None) / 0.5, 0.0, 1.0)
+    tau = np.concatenate([[0.0], np.cumsum(rate[1:] * DT)]) + min(t[0], 0.0)
+    fig = tracking_figure(p, hist, cpu, tau=tau, rate=rate, intervals=[(1.0, 1.5, "ramp"), (1.5, None, "hold")])
+    assert len(fig.axes) == 3 * p.n_joints + 2                # the τ row and its twin axis for r
+    clock, twin = fig.axes[3 * p.n_joints:]
+    assert [ln.get_label() for ln in _lines(clock)] == ["τ = t (r = 1)", "path time τ"]
+    assert [ln.get_label() for ln in _lines(twin)] == ["rate r = dτ/dt"]
+    assert np.array_equal(_lines(twin)[0].get_ydata(), rate)
+    for ax in fig.axes[:-1]:
+        assert _spans(ax) == [pytest.approx((1.0, 1.5)), pytest.approx((1.5, t[-1]))]
+    only_rate = tracking_figure(p, {**hist, "rate": rate}, cpu)
+    assert len(only_rate.axes) == 3 * p.n_joints + 1
+
+
+def test_plot_tracking_writes_a_small_png_and_nothing_else(stopped_run, tmp_path):
+    from woodctl.plot import plot_tracking
+
+    p, hist, cpu, faults, _, _ = stopped_run
+    out = plot_tracking(p, hist, cpu, tmp_path / "sub" / "tracking.png", faults=faults, title="test")
+    assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert 10_000 < out.stat().st_size < 400_000
+    assert sorted(x.name for x in out.parent.iterdir()) == ["tracking.png"]
+    assert math.isfinite(out.stat().st_mtime)
+
+
+def test_planned_along_path_is_the_chain_rule(stopped_run):
+    """q(τ(t)) for τ = t - t²/(2 T0): v = q'(τ) r, a = q''(τ) r² + q'(τ) ṙ with r = 1 - t/T0, ṙ = -1/T0."""
+    from woodctl.plot import planned_along_path
+
+    p = stopped_run[0]
+    T0 = 10.0
+    t = np.linspace(0.0, 6.0, 601)
+    tau = t - t * t / (2 * T0)
+    r = 1 - t / T0
+    q, qd, qdd = p.sample(tau)
+    for rate in (r, None):                     # given, or from numpy.gradient of τ (exact for a quadratic inside)
+        tt, qq, vv, aa = planned_along_path(p, t, tau, rate)
+        assert np.array_equal(tt, t) and np.allclose(qq, q, rtol=0, atol=1e-12)
+        sl = slice(None) if rate is not None else slice(1, -1)
+        assert np.allclose(vv[sl], (qd * r[:, None])[sl], rtol=0, atol=1e-9)
+        assert np.allclose(aa[2:-2], (qdd * (r * r)[:, None] - qd / T0)[2:-2], rtol=0, atol=1e-6)
+    _, q1, v1, a1 = planned_along_path(p, t, t, np.ones_like(t))
+    q0, v0, a0 = p.sample(t)
+    assert all(np.allclose(x, y, rtol=0, atol=1e-12) for x, y in ((q1, q0), (v1, v0), (a1, a0)))
