@@ -11,8 +11,18 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from numpy.typing import ArrayLike
 
-__all__ = ["plot_tracking", "tracking_figure", "planned_along_path", "standstill_after", "plot_plan", "plot_cartesian"]
+__all__ = [
+    "plot_tracking",
+    "tracking_figure",
+    "planned_along_path",
+    "standstill_after",
+    "save_figure",
+    "plot_limits_comparison",
+    "plot_plan",
+    "plot_cartesian",
+]
 
 
 def _pyplot():
@@ -175,7 +185,7 @@ def plot_tracking(
         The file written.
     """
     fig = tracking_figure(plan, history, counts_per_unit, names, units, faults, title, **marks)
-    return _save(fig, out, dpi=100)
+    return save_figure(fig, out, dpi=100)
 
 
 def tracking_figure(
@@ -321,14 +331,30 @@ def _draw_joint_rows(
     axes[1][0].legend(fontsize=7, loc="best")
 
 
-def _save(fig: Any, out: str | Path, dpi: int) -> Path:
-    """Write ``fig`` to ``out`` atomically (format from the suffix) and close it."""
+def save_figure(fig: Any, out: str | Path, dpi: int = 100, flag: str = "--out") -> Path:
+    """Write ``fig`` to ``out`` atomically (format from the suffix, parent folders created) and close it.
+
+    Parameters
+    ----------
+    fig : matplotlib.figure.Figure
+    out : path
+        ``.png``, ``.pdf``, ``.svg``, ...
+    dpi : int
+        Resolution of raster formats.
+    flag : str
+        The flag or field naming ``out``, for the one-line error.
+
+    Returns
+    -------
+    Path
+        The file written.
+    """
     from ._io import atomic_output
 
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     fmt = out.suffix.lstrip(".").lower() or "png"
-    with atomic_output(out, "--out", binary=True) as fh:
+    with atomic_output(out, flag, binary=True) as fh:
         fig.savefig(fh, format=fmt, dpi=dpi)
     _pyplot().close(fig)
     return out
@@ -348,7 +374,7 @@ def _pyplot_keep():
     return _pyplot()
 
 
-def plot_plan(plan, ax=None, samples: int = 2001, title: str | None = None):
+def plot_plan(plan: Any, ax: Any = None, samples: int = 2001, title: str | None = None) -> Any:
     """Joint position, velocity and acceleration of a plan with the limits (the paper's Figure 12).
 
     Parameters
@@ -400,7 +426,7 @@ def plot_plan(plan, ax=None, samples: int = 2001, title: str | None = None):
     return fig
 
 
-def plot_cartesian(plan, task, ax=None, samples: int = 1001):
+def plot_cartesian(plan: Any, task: Any, ax: Any = None, samples: int = 1001, title: str | None = None) -> Any:
     """End-effector path through the path points via forward kinematics (the paper's Figure 13).
 
     Parameters
@@ -409,6 +435,9 @@ def plot_cartesian(plan, task, ax=None, samples: int = 1001):
     task : woodctl.task.Task
         Supplies the MDH chain and the base/tool offsets.
     ax : a 3-D matplotlib Axes, optional
+    samples : int
+        Points on the path (drawing only).
+    title : str, optional
 
     Returns
     -------
@@ -435,6 +464,55 @@ def plot_cartesian(plan, task, ax=None, samples: int = 1001):
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
     ax.set_zlabel("z (m)")
-    ax.set_title(f"{plan.method} {plan.mode}: end-effector path, {plan.total_time:.4f} s")
+    ax.set_title(title or f"{plan.method} {plan.mode}: end-effector path, {plan.total_time:.4f} s")
     ax.legend(loc="best", fontsize=8)
+    return fig
+
+
+def plot_limits_comparison(
+    series: Sequence[Mapping[str, Any]], names: Sequence[str], v_max: ArrayLike, a_max: ArrayLike
+) -> Any:
+    """Velocity and acceleration over time, relative to the limits, for several planners side by side.
+
+    Parameters
+    ----------
+    series : sequence of mapping
+        One column per planner: ``label`` (str), ``t`` (N,) s, ``v`` (N, J)
+        and ``a`` (N, J) in joint units /s and /s², optional ``note`` (str,
+        appended to the column title).
+    names : sequence of str, length J
+        Joint names (legend).
+    v_max, a_max : array_like, shape (J,)
+        The limits each joint is divided by; ±1 is drawn as the limit.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        Rows v / v_max and a / a_max; shared time axis, so durations compare.
+    """
+    plt = _pyplot_keep()
+    vm = np.asarray(v_max, dtype=float)
+    am = np.asarray(a_max, dtype=float)
+    n = len(series)
+    fig, axes = plt.subplots(2, n, figsize=(3.1 * n, 4.9), sharex=True, sharey="row", squeeze=False)
+    colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    for c, s in enumerate(series):
+        t = np.asarray(s["t"], dtype=float)
+        for r, (y, lim, label) in enumerate(((s["v"], vm, "v / v_max"), (s["a"], am, "a / a_max"))):
+            ax = axes[r][c]
+            rel = np.asarray(y, dtype=float) / lim
+            for j, name in enumerate(names):
+                ax.plot(t, rel[:, j], color=colors[j % len(colors)], lw=1.1, label=name)
+            for sign in (-1, 1):
+                ax.axhline(sign, color="tab:red", lw=0.8, ls="--")
+            ax.grid(alpha=0.3)
+            ax.tick_params(labelsize=7)
+            if c == 0:
+                ax.set_ylabel(label, fontsize=8)
+            if r == 1:
+                ax.set_xlabel("t [s]", fontsize=8)
+        title = f"{s['label']}: {float(t[-1]):.3f} s"
+        axes[0][c].set_title(title + (f"\n{s['note']}" if s.get("note") else ""), fontsize=8)
+    axes[0][0].legend(fontsize=7, loc="lower left", ncol=2)
+    fig.tight_layout()
     return fig
