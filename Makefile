@@ -33,11 +33,17 @@ $(LINT_STAMP): $(STAMP) pyproject.toml
 	$(VPY) -m pip install --quiet -e '.[test,bench,lint]'
 	touch $(LINT_STAMP)
 
-# ruff (lint + format check) and mypy on woodctl/, configured in pyproject.toml
+# ruff (lint + format check) and mypy on woodctl/ (settings in pyproject.toml), then the house rules ruff does
+# not check (function/module length, import cycles, lean imports, pointers outside the repository:
+# tools/check_layout.py); every step runs, then lint fails if any did
+LINT_PATHS := woodctl tools bench/run_all.py bench/figures.py
 lint: $(LINT_STAMP)
-	$(VENV)/bin/ruff check woodctl
-	$(VENV)/bin/ruff format --check woodctl
-	$(VENV)/bin/mypy woodctl
+	@status=0; \
+	$(VENV)/bin/ruff check $(LINT_PATHS) || status=1; \
+	$(VENV)/bin/ruff format --check $(LINT_PATHS) || status=1; \
+	$(VENV)/bin/mypy woodctl || status=1; \
+	$(VPY) tools/check_layout.py || status=1; \
+	exit $$status
 
 # the README's pictures under docs/figures/, from seeded inputs (bench/figures.py --help)
 figures: $(STAMP)

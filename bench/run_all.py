@@ -17,6 +17,7 @@ import ast
 import contextlib
 import os
 import shlex
+import signal
 import subprocess
 import sys
 import threading
@@ -128,6 +129,13 @@ def _copy_output(stream: IO[str], log: IO[str]) -> None:
         log.write(line)
 
 
+def _kill_group(proc: subprocess.Popen[str]) -> None:
+    """SIGKILL the benchmark's process group (it was started in a session of its own) and reap it."""
+    with contextlib.suppress(ProcessLookupError):
+        os.killpg(proc.pid, signal.SIGKILL)
+    proc.wait()
+
+
 def _run_one(b: Benchmark, args: list[str], timeout: float | None, log_dir: Path | None) -> tuple[int, float]:
     """Run one benchmark from the repository root; stream its output; return (exit code, seconds)."""
     cmd = [sys.executable, str(b.path), *args]
@@ -138,8 +146,17 @@ def _run_one(b: Benchmark, args: list[str], timeout: float | None, log_dir: Path
     with contextlib.ExitStack() as stack:
         log = None if log_dir is None else stack.enter_context(open(log_dir / f"{b.name}.txt", "w", encoding="utf-8"))
         pipe = None if log is None else subprocess.PIPE
-        proc = subprocess.Popen(
-            cmd, cwd=ROOT, env=env, stdout=pipe, stderr=subprocess.STDOUT if log else None, text=True
+        # own process group: a timeout or Ctrl-C ends the benchmark and every process it started
+        proc = stack.enter_context(
+            subprocess.Popen(
+                cmd,
+                cwd=ROOT,
+                env=env,
+                stdout=pipe,
+                stderr=subprocess.STDOUT if log else None,
+                text=True,
+                start_new_session=True,
+            )
         )
         copier = None
         if log is not None and proc.stdout is not None:
@@ -148,10 +165,12 @@ def _run_one(b: Benchmark, args: list[str], timeout: float | None, log_dir: Path
         try:
             code = proc.wait(timeout=timeout)
         except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
+            _kill_group(proc)
             print(f"== {b.name}: stopped after {timeout:g} s (--timeout)", flush=True)
             code = -1
+        except KeyboardInterrupt:
+            _kill_group(proc)
+            raise
         if copier is not None:
             copier.join()
     return code, time.perf_counter() - t0

@@ -24,6 +24,7 @@ def _run_all():
 
 # ---------------------------------------------------------------------------- --version
 
+
 def test_version_is_the_installed_distribution(capsys):
     from woodctl.cli import main
 
@@ -50,10 +51,13 @@ def _bench(tmp_path: Path, name: str, decl: str = "", tail: str = "") -> Path:
 
 def test_quick_mode_convention(tmp_path):
     ra = _run_all()
-    assert ra.quick_mode(_bench(tmp_path, "bench_a", 'QUICK_ARGS = "--runs 2 --out \'x y\'"')) == (
-        ("--runs", "2", "--out", "x y"), "QUICK_ARGS")
-    assert ra.quick_mode(_bench(tmp_path, "bench_b", 'import argparse\nargparse.ArgumentParser().add_argument('
-                                                     '"--quick")')) == (("--quick",), "--quick")
+    assert ra.quick_mode(_bench(tmp_path, "bench_a", "QUICK_ARGS = \"--runs 2 --out 'x y'\"")) == (
+        ("--runs", "2", "--out", "x y"),
+        "QUICK_ARGS",
+    )
+    assert ra.quick_mode(
+        _bench(tmp_path, "bench_b", 'import argparse\nargparse.ArgumentParser().add_argument("--quick")')
+    ) == (("--quick",), "--quick")
     assert ra.quick_mode(_bench(tmp_path, "bench_plan_speed")) == (("--repeats", "3"), "fallback")
     assert ra.quick_mode(_bench(tmp_path, "bench_c")) == (None, "none")
     with pytest.raises(SystemExit, match="QUICK_ARGS must be a string literal"):
@@ -73,7 +77,7 @@ def test_run_all_runs_passes_quick_args_skips_and_fails(tmp_path, capsys):
     assert "bench_missing: skipped: bench/bench_missing.py is not in this checkout" in out
     assert ra.main(["bench_ok", "bench_bad", "bench_noquick"], bench_dir=tmp_path) == 1
     out = capsys.readouterr().out
-    assert (tmp_path / "bench_ok.args").read_text() == ""          # full mode: the script's own defaults
+    assert (tmp_path / "bench_ok.args").read_text() == ""  # full mode: the script's own defaults
     assert (tmp_path / "bench_noquick.args").exists()
     assert "FAILED (exit 3)" in out
 
@@ -89,7 +93,7 @@ def test_run_all_timeout_and_log(tmp_path, capsys):
 
 # ---------------------------------------------------------------------------- tracking figure through a stop
 
-STOP_S = 0.2          # every axis decelerates linearly to rest over this time after the fault
+STOP_S = 0.2  # every axis decelerates linearly to rest over this time after the fault
 T_FAULT = 3.0
 DT = 0.002
 
@@ -135,8 +139,11 @@ def _lines(ax):
 
 
 def _vlines(ax):
-    return sorted(float(ln.get_xdata()[0]) for ln in ax.get_lines()
-                  if len(ln.get_xdata()) == 2 and ln.get_xdata()[0] == ln.get_xdata()[1])
+    return sorted(
+        float(ln.get_xdata()[0])
+        for ln in ax.get_lines()
+        if len(ln.get_xdata()) == 2 and ln.get_xdata()[0] == ln.get_xdata()[1]
+    )
 
 
 def _spans(ax):
@@ -157,7 +164,7 @@ def test_tracking_figure_draws_the_stop_ramp(stopped_run):
     p, hist, cpu, faults, t_f, _ = stopped_run
     fig = tracking_figure(p, hist, cpu, faults=faults, stop_latency_s=0.15)
     axes = fig.axes
-    assert len(axes) == 3 * p.n_joints                        # no path-clock row without tau / rate
+    assert len(axes) == 3 * p.n_joints  # no path-clock row without tau / rate
     for ax in axes:
         actual = [ln for ln in _lines(ax) if ln.get_label() in ("actual", "estimated")]
         assert len(actual) == 1 and float(actual[0].get_xdata()[-1]) == pytest.approx(hist["t"][-1])
@@ -178,8 +185,8 @@ def test_tracking_figure_path_clock_row_and_intervals(stopped_run):
     rate = np.clip(1.0 - np.clip(t - 1.0, 0, None) / 0.5, 0.0, 1.0)
     tau = np.concatenate([[0.0], np.cumsum(rate[1:] * DT)]) + min(t[0], 0.0)
     fig = tracking_figure(p, hist, cpu, tau=tau, rate=rate, intervals=[(1.0, 1.5, "ramp"), (1.5, None, "hold")])
-    assert len(fig.axes) == 3 * p.n_joints + 2                # the τ row and its twin axis for r
-    clock, twin = fig.axes[3 * p.n_joints:]
+    assert len(fig.axes) == 3 * p.n_joints + 2  # the τ row and its twin axis for r
+    clock, twin = fig.axes[3 * p.n_joints :]
     assert [ln.get_label() for ln in _lines(clock)] == ["τ = t (r = 1)", "path time τ"]
     assert [ln.get_label() for ln in _lines(twin)] == ["rate r = dτ/dt"]
     assert np.array_equal(_lines(twin)[0].get_ydata(), rate)
@@ -210,7 +217,7 @@ def test_planned_along_path_is_the_chain_rule(stopped_run):
     tau = t - t * t / (2 * T0)
     r = 1 - t / T0
     q, qd, qdd = p.sample(tau)
-    for rate in (r, None):                     # given, or from numpy.gradient of τ (exact for a quadratic inside)
+    for rate in (r, None):  # given, or from numpy.gradient of τ (exact for a quadratic inside)
         tt, qq, vv, aa = planned_along_path(p, t, tau, rate)
         assert np.array_equal(tt, t) and np.allclose(qq, q, rtol=0, atol=1e-12)
         sl = slice(None) if rate is not None else slice(1, -1)
@@ -219,3 +226,73 @@ def test_planned_along_path_is_the_chain_rule(stopped_run):
     _, q1, v1, a1 = planned_along_path(p, t, t, np.ones_like(t))
     q0, v0, a0 = p.sample(t)
     assert all(np.allclose(x, y, rtol=0, atol=1e-12) for x, y in ((q1, q0), (v1, v0), (a1, a0)))
+
+
+def test_plot_convergence_draws_the_medians_with_zeros_at_the_floor():
+    from woodctl.plot import plot_convergence
+
+    it = np.arange(11)
+    medians = {
+        "F1": {"PSO": 10.0**-it, "GoldS-PSO": np.where(it < 5, 1.0, 0.0)},
+        "F2": {"PSO": np.full(11, 3.0), "GoldS-PSO": np.full(11, 2.0)},
+        "F3": {"PSO": np.ones(11), "GoldS-PSO": np.ones(11)},
+        "F4": {"PSO": np.ones(11), "GoldS-PSO": np.ones(11)},
+        "F5": {"PSO": np.ones(11), "GoldS-PSO": np.ones(11)},
+    }
+    fig = plot_convergence(medians, {"F1": "sphere"}, title="t", floor=1e-300)
+    axes = fig.axes
+    assert len(axes) == 8 and [ax.get_visible() for ax in axes] == [True] * 5 + [False] * 3
+    assert axes[0].get_title() == "F1 (sphere)" and axes[1].get_title() == "F2"
+    pso, gold = axes[0].get_lines()
+    assert np.array_equal(pso.get_ydata(), 10.0**-it) and gold.get_label() == "GoldS-PSO"
+    assert np.array_equal(gold.get_ydata(), np.where(it < 5, 1.0, 1e-300))
+    assert axes[0].get_ylim() == pytest.approx((1e-300, 1.0))
+    assert axes[2].get_ylim() == pytest.approx((1.0, 10.0))  # a flat panel spans one decade
+
+
+# ---------------------------------------------------------------------------- tools/check_layout.py
+
+
+def _layout():
+    spec = importlib.util.spec_from_file_location("check_layout", ROOT / "tools" / "check_layout.py")
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules["check_layout"] = mod
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_check_layout_finds_each_rule(tmp_path):
+    cl = _layout()
+    pkg = tmp_path / "woodctl"
+    (pkg / "bus").mkdir(parents=True)
+    (pkg / "__init__.py").write_text('"""Package."""\n')
+    (pkg / "a.py").write_text('"""A (see DESIGN 3.7)."""\nfrom . import b\n')
+    (pkg / "b.py").write_text('"""B."""\nfrom .a import x\n\n\ndef f():\n    from . import c\n')
+    (pkg / "c.py").write_text('"""C."""\n\n\ndef g():\n    from .b import f\n' + "    y = 1\n" * 100)
+    (pkg / "bus" / "__init__.py").write_text('"""Bus."""\n')
+    (pkg / "bus" / "loop.py").write_text('"""Loop."""\nimport casadi\n\n\ndef h():\n    import scipy.signal\n')
+    (pkg / "plot.py").write_text('"""' + "line\n" * 21 + '"""\nimport matplotlib\n' + "z = 1\n" * 600)
+    got = {(path, code, msg) for path, _, code, msg in cl.check(pkg)}
+    assert ("woodctl/a.py", "R001", "points outside the repository: 'DESIGN' (use docs/)") in got
+    assert ("woodctl/a.py", "C001", "import cycle: woodctl.a <-> woodctl.b") in got
+    assert ("woodctl/a.py", "C002", "import cycle through lazy imports: woodctl.a <-> woodctl.b <-> woodctl.c") in got
+    assert ("woodctl/c.py", "L100", "function g has 102 lines (> 100)") in got
+    assert ("woodctl/bus/loop.py", "I001", "imports casadi (only in woodctl/reference/)") in got
+    assert ("woodctl/bus/loop.py", "I001", "imports casadi (never in woodctl/bus/)") in got
+    assert ("woodctl/bus/loop.py", "I001", "imports scipy.signal (never in woodctl/bus/)") in got
+    assert ("woodctl/plot.py", "L600", "module has 623 lines (> 600)") in got
+    assert ("woodctl/plot.py", "L020", "module docstring has 21 lines (> 20)") in got
+    assert not any(code == "I001" and path == "woodctl/plot.py" for path, code, _ in got)
+    assert len(got) == 9
+    assert cl.main(["--root", str(pkg)]) == 1
+
+
+def test_check_layout_is_quiet_on_a_clean_package(tmp_path, capsys):
+    cl = _layout()
+    pkg = tmp_path / "woodctl"
+    (pkg / "reference").mkdir(parents=True)
+    (pkg / "__init__.py").write_text('"""Package: see docs/design.md §3."""\n')
+    (pkg / "reference" / "__init__.py").write_text('"""Ref."""\nimport casadi\nfrom .. import spline\n')
+    (pkg / "spline.py").write_text('"""Spline."""\nimport numpy\n')
+    assert cl.main(["--root", str(pkg)]) == 0
+    assert capsys.readouterr().out.strip() == "layout: 0 finding(s): none"

@@ -20,6 +20,7 @@ __all__ = [
     "standstill_after",
     "save_figure",
     "plot_limits_comparison",
+    "plot_convergence",
     "plot_plan",
     "plot_cartesian",
 ]
@@ -515,4 +516,65 @@ def plot_limits_comparison(
         axes[0][c].set_title(title + (f"\n{s['note']}" if s.get("note") else ""), fontsize=8)
     axes[0][0].legend(fontsize=7, loc="lower left", ncol=2)
     fig.tight_layout()
+    return fig
+
+
+def plot_convergence(
+    medians: Mapping[str, Mapping[str, ArrayLike]],
+    titles: Mapping[str, str] | None = None,
+    title: str | None = None,
+    floor: float = 1e-300,
+) -> Any:
+    """Best-so-far value against iteration, log scale, one panel per benchmark function (the paper's Figure 9).
+
+    Parameters
+    ----------
+    medians : mapping
+        ``{function: {algorithm label: values}}``, each ``values`` of shape
+        (iterations + 1,): the median over runs of the best value so far.
+    titles : mapping, optional
+        Function name -> description, shown as ``F1 (sphere)``.
+    title : str, optional
+        Figure title.
+    floor : float
+        Values below it (exact zeros) are drawn at ``floor``.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        Up to four panels per row; decades labelled at most six per panel.
+    """
+    import math
+
+    plt = _pyplot()
+    from matplotlib.ticker import FixedLocator, NullLocator
+
+    functions = list(medians)
+    nf = len(functions)
+    ncol = min(4, nf)
+    nrow = math.ceil(nf / ncol)
+    fig, axes = plt.subplots(nrow, ncol, figsize=(4.2 * ncol, 3.3 * nrow), squeeze=False)
+    for ax, f in zip(axes.flat, functions, strict=False):
+        ys = {a: np.maximum(np.asarray(y, dtype=float), floor) for a, y in medians[f].items()}
+        for a, y in ys.items():
+            ax.semilogy(np.arange(y.size), y, label=a, lw=1.3)
+        lo = math.floor(math.log10(min(float(y.min()) for y in ys.values())))
+        hi = math.ceil(math.log10(max(float(y.max()) for y in ys.values())))
+        hi = max(hi, lo + 1)  # a flat panel still spans one decade
+        step = next((s for s in (1, 2, 5, 10, 20, 25, 50, 100) if (hi - lo) / s <= 6), 100)
+        ax.set_ylim(10.0**lo, 10.0**hi)
+        ax.yaxis.set_major_locator(FixedLocator([10.0**k for k in range(lo, hi + 1) if k % step == 0]))
+        ax.yaxis.set_minor_locator(NullLocator())  # the range can span 300 decades
+        desc = (titles or {}).get(f, "")
+        ax.set_title(f"{f} ({desc})" if desc else f, fontsize=9)
+        ax.set_xlabel("iteration", fontsize=8)
+        ax.tick_params(labelsize=7)
+        ax.grid(True, which="major", alpha=0.3)
+    for ax in list(axes.flat)[nf:]:
+        ax.set_visible(False)
+    axes.flat[0].set_ylabel("best fitness (median over runs)", fontsize=8)
+    axes.flat[0].legend(fontsize=7)
+    if title:
+        fig.suptitle(title, fontsize=10)
+    fig.subplots_adjust(left=0.06, right=0.99, bottom=0.09, top=0.88, wspace=0.28, hspace=0.42)
     return fig

@@ -1,0 +1,202 @@
+"""The house rules that ruff and mypy do not check, on ``woodctl/`` (run by ``make lint``).
+
+    .venv/bin/python tools/check_layout.py [--root woodctl] [--statistics]
+
+One line per finding, ``path:line: CODE message``, then the count per code; exit 1 when there is one.
+Codes (the rules are in docs/design.md §3.2 and §8):
+
+- ``L100`` a function longer than 100 lines (nested functions count on their own, and in their parent)
+- ``L600`` a module longer than 600 lines
+- ``L020`` a module docstring longer than 20 lines
+- ``C001`` an import cycle between woodctl modules (module-level imports; ``C002``: through lazy imports)
+- ``I001`` a heavy import outside its place: CasADi outside woodctl/reference/, matplotlib outside
+  woodctl/plot.py, CasADi / scipy / filterpy / python-control / matplotlib in woodctl/bus/
+- ``R001`` a pointer outside the repository ("DESIGN 3.7", "issue item 5", "items 3-6", "../shared")
+
+Standard library only; nothing is imported from the checked package.
+"""
+
+from __future__ import annotations
+
+import argparse
+import ast
+import re
+import sys
+from collections import Counter
+from collections.abc import Iterator
+from pathlib import Path
+
+MAX_FUNCTION = 100
+MAX_MODULE = 600
+MAX_MODULE_DOC = 20
+OUTSIDE = re.compile(r"DESIGN(\.md)?\b|\bissue items?\b|\bitems? \d+(-\d+)?\b|\.\./shared|/work/shared")
+#: (top-level package, where it may be imported: path prefixes relative to the root's parent)
+PLACES: dict[str, tuple[str, ...]] = {
+    "casadi": ("woodctl/reference/",),
+    "matplotlib": ("woodctl/plot.py",),
+}
+#: never imported by these paths
+BANNED: dict[str, tuple[str, ...]] = {
+    "woodctl/bus/": ("casadi", "scipy", "filterpy", "control", "matplotlib"),
+}
+
+
+def module_name(path: Path, base: Path) -> str:
+    """Dotted module name of ``path`` (``base`` is the folder that holds the package)."""
+    parts = list(path.relative_to(base).with_suffix("").parts)
+    if parts[-1] == "__init__":
+        parts.pop()
+    return ".".join(parts)
+
+
+def _resolve(mod: str, is_pkg: bool, node: ast.ImportFrom) -> str:
+    if node.level == 0:
+        return node.module or ""
+    parts = mod.split(".")
+    keep = len(parts) - node.level + (1 if is_pkg else 0)
+    base = ".".join(parts[:keep])
+    return f"{base}.{node.module}" if node.module else base
+
+
+def imports(tree: ast.Module, mod: str, is_pkg: bool, known: set[str]) -> Iterator[tuple[str, int, bool]]:
+    """(imported module, line, lazy) for every import in ``tree``; ``from pkg import name`` resolves to
+    ``pkg.name`` when that is a known module."""
+    top_level = {id(n) for n in tree.body}
+    for node in ast.walk(tree):
+        lazy = id(node) not in top_level
+        if isinstance(node, ast.Import):
+            for alias in node.names:
+                yield alias.name, node.lineno, lazy
+        elif isinstance(node, ast.ImportFrom):
+            target = _resolve(mod, is_pkg, node)
+            for alias in node.names:
+                sub = f"{target}.{alias.name}"
+                yield (sub if sub in known else target), node.lineno, lazy
+
+
+def _cycles(graph: dict[str, set[str]]) -> list[list[str]]:
+    """Strongly connected components with more than one module (Tarjan, iterative)."""
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    stack: list[str] = []
+    on: set[str] = set()
+    out: list[list[str]] = []
+    counter = 0
+    for root in sorted(graph):
+        if root in index:
+            continue
+        work = [(root, iter(sorted(graph[root])))]
+        index[root] = low[root] = counter
+        counter += 1
+        stack.append(root)
+        on.add(root)
+        while work:
+            v, it = work[-1]
+            w = next(it, None)
+            if w is None:
+                work.pop()
+                if work:
+                    low[work[-1][0]] = min(low[work[-1][0]], low[v])
+                if low[v] == index[v]:
+                    comp = []
+                    while True:
+                        x = stack.pop()
+                        on.discard(x)
+                        comp.append(x)
+                        if x == v:
+                            break
+                    if len(comp) > 1:
+                        out.append(sorted(comp))
+            elif w not in index:
+                index[w] = low[w] = counter
+                counter += 1
+                stack.append(w)
+                on.add(w)
+                work.append((w, iter(sorted(graph.get(w, ())))))
+            elif w in on:
+                low[v] = min(low[v], index[w])
+    return out
+
+
+def check(root: Path) -> list[tuple[str, int, str, str]]:
+    """Every finding under ``root`` (a package folder) as (path, line, code, message)."""
+    base = root.resolve().parent
+    files = sorted(p for p in root.resolve().rglob("*.py") if "__pycache__" not in p.parts)
+    found: list[tuple[str, int, str, str]] = []
+    trees = {p: ast.parse(p.read_text(encoding="utf-8"), filename=str(p)) for p in files}
+    names = {p: module_name(p, base) for p in files}
+    known = set(names.values())
+    eager: dict[str, set[str]] = {m: set() for m in known}
+    every: dict[str, set[str]] = {m: set() for m in known}
+    for p, tree in trees.items():
+        rel = p.relative_to(base).as_posix()
+        src = p.read_text(encoding="utf-8")
+        n_lines = len(src.splitlines())
+        if n_lines > MAX_MODULE:
+            found.append((rel, 1, "L600", f"module has {n_lines} lines (> {MAX_MODULE})"))
+        doc = ast.get_docstring(tree, clean=False)
+        if doc is not None and len(doc.strip().splitlines()) > MAX_MODULE_DOC:
+            found.append(
+                (rel, 1, "L020", f"module docstring has {len(doc.strip().splitlines())} lines (> {MAX_MODULE_DOC})")
+            )
+        for node in ast.walk(tree):
+            if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
+                length = (node.end_lineno or node.lineno) - node.lineno + 1
+                if length > MAX_FUNCTION:
+                    found.append(
+                        (rel, node.lineno, "L100", f"function {node.name} has {length} lines (> {MAX_FUNCTION})")
+                    )
+        for i, text in enumerate(src.splitlines(), 1):
+            m = OUTSIDE.search(text)
+            if m:
+                found.append((rel, i, "R001", f"points outside the repository: {m.group(0)!r} (use docs/)"))
+        mod = names[p]
+        for target, line, lazy in imports(tree, mod, p.name == "__init__.py", known):
+            top = target.split(".")[0]
+            allowed = PLACES.get(top)
+            if allowed is not None and not rel.startswith(allowed):
+                found.append((rel, line, "I001", f"imports {target} (only in {', '.join(allowed)})"))
+            for prefix, banned in BANNED.items():
+                if rel.startswith(prefix) and top in banned:
+                    found.append((rel, line, "I001", f"imports {target} (never in {prefix})"))
+            if target in known and target != mod and not mod.startswith(target + "."):
+                every[mod].add(target)
+                if not lazy:
+                    eager[mod].add(target)
+    eager_cycles = _cycles(eager)
+    for comp in eager_cycles:
+        found.append((comp[0].replace(".", "/") + ".py", 1, "C001", "import cycle: " + " <-> ".join(comp)))
+    for comp in _cycles(every):
+        if comp not in eager_cycles:
+            found.append(
+                (
+                    comp[0].replace(".", "/") + ".py",
+                    1,
+                    "C002",
+                    "import cycle through lazy imports: " + " <-> ".join(comp),
+                )
+            )
+    return sorted(set(found), key=lambda f: (f[0], f[1], f[2], f[3]))
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Print the findings; 1 when there is one."""
+    ap = argparse.ArgumentParser(prog="tools/check_layout.py", description=(__doc__ or "").splitlines()[0])
+    ap.add_argument("--root", default=str(Path(__file__).resolve().parents[1] / "woodctl"))
+    ap.add_argument("--statistics", action="store_true", help="only the count per code and per file")
+    ns = ap.parse_args(argv)
+    found = check(Path(ns.root))
+    if ns.statistics:
+        for (path, code), n in sorted(Counter((f[0], f[2]) for f in found).items()):
+            print(f"{n:4d}  {code}  {path}")
+    else:
+        for path, line, code, msg in found:
+            print(f"{path}:{line}: {code} {msg}")
+    counts = Counter(f[2] for f in found)
+    summary = ", ".join(f"{code} {n}" for code, n in sorted(counts.items())) or "none"
+    print(f"layout: {len(found)} finding(s): {summary}", file=sys.stderr if found else sys.stdout)
+    return 1 if found else 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
