@@ -282,6 +282,10 @@ class LoopResult:
     realtime: dict[str, Any] = field(default_factory=dict)
     send_errors: int = 0
     missed_at: list[tuple[int, str, int]] = field(default_factory=list)
+    #: perf_counter_ns (CLOCK_MONOTONIC) of the first deadline: fault times are relative to it
+    t0_ns: int = 0
+    #: cycles whose wake-up was at least 0.5 ms late: (k, wake-up ns since t0_ns, lateness ns, phase)
+    late_events: list[tuple[int, int, int, str]] = field(default_factory=list)
     unconfirmed_nodes: list[int] = field(default_factory=list)
     stop_states: dict[int, str] = field(default_factory=dict)
 
@@ -506,6 +510,7 @@ class CyclicLoop:
         self.running = True
         t_next = perf() + 2 * cyc
         t_start_ns = t_next
+        res.t0_ns = t_start_ns
         k = 0
         try:
             while phase != Phase.DONE:
@@ -519,6 +524,8 @@ class CyclicLoop:
                     now = perf()
                 c0 = tcpu()
                 late = now - t_next
+                if late >= 500_000:
+                    res.late_events.append((k, now - t_start_ns, int(late), phase))
                 if late >= cyc:
                     skipped = late // cyc
                     res.missed_cycles += skipped

@@ -354,6 +354,10 @@ def execute(prep: Prepared, on_ready: Callable[[], None] | None = None) -> RunOu
         info["realtime"] = res.realtime
         info["stream_start_s"] = res.stream_start_s
         info["send_errors"] = res.send_errors
+        info["t0_monotonic_ns"] = res.t0_ns
+        info["late_events"] = [[k, round(t / 1e9, 6), round(late / 1e3, 1), ph] for k, t, late, ph in
+                               res.late_events]
+        info["threads"] = {str(t.native_id): t.name for t in threading.enumerate()}
         if res.faults:
             info["first_fault_cycle"] = min(f.cycle for f in res.faults if f.cycle >= 0) if any(
                 f.cycle >= 0 for f in res.faults) else None
