@@ -3,8 +3,10 @@ PY ?= python3
 VENV := .venv
 VPY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
+LINT_STAMP := $(VENV)/.installed-lint
+BENCH_ARGS ?=
 
-.PHONY: demo test hil-vcan bench clean venv
+.PHONY: demo test hil-vcan bench lint figures clean venv
 
 $(STAMP): pyproject.toml
 	test -x $(VPY) || $(PY) -m venv $(VENV)
@@ -23,8 +25,29 @@ test: $(STAMP)
 hil-vcan: $(STAMP)
 	bash hil/vcan/run.sh
 
+# every bench/bench_*.py as a subprocess; BENCH_ARGS=--quick finishes in a few minutes (bench/README.md)
 bench: $(STAMP)
-	$(VPY) bench/run_all.py
+	$(VPY) bench/run_all.py $(BENCH_ARGS)
+
+$(LINT_STAMP): $(STAMP) pyproject.toml
+	$(VPY) -m pip install --quiet -e '.[test,bench,lint]'
+	touch $(LINT_STAMP)
+
+# ruff (lint + format check) and mypy on woodctl/ (settings in pyproject.toml), then the house rules ruff does
+# not check (function/module length, import cycles, lean imports, pointers outside the repository:
+# tools/check_layout.py); every step runs, then lint fails if any did
+LINT_PATHS := woodctl tools bench/run_all.py bench/figures.py
+lint: $(LINT_STAMP)
+	@status=0; \
+	$(VENV)/bin/ruff check $(LINT_PATHS) || status=1; \
+	$(VENV)/bin/ruff format --check $(LINT_PATHS) || status=1; \
+	$(VENV)/bin/mypy woodctl || status=1; \
+	$(VPY) tools/check_layout.py || status=1; \
+	exit $$status
+
+# the README's pictures under docs/figures/, from seeded inputs (bench/figures.py --help)
+figures: $(STAMP)
+	$(VPY) bench/figures.py --out docs/figures
 
 clean:
 	rm -rf $(VENV) build *.egg-info
