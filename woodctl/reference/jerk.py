@@ -41,7 +41,7 @@ DEFAULT_STRATEGY = "window"
 #: Memory the planner may use for its NLP and result, bytes; checked before anything is built.
 MEMORY_BUDGET = 1.5 * 2**30
 #: Measured NLP memory (CasADi SX graph, derivatives, IPOPT/MUMPS) per joint and interval, bytes.
-NLP_BYTES_PER_JOINT_INTERVAL = 40_000
+NLP_BYTES_PER_JOINT_INTERVAL = 100_000
 #: Result and post-processing memory per joint and interval, bytes.
 RESULT_BYTES_PER_JOINT_INTERVAL = 400
 
