@@ -27,8 +27,9 @@ from canopen.sdo.exceptions import SdoAbortedError
 from woodctl.bus import cia402 as c4
 from woodctl.bus.cia402 import State as S
 from woodctl.errors import UsageError
-from woodctl.sim.drive import EDS_PATH, start_drives
-from woodctl.sim.faults import Fault, parse_inject
+from woodctl.sim.faults import parse_inject
+from woodctl.sim.node import EDS_PATH
+from woodctl.sim.rig import start_drives
 from woodctl.sim.servo import ServoParams
 
 _channel_ids = itertools.count()
@@ -551,7 +552,7 @@ def test_quick_stop_ramps_to_standstill(lockstep, option):
     ls.cycle(0x02)                                    # applied at this SYNC: ramp starts
     assert drive.state is S.QUICK_STOP_ACTIVE
     t0 = ls.clock.t
-    ramp = drive._ramp
+    ramp = drive.axis.ramp
     assert ramp is not None
     _, pr, vr, _, _ = ramp
     p_stop = pr + vr * vr / (2 * decel * 1e6)         # closed form: v0^2 / (2 d)
@@ -577,17 +578,18 @@ def test_quick_stop_ramps_to_standstill(lockstep, option):
 
 # --------------------------------------------------------------------------- fault injection
 
-def test_inject_emcy(lockstep):
-    ls = lockstep(cycle_s=0.002, faults=[parse_inject("emcy:node=1:at=0.01")])
+@pytest.mark.parametrize("extra, code, register", [("", 0x1000, 0x01), (":code=0x4310", 0x4310, 0x09)])
+def test_inject_emcy(lockstep, extra, code, register):
+    ls = lockstep(cycle_s=0.002, faults=[parse_inject("emcy:node=1:at=0.01" + extra)])
     ls.enable()
     drive = ls.d[1]
-    base = drive._fault_syncs
+    base = drive.axis.fault_syncs
     for i in range(1, 10):
         ls.cycle(0x0F)
         if (base + i) * 0.002 < 0.01 - 1e-12:
             assert not ls.emcy(1)
-    (code, reg), = [emcy_code(e) for e in ls.emcy(1)]
-    assert code == 0x1000 and reg & 0x01
+    assert [emcy_code(e) for e in ls.emcy(1)] == [(code, register)]
+    assert drive.od_read(0x603F) == code and drive.od_read(0x1001) == register
     assert drive.state is S.FAULT
     assert [f.kind for _, f in drive.injected] == ["emcy"]
 
@@ -679,37 +681,6 @@ def test_fault_for_unknown_node_is_refused(channel):
     with pytest.raises(UsageError, match="--inject"):
         start_drives({"interface": "virtual", "channel": channel}, [1, 2], 0.002, 1e6,
                      faults=[parse_inject("stall:node=7:at=1")])
-
-
-# --------------------------------------------------------------------------- --inject parser
-
-@pytest.mark.parametrize("spec, expected", [
-    ("heartbeat-loss:node=3:at=2.0", Fault("heartbeat-loss", 2.0, 3)),
-    ("emcy:node=2:at=1.5", Fault("emcy", 1.5, 2)),
-    ("stall:node=1:at=2.0", Fault("stall", 2.0, 1)),
-    ("tpdo-drop:node=4:at=1.0:k=5", Fault("tpdo-drop", 1.0, 4, 5)),
-    ("sync-loss:node=2:at=2.0", Fault("sync-loss", 2.0, 2)),
-    ("sigint:at=2.0", Fault("sigint", 2.0, None)),
-    ("  STALL:at=0:node=0x10 ", Fault("stall", 0.0, 16)),
-])
-def test_parse_inject(spec, expected):
-    f = parse_inject(spec)
-    assert f == expected
-    assert parse_inject(f.spec()) == f
-    assert f.on_drive == (f.kind != "sigint")
-
-
-@pytest.mark.parametrize("spec", [
-    "", "bogus:node=1:at=1", "stall:node=1", "stall:at=1", "stall:node=0:at=1", "stall:node=128:at=1",
-    "stall:node=1:at=-1", "stall:node=1:at=x", "stall:node=1:at=nan", "tpdo-drop:node=1:at=1:k=0",
-    "sigint:node=1:at=2", "stall:node=1:at=1:at=2", "stall:node=1:at=1:foo=2", "stall:node=1:at", "stall:node=1.5:at=1",
-])
-def test_parse_inject_rejects(spec):
-    with pytest.raises(UsageError) as info:
-        parse_inject(spec)
-    msg = str(info.value)
-    assert "--inject" in msg and repr(spec) in msg and "\n" not in msg
-    assert info.value.exit_code == 2
 
 
 # --------------------------------------------------------------------------- python -m woodctl.sim

@@ -22,7 +22,7 @@ import argparse
 import signal
 import sys
 import threading
-from typing import Sequence
+from collections.abc import Sequence
 
 from ..errors import UsageError, WoodctlError, one_line
 
@@ -123,8 +123,8 @@ def _config(ns: argparse.Namespace) -> dict:
     for f in faults:
         if f.on_drive and f.node not in nodes:
             raise UsageError(f"--inject: bad value {f.spec()!r}: node {f.node} is not one of --nodes {nodes}")
-    return dict(nodes=nodes, cycle_s=cycle_ms / 1000.0, cpu=cpu, initial=initial, few=few, decel=decel,
-                hb=hb, faults=faults)
+    return {"nodes": nodes, "cycle_s": cycle_ms / 1000.0, "cpu": cpu, "initial": initial, "few": few,
+            "decel": decel, "hb": hb, "faults": faults}
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -134,7 +134,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         cfg = _config(ns)
         import math
 
-        from .drive import start_drives
+        from .rig import start_drives
         from .servo import ServoParams
         servo = ServoParams(wn=2 * math.pi * ns.wn_hz, zeta=ns.zeta)
         bus_cfg = {"interface": ns.interface, "channel": ns.channel}
@@ -163,7 +163,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         sys.stderr.write(f"{PROG}: stopped; {summary}\n")
         return 0
     except WoodctlError as exc:
-        sys.stderr.write(f"{PROG}: error: {one_line(exc)}\n")
+        sys.stderr.write(f"{PROG}: error: {one_line(str(exc))}\n")
         return exc.exit_code
     except KeyboardInterrupt:
         return 0

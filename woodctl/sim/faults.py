@@ -1,27 +1,15 @@
-"""Fault-injection specs, shared by the simulated drives and the executor.
+"""Injection specs (``--inject``), shared by the simulated drives and the executor.
 
-A spec is ``KIND:key=value:key=value``, the value of the ``--inject`` flag::
+A spec is ``KIND:key=value:key=value``; :data:`KINDS` lists them and
+``docs/sim.md`` describes what each does and what ``at`` counts from (drive
+kinds: seconds after that drive first entered OPERATION_ENABLED, counted in
+SYNCs x cycle; executor kinds: seconds after streaming starts).
 
-    heartbeat-loss:node=3:at=2.0   drive 3 stops producing its heartbeat (everything else keeps working)
-    emcy:node=2:at=1.5             drive 2 signals a generic error: EMCY 0x1000, error register bit 0,
-                                   FAULT_REACTION_ACTIVE (quick-stop ramp) -> FAULT
-    stall:node=1:at=2.0            axis 1 stops moving (blocked); the target keeps going, so the drive
-                                   trips on following error (0x6065/0x6066): EMCY 0x8611 -> FAULT.
-                                   Needs the axis to be commanded to move after ``at``.
-    tpdo-drop:node=4:at=1.0:k=5    drive 4 does not send its next k TPDOs (k >= 1, default 1)
-    sync-loss:node=2:at=2.0        drive 2 stops seeing SYNC; after 1.5 x 0x1006 it trips:
-                                   EMCY 0x8700 -> FAULT (its fault-reaction ramp runs on the drive's clock)
-    sigint:at=2.0                  SIGINT to the executor (the executor implements it; no node)
-
-Time reference ``at``
----------------------
-For the drive faults, ``at`` is seconds after *that drive* first entered
-OPERATION_ENABLED, measured on the drive as the number of SYNCs it received
-since then times its cycle (0x1006, else the configured cycle): the drive's own
-notion of time, deterministic in lock-step tests and immune to scheduling
-jitter.  A drive that receives no SYNC does not advance its fault clock.  For
-``sigint`` the executor defines the reference (seconds after streaming
-starts); see the executor's documentation.  ``REFERENCE`` names both.
+Drive side: ``heartbeat-loss``, ``emcy`` (optional ``code=0xNNNN``, a CiA
+301/402 error code), ``stall``, ``tpdo-drop`` (``k`` frames), ``sync-loss``.
+Executor side: ``sigint``, ``master-stall`` (``ms``: the executor loop
+freezes), and the operator controls ``hold``, ``resume``, ``override``
+(``r``: feed-rate factor in [0, 1.2]).
 
 Only the standard library is imported here: the executor parses ``--inject``
 without loading canopen or python-control.
@@ -30,68 +18,112 @@ without loading canopen or python-control.
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 
 from ..errors import UsageError
 
-__all__ = ["Fault", "KINDS", "DRIVE_KINDS", "EXECUTOR_KINDS", "REFERENCE", "parse_inject", "parse_injects"]
+__all__ = ["Injection", "KINDS", "DRIVE_KINDS", "EXECUTOR_KINDS", "REFERENCE", "EMCY_DEFAULT_CODE",
+           "OVERRIDE_MAX", "MASTER_STALL_MAX_MS", "parse_inject", "parse_injects", "check_times",
+           "emcy_code_problem"]
 
-#: fault kinds the simulated drives implement
+#: kinds the simulated drives implement
 DRIVE_KINDS = ("heartbeat-loss", "emcy", "stall", "tpdo-drop", "sync-loss")
-#: fault kinds the executor implements
-EXECUTOR_KINDS = ("sigint",)
+#: kinds the executor implements
+EXECUTOR_KINDS = ("sigint", "master-stall", "hold", "resume", "override")
 KINDS = DRIVE_KINDS + EXECUTOR_KINDS
 
-#: what ``Fault.at`` is measured from, per side
+#: what ``Injection.at`` is measured from, per side
 REFERENCE = {
     "drive": "seconds after the drive first entered OPERATION_ENABLED (SYNCs received since then x cycle)",
     "executor": "seconds after streaming starts (executor's clock)",
 }
 
-_KEYS = {
-    "heartbeat-loss": ({"node", "at"}, set()),
-    "emcy": ({"node", "at"}, set()),
-    "stall": ({"node", "at"}, set()),
-    "tpdo-drop": ({"node", "at"}, {"k"}),
-    "sync-loss": ({"node", "at"}, set()),
-    "sigint": ({"at"}, set()),
+#: error code of an ``emcy`` injection without ``code=`` (CiA 301 "generic error")
+EMCY_DEFAULT_CODE = 0x1000
+#: largest feed-rate override factor
+OVERRIDE_MAX = 1.2
+#: longest executor freeze a ``master-stall`` may ask for, ms
+MASTER_STALL_MAX_MS = 60_000.0
+
+#: required and optional keys per kind
+_KEYS: dict[str, tuple[frozenset[str], frozenset[str]]] = {
+    "heartbeat-loss": (frozenset({"node", "at"}), frozenset()),
+    "emcy": (frozenset({"node", "at"}), frozenset({"code"})),
+    "stall": (frozenset({"node", "at"}), frozenset()),
+    "tpdo-drop": (frozenset({"node", "at"}), frozenset({"k"})),
+    "sync-loss": (frozenset({"node", "at"}), frozenset()),
+    "sigint": (frozenset({"at"}), frozenset()),
+    "master-stall": (frozenset({"at", "ms"}), frozenset()),
+    "hold": (frozenset({"at"}), frozenset()),
+    "resume": (frozenset({"at"}), frozenset()),
+    "override": (frozenset({"at", "r"}), frozenset()),
+}
+
+#: CiA 301 / CiA 402 error-code classes: high nibble -> (first, last) allowed high byte
+_EMCY_CLASSES = {
+    0x1: (0x10, 0x10, "generic"), 0x2: (0x20, 0x23, "current"), 0x3: (0x30, 0x33, "voltage"),
+    0x4: (0x40, 0x43, "temperature"), 0x5: (0x50, 0x55, "device hardware"),
+    0x6: (0x60, 0x63, "device software"), 0x7: (0x70, 0x7F, "additional modules"),
+    0x8: (0x80, 0x8A, "monitoring"), 0x9: (0x90, 0x90, "external error"),
+    0xF: (0xF0, 0xFF, "additional functions / device specific"),
 }
 
 
 @dataclass(frozen=True)
-class Fault:
-    """One injected fault.
+class Injection:
+    """One injected condition (a fault, a signal, an executor stall or an operator control).
 
     Attributes
     ----------
     kind : str
-        One of ``KINDS``.
+        One of :data:`KINDS`.
     at : float
         Time of injection, s (see the module docstring for the reference).
     node : int or None
-        Drive node id 1..127; None for ``sigint``.
+        Drive node id 1..127 for the drive kinds; None for the executor kinds.
     k : int
-        Number of frames for ``tpdo-drop`` (1 for the other kinds).
+        Frames for ``tpdo-drop`` (1 for the other kinds).
+    code : int or None
+        EMCY error code for ``emcy`` (None: :data:`EMCY_DEFAULT_CODE`).
+    ms : float or None
+        Freeze length of ``master-stall``, ms.
+    r : float or None
+        Feed-rate factor of ``override``, 0..1.2.
     """
 
     kind: str
     at: float
     node: int | None = None
     k: int = 1
+    code: int | None = None
+    ms: float | None = None
+    r: float | None = None
 
     @property
     def on_drive(self) -> bool:
-        """True when the simulated drive implements this fault."""
+        """True when the simulated drive implements this injection."""
         return self.kind in DRIVE_KINDS
 
+    @property
+    def emcy_code(self) -> int:
+        """The EMCY error code an ``emcy`` injection sends."""
+        return EMCY_DEFAULT_CODE if self.code is None else self.code
+
     def spec(self) -> str:
-        """The canonical spec string (``parse_inject(f.spec()) == f``)."""
+        """The canonical spec string (``parse_inject(i.spec()) == i``)."""
         parts = [self.kind]
         if self.node is not None:
             parts.append(f"node={self.node}")
         parts.append(f"at={self.at:g}")
         if self.kind == "tpdo-drop":
             parts.append(f"k={self.k}")
+        if self.code is not None:
+            parts.append(f"code=0x{self.code:04X}")
+        if self.ms is not None:
+            parts.append(f"ms={self.ms:g}")
+        if self.r is not None:
+            parts.append(f"r={self.r:g}")
         return ":".join(parts)
 
     def __str__(self) -> str:
@@ -102,64 +134,47 @@ def _bad(spec: str, why: str) -> UsageError:
     return UsageError(f"--inject: bad value {spec!r}: {why}")
 
 
-def parse_inject(spec: str) -> Fault:
-    """Parse one ``--inject`` value.
+def emcy_code_problem(code: int) -> str | None:
+    """Why ``code`` is not a CiA 301/402 error code (None when it is one)."""
+    if not 0 <= code <= 0xFFFF:
+        return f"code=0x{code:X} must be a 16-bit error code 0x0001..0xFFFF"
+    if code == 0:
+        return "code=0x0000 means 'no error' (error reset), not an error"
+    cls = _EMCY_CLASSES.get(code >> 12)
+    if cls is None or not cls[0] <= code >> 8 <= cls[1]:
+        classes = ", ".join(f"{lo:02X}xx-{hi:02X}xx {name}" if lo != hi else f"{lo:02X}xx {name}"
+                            for lo, hi, name in _EMCY_CLASSES.values())
+        return f"code=0x{code:04X} is not a CiA 301/402 error code (classes: {classes})"
+    return None
 
-    Parameters
-    ----------
-    spec : str
-        ``KIND:key=value...``, e.g. ``tpdo-drop:node=4:at=1.0:k=5``.
 
-    Returns
-    -------
-    Fault
-
-    Raises
-    ------
-    woodctl.errors.UsageError
-        Unknown kind, unknown/missing/duplicate key, or a bad number; the
-        message names ``--inject`` and the value.
-    """
-    if not isinstance(spec, str) or not spec.strip():
-        raise _bad(str(spec), f"empty; expected KIND:key=value..., KIND one of {', '.join(KINDS)}")
-    text = spec.strip()
-    kind, *items = text.split(":")
-    kind = kind.strip().lower()
-    if kind not in _KEYS:
-        raise _bad(spec, f"unknown fault kind {kind!r}; expected one of {', '.join(KINDS)}")
+def _split(spec: str, kind: str) -> dict[str, str]:
     required, optional = _KEYS[kind]
     values: dict[str, str] = {}
-    for item in items:
+    for item in spec.strip().split(":")[1:]:
         key, sep, value = item.partition("=")
         key, value = key.strip().lower(), value.strip()
         if not sep or not key or not value:
             raise _bad(spec, f"expected key=value, got {item!r}")
         if key not in required | optional:
-            allowed = ", ".join(sorted(required | optional))
-            raise _bad(spec, f"unknown key {key!r} for {kind}; allowed: {allowed}")
+            raise _bad(spec, f"unknown key {key!r} for {kind}; allowed: {', '.join(sorted(required | optional))}")
         if key in values:
             raise _bad(spec, f"key {key!r} given twice")
         values[key] = value
     missing = sorted(required - values.keys())
     if missing:
         raise _bad(spec, f"missing {', '.join(missing)} for {kind}")
+    return values
+
+
+def _float(spec: str, key: str, value: str, what: str) -> float:
     try:
-        at = float(values["at"])
+        x = float(value)
     except ValueError:
-        raise _bad(spec, f"at={values['at']!r} is not a number (seconds)") from None
-    if not math.isfinite(at) or at < 0:
-        raise _bad(spec, f"at={values['at']} must be a finite time >= 0 s")
-    node = None
-    if "node" in values:
-        node = _int(spec, "node", values["node"])
-        if not 1 <= node <= 127:
-            raise _bad(spec, f"node={node} must be a CANopen node id 1..127")
-    k = 1
-    if "k" in values:
-        k = _int(spec, "k", values["k"])
-        if k < 1:
-            raise _bad(spec, f"k={k} must be >= 1 (frames to drop)")
-    return Fault(kind=kind, at=at, node=node, k=k)
+        raise _bad(spec, f"{key}={value!r} is not a number ({what})") from None
+    if not math.isfinite(x):
+        raise _bad(spec, f"{key}={value} must be finite ({what})")
+    return x
 
 
 def _int(spec: str, key: str, value: str) -> int:
@@ -169,10 +184,82 @@ def _int(spec: str, key: str, value: str) -> int:
         raise _bad(spec, f"{key}={value!r} is not an integer") from None
 
 
-def parse_injects(specs: str | list[str] | tuple[str, ...] | None) -> list[Fault]:
+def parse_inject(spec: str) -> Injection:
+    """Parse one ``--inject`` value.
+
+    Parameters
+    ----------
+    spec : str
+        ``KIND:key=value...``, e.g. ``tpdo-drop:node=4:at=1.0:k=5``.
+
+    Returns
+    -------
+    Injection
+
+    Raises
+    ------
+    woodctl.errors.UsageError
+        Unknown kind, unknown/missing/duplicate key, a bad number or an
+        out-of-range value; the message names ``--inject`` and the value.
+    """
+    if not isinstance(spec, str) or not spec.strip():
+        raise _bad(str(spec), f"empty; expected KIND:key=value..., KIND one of {', '.join(KINDS)}")
+    kind = spec.strip().split(":")[0].strip().lower()
+    if kind not in _KEYS:
+        raise _bad(spec, f"unknown kind {kind!r}; expected one of {', '.join(KINDS)}")
+    v = _split(spec, kind)
+    at = _float(spec, "at", v["at"], "seconds")
+    if at < 0:
+        raise _bad(spec, f"at={v['at']} must be a time >= 0 s")
+    out: dict = {}
+    if "node" in v:
+        out["node"] = _int(spec, "node", v["node"])
+        if not 1 <= out["node"] <= 127:
+            raise _bad(spec, f"node={out['node']} must be a CANopen node id 1..127")
+    if "k" in v:
+        out["k"] = _int(spec, "k", v["k"])
+        if out["k"] < 1:
+            raise _bad(spec, f"k={out['k']} must be >= 1 (frames to drop)")
+    if "code" in v:
+        out["code"] = _int(spec, "code", v["code"])
+        why = emcy_code_problem(out["code"])
+        if why:
+            raise _bad(spec, why)
+    if "ms" in v:
+        out["ms"] = _float(spec, "ms", v["ms"], "milliseconds")
+        if not 0 < out["ms"] <= MASTER_STALL_MAX_MS:
+            raise _bad(spec, f"ms={v['ms']} must be in (0, {MASTER_STALL_MAX_MS:g}] ms")
+    if "r" in v:
+        out["r"] = _float(spec, "r", v["r"], "feed-rate factor")
+        if not 0.0 <= out["r"] <= OVERRIDE_MAX:
+            raise _bad(spec, f"r={v['r']} must be in [0, {OVERRIDE_MAX:g}]")
+    return Injection(kind=kind, at=at, **out)
+
+
+def parse_injects(specs: str | Sequence[str] | None) -> list[Injection]:
     """Parse several ``--inject`` values (a list, or one string with ``,`` between specs)."""
     if specs is None:
         return []
     if isinstance(specs, str):
         specs = [s for s in specs.split(",") if s.strip()]
     return [parse_inject(s) for s in specs]
+
+
+def check_times(injections: Iterable[Injection], plan_end_s: float) -> None:
+    """Refuse an injection that would never fire: ``at`` after the plan's end.
+
+    Parameters
+    ----------
+    injections : iterable of Injection
+    plan_end_s : float
+        Time after the start of streaming at which the plan ends, s.
+
+    Raises
+    ------
+    woodctl.errors.UsageError
+        (exit 2) naming ``--inject``, the spec and the plan's end.
+    """
+    for inj in injections:
+        if inj.at > plan_end_s:
+            raise _bad(inj.spec(), f"at={inj.at:g} s is after the plan's end ({plan_end_s:g} s), "
+                                   "so it would never happen")

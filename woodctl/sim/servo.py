@@ -89,7 +89,7 @@ class ServoModel:
         Inputs held over the current cycle.
     """
 
-    __slots__ = ("params", "dt", "_m", "position", "velocity", "target", "v_ff")
+    __slots__ = ("_m", "dt", "params", "position", "target", "v_ff", "velocity")
 
     def __init__(self, params: ServoParams, dt: float, position: float = 0.0) -> None:
         self.params = params
