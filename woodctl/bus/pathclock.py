@@ -195,6 +195,7 @@ class PathClock:
         self.rate_dot = 0.0
         self.limited = False
         self._frac = 1.0
+        self._tight = False
         self.cycles = 0
         self._override = float(override)
         self._mode = _RUN
@@ -333,34 +334,44 @@ class PathClock:
     def _choose(self, r: float, u: float, goal: float) -> float:
         """The candidate between the fallback and the preferred dr/dt, as far toward the preferred as certified.
 
-        The preferred value; then fractions ``f`` of the way to it from the current dr/dt (from the
-        fallback's when both lie on the same side of it): twice the one accepted last cycle (at most
-        1/2), halving down to 1/64, then the current dr/dt itself; without a certified one, the fallback.
+        The preferred value; else fractions of the way to it from the current dr/dt (from the
+        fallback's when both lie on the same side of it), ``f`` twice the one accepted last cycle (at
+        most 1/2): ``f``, then ``f/8`` and, when that passes, ``f/2``; after a cycle where ``f/8``
+        failed, ``f/8`` first (where it fails the larger ones nearly always do); else the current
+        dr/dt itself; else the fallback.  At most four certifications.
         """
         fb = self._fallback(r, u)
         pref = self._preferred(r, u, goal, 4.0 * self.brake_jerk)
-        if abs(pref - fb) > 1e-12:
-            base = u if (pref - u) * (fb - u) < 0.0 else fb
-            if self._certified(r, u, pref):
-                self._frac = 1.0
-                self.limited = False
-                return pref
-            f = 2.0 * self._frac if self._frac < 0.5 else 0.5
-            while f >= 1.0 / 64.0:
-                cand = base + f * (pref - base)
+        self.limited = abs(pref - fb) > 1e-12
+        if not self.limited:
+            self._frac = 1.0
+            return fb
+        if self._certified(r, u, pref):
+            self._frac = 1.0
+            self.limited = False
+            return pref
+        base = u if (pref - u) * (fb - u) < 0.0 else fb
+        f = 2.0 * self._frac if self._frac < 0.25 else 0.5
+        tight = self._tight
+        big = base + f * (pref - base)
+        if not tight and self._certified(r, u, big):
+            self._frac = f
+            return big
+        low = base + 0.125 * f * (pref - base)
+        if self._certified(r, u, low):
+            self._tight = False
+            for g in ((f, 0.5 * f) if tight else (0.5 * f,)):
+                cand = base + g * (pref - base)
                 if self._certified(r, u, cand):
-                    self._frac = f
-                    self.limited = True
+                    self._frac = g
                     return cand
-                f *= 0.5
-            self._frac = 1.0 / 128.0
-            self.limited = True
-            if base == u and self._certified(r, u, u):
-                return u                   # keep dr/dt: on a limit
-            return fb                      # certified when it was committed (an earlier cycle's check)
-        self._frac = 1.0
-        self.limited = False
-        return fb
+            self._frac = 0.125 * f
+            return low
+        self._tight = True
+        self._frac = max(0.0625 * f, 1.0 / 1024.0)
+        if base == u and self._certified(r, u, u):
+            return u                       # keep dr/dt: on a limit
+        return fb                          # certified when it was committed (an earlier cycle's check)
 
     def _certified(self, r: float, u: float, u0: float) -> bool:
         """Whether the cycle ending at dr/dt = ``u0`` and the fallback after it keep every joint within its limits.
