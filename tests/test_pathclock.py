@@ -16,8 +16,7 @@ import math
 import numpy as np
 import pytest
 
-from woodctl.bus.pathclock import (DEFAULT_JERK_PER_ACC, MAX_OVERRIDE, RAMP_JERK_FLOOR, PathClock,
-                                   PathSampler)
+from woodctl.bus.pathclock import DEFAULT_JERK_PER_ACC, MAX_OVERRIDE, RAMP_JERK_FLOOR, PathClock, PathSampler
 from woodctl.errors import TaskError, UsageError, VerificationError
 from woodctl.planner import plan_from_times
 from woodctl.spline import Peaks353, PiecewisePolynomial, poly_abs_max
@@ -282,7 +281,7 @@ def test_constant_rate_is_the_plan_scaled():
 
 
 def test_sampler_is_the_plan_at_tau():
-    plan, task = plan_353(4)
+    plan, _ = plan_353(4)
     cpu = [1e6, 2e5, 166886.05, 3.3e4]
     s = PathSampler(plan, cpu)
     taus = np.concatenate([np.random.default_rng(0).uniform(-1, plan.total_time + 1, 500), plan.breaks])

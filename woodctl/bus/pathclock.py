@@ -20,7 +20,7 @@ import bisect
 import copy
 import math
 from array import array
-from typing import Sequence
+from collections.abc import Sequence
 
 import numpy as np
 
@@ -28,7 +28,7 @@ from ..errors import LimitExcess, TaskError, UsageError, VerificationError
 from ..spline import poly_min_max
 from ..tolerance import REL_TOL
 
-__all__ = ["PathClock", "PathSampler", "MAX_OVERRIDE", "DEFAULT_JERK_PER_ACC", "RAMP_JERK_FLOOR", "STATES"]
+__all__ = ["DEFAULT_JERK_PER_ACC", "MAX_OVERRIDE", "RAMP_JERK_FLOOR", "STATES", "PathClock", "PathSampler"]
 
 #: Largest feed override.
 MAX_OVERRIDE = 1.2
@@ -82,7 +82,7 @@ def _cell_bounds(pp, b0: float, width: float, n: int) -> np.ndarray:
     m = np.clip(np.searchsorted(br, mid, side="right") - 1, 0, br.size - 2)
     cell = np.clip(((mid - b0) / width).astype(int), 0, n - 1)
     shifted = _shift(pp.coeffs[:, m, :], lo - br[m])                    # (J, S, K)
-    J, S, K = shifted.shape
+    J, S = shifted.shape[:2]
     out = np.zeros((J, S, 6))
     c = shifted
     for nu in range(3):
@@ -296,8 +296,7 @@ class PathClock:
         self.rate = r1 if r1 > 0.0 else 0.0
         self.rate_dot = u0
         self.cycles += 1
-        if tau >= self.t_end:
-            tau = self.t_end
+        tau = min(tau, self.t_end)
         self.tau = tau
         if self._mode == _STOP and self._stopped_cycle is None and (
                 tau >= self.t_end or (self.rate == 0.0 and u0 == 0.0)):
@@ -409,7 +408,8 @@ class PathClock:
         if rl < -_EPS:                     # r would go negative (below 0 by rounding only: the step clamps it)
             return False
         b = self._bounds(self.tau, self.tau + rh * span)
-        # every u, w and r*u interval contains 0 (and r >= 0): an interval product is two corners
+        # every u, w and r*u interval contains 0 (and r >= 0): an interval product is two corners.
+        # Conditional expressions, not min()/max() calls: this is the per-cycle hot path.
         rl2, rh2 = rl * rl, rh * rh
         rl3, rh3 = rl2 * rl, rh2 * rh
         rul, ruh = rh * ul, rh * uh
@@ -463,7 +463,7 @@ class PathClock:
             self._stop_bound = (1.0 + STOP_MARGIN) * self._worst_stop() + STOP_MARGIN_CYCLES * self.dt
         return self._stop_bound
 
-    def _fresh(self, tau: float, r: float, u: float, goal: float) -> "PathClock":
+    def _fresh(self, tau: float, r: float, u: float, goal: float) -> PathClock:
         c = copy.copy(self)
         c.tau, c.rate, c.rate_dot, c._goal, c._override, c._mode, c._frac = tau, r, u, goal, goal, _RUN, 1.0
         c.cycles, c._stop_cycle, c._stopped_cycle, c._stop_bound = 0, None, None, -1.0
@@ -533,7 +533,7 @@ class PathSampler:
         br = self._breaks
         tau = br[0] if tau < br[0] else (br[-1] if tau > br[-1] else tau)
         m = bisect.bisect_right(br, tau) - 1
-        m = len(br) - 2 if m > len(br) - 2 else m
+        m = min(m, len(br) - 2)
         s = tau - br[m]
         if out is None:
             out = [0.0] * len(self.cpu)
