@@ -86,8 +86,10 @@ def main() -> int:
     now = time.perf_counter_ns
     timer = min(-(now() - now()) for _ in range(10000))
     print(f"perf_counter_ns pair: {timer} ns (included in every figure below)")
-    print("| cycle | construction (ms) | stop bound (ms) | bound (s) | steady step p50/p99/max (us) | "
-          "ramp step p50/p99/max (us) | certifications per ramp cycle mean/max | counts() p50/p99/max (us) |")
+    print(
+        "| cycle | construction (ms) | stop bound (ms) | bound (s) | steady step p50/p99/max (us) | "
+        "ramp step p50/p99/max (us) | certifications per ramp cycle mean/max | counts() p50/p99/max (us) |"
+    )
     print("|---|---|---|---|---|---|---|---|")
     for cyc in [float(c) / 1e3 for c in a.cycles.split(",")]:
         gc.collect()
@@ -107,9 +109,12 @@ def main() -> int:
                     t3 = now()
                     s.counts(tau, out)
                     cnt.append(now() - t3)
-                print(f"| {cyc * 1e3:g} ms | {(t1 - t0) * 1e3:.0f} | {(t2 - t1 - (t1 - t0)) * 1e3:.0f} | "
-                      f"{clock.stop_bound_s:.3f} | {_pct(steady)} | {_pct(ramp)} | "
-                      f"{np.mean(certs):.2f} / {max(certs)} | {_pct(cnt)} |", flush=True)
+                print(
+                    f"| {cyc * 1e3:g} ms | {(t1 - t0) * 1e3:.0f} | {(t2 - t1 - (t1 - t0)) * 1e3:.0f} | "
+                    f"{clock.stop_bound_s:.3f} | {_pct(steady)} | {_pct(ramp)} | "
+                    f"{np.mean(certs):.2f} / {max(certs)} | {_pct(cnt)} |",
+                    flush=True,
+                )
         finally:
             gc.enable()
     return 0

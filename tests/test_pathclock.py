@@ -32,7 +32,7 @@ CHECK_TOL = 1e-7
 def _mul(a, b):
     out = np.zeros(a.shape[:-1] + (a.shape[-1] + b.shape[-1] - 1,))
     for i in range(a.shape[-1]):
-        out[..., i:i + b.shape[-1]] += a[..., i:i + 1] * b
+        out[..., i : i + b.shape[-1]] += a[..., i : i + 1] * b
     return out
 
 
@@ -69,12 +69,12 @@ def exact_peaks(pp, dt, taus, rates, rate_dots):
         end = np.polyval(cub[k][::-1], 1.0)
         xs.append(_cross(cub[k], br[-1]) if end > br[-1] else 1.0)
         segs += [(k, xs[i], xs[i + 1], m) for i, m in enumerate(range(m0, m1 + 1)) if xs[i + 1] > xs[i]]
-    k, xl, xh, m = (np.array(v) for v in zip(*segs))
+    k, xl, xh, m = (np.array(v) for v in zip(*segs, strict=True))
     L = xh - xl
-    sig = np.zeros((len(k), 4))               # tau(xl + L y) - break, y in [0, 1]
+    sig = np.zeros((len(k), 4))  # tau(xl + L y) - break, y in [0, 1]
     for i in range(4):
         for p in range(i + 1):
-            sig[:, p] += cub[k, i] * math.comb(i, p) * xl ** (i - p) * L ** p
+            sig[:, p] += cub[k, i] * math.comb(i, p) * xl ** (i - p) * L**p
     sig[:, 0] -= br[m]
     out = np.zeros((pp.n_joints, 3))
     for j in range(pp.n_joints):
@@ -100,7 +100,7 @@ def sampled_peaks(pp, dt, taus):
 def assert_within(plan, clock, run, dt=DT):
     """The run's exact continuous-time peaks and its sampled differences are within the clock's limits."""
     taus, rates, dots = run["tau"], run["rate"], run["dot"]
-    lim = np.array([[j.v_max, j.a_max, jl] for j, jl in zip(clock.limits, clock.jerk_limits)])
+    lim = np.array([[j.v_max, j.a_max, jl] for j, jl in zip(clock.limits, clock.jerk_limits, strict=True)])
     pk = exact_peaks(plan.pp, dt, taus, rates, dots)
     assert np.all(pk <= lim * (1 + CHECK_TOL)), f"continuous-time peaks / limits:\n{pk / lim}"
     sp, qmax = sampled_peaks(plan.pp, dt, taus)
@@ -118,8 +118,9 @@ def plan_353(seed):
     wp = rng.uniform(-1.0, 1.0, (4, J))
     v = rng.uniform(0.3, 2.0, J)
     a = rng.uniform(0.5, 3.0, J)
-    joints = tuple(Joint(f"J{i + 1}", "prismatic", 0.0, 0.0, 0.0, 0.0, (-5.0, 5.0), float(v[i]), float(a[i]))
-                   for i in range(J))
+    joints = tuple(
+        Joint(f"J{i + 1}", "prismatic", 0.0, 0.0, 0.0, 0.0, (-5.0, 5.0), float(v[i]), float(a[i])) for i in range(J)
+    )
     task = Task("random", joints, wp)
     t = rng.uniform(1.0, 4.0, 3)
     t = t * Peaks353(wp, v, a).scale(t)
@@ -146,9 +147,17 @@ def plan_cubic(jerks, durations, q0=None, jerk_factor=None, name="cubic"):
     br = np.concatenate([[0.0], np.cumsum(h)])
     pp = PiecewisePolynomial(br, c)
     pk = pp.peaks(3)
-    joints = tuple(JointLimits(f"{name}{i + 1}", float(pk[i, 0]), float(pk[i, 1]),
-                               None if jerk_factor is None else float(jerk_factor * pk[i, 2]), None, "m")
-                   for i in range(J))
+    joints = tuple(
+        JointLimits(
+            f"{name}{i + 1}",
+            float(pk[i, 0]),
+            float(pk[i, 1]),
+            None if jerk_factor is None else float(jerk_factor * pk[i, 2]),
+            None,
+            "m",
+        )
+        for i in range(J)
+    )
     ends = pp(br[[0, -1]])
     return Plan(pp, joints, ends, br[[0, -1]])
 
@@ -214,10 +223,12 @@ def run_clock(clock, events=None, script=(), max_cycles=400_000):
 def random_script(rng, n):
     """A random operator session over a plan of about n cycles: hold, resume, override down and up, maybe stop."""
     low = float(rng.uniform(0.2, 0.9))
-    script = [(int(rng.uniform(0.05, 0.4) * n), None, PathClock.hold),
-              (int(rng.integers(1, 300)), "held", PathClock.resume),
-              (int(rng.integers(50, 400)), None, lambda c: c.set_override(low)),
-              (int(rng.integers(100, 600)), None, lambda c: c.set_override(MAX_OVERRIDE))]
+    script = [
+        (int(rng.uniform(0.05, 0.4) * n), None, PathClock.hold),
+        (int(rng.integers(1, 300)), "held", PathClock.resume),
+        (int(rng.integers(50, 400)), None, lambda c: c.set_override(low)),
+        (int(rng.integers(100, 600)), None, lambda c: c.set_override(MAX_OVERRIDE)),
+    ]
     if rng.random() < 0.5:
         script.append((int(rng.integers(100, 800)), None, PathClock.stop))
     return script
@@ -234,7 +245,7 @@ def check_session(plan, task_limits, seed):
     k_resume = held[-1]
     assert held == list(range(held[0], k_resume + 1))
     tau_held = run["tau"][held[0]]
-    assert np.all(run["tau"][held[0]:k_resume + 1] == tau_held), "tau stays while held"
+    assert np.all(run["tau"][held[0] : k_resume + 1] == tau_held), "tau stays while held"
     assert run["tau"][k_resume + 2] > tau_held, "resume continues from the held tau"
     assert st[-1] in ("done", "stopped")
     return ratios
@@ -243,12 +254,14 @@ def check_session(plan, task_limits, seed):
 @pytest.mark.parametrize("seed", range(6))
 def test_random_353_sessions_stay_within_the_limits(seed):
     plan, task = plan_353(seed)
-    assert plan.verify(task).ratios[:, :2].max() == pytest.approx(1.0, abs=1e-9)   # the plan sits on a limit
+    assert plan.verify(task).ratios[:, :2].max() == pytest.approx(1.0, abs=1e-9)  # the plan sits on a limit
     check_session(plan, plan.limits_for(task), seed)
 
 
-@pytest.mark.parametrize("kind,jerk_factor", [("double-s", None), ("double-s", 1.0), ("double-s", 3.0),
-                                              ("random", None), ("random", 1.0), ("random", 2.0)])
+@pytest.mark.parametrize(
+    "kind,jerk_factor",
+    [("double-s", None), ("double-s", 1.0), ("double-s", 3.0), ("random", None), ("random", 1.0), ("random", 2.0)],
+)
 def test_jerk_like_cubic_sessions_stay_within_the_limits(kind, jerk_factor):
     rng = np.random.default_rng(hash((kind, jerk_factor)) % 2**32)
     make = double_s if kind == "double-s" else random_jerk_plan
@@ -286,7 +299,7 @@ def test_sampler_is_the_plan_at_tau():
     s = PathSampler(plan, cpu)
     taus = np.concatenate([np.random.default_rng(0).uniform(-1, plan.total_time + 1, 500), plan.breaks])
     q = plan.pp(taus)
-    for tau, row in zip(taus, q):
+    for tau, row in zip(taus, q, strict=True):
         assert s.positions(float(tau)) == pytest.approx(list(row), rel=0, abs=1e-15)
         out = [0] * 4
         assert s.counts(float(tau), out) is out
@@ -310,14 +323,14 @@ def test_constant_velocity_hold_against_the_closed_form():
     k_held = st.index("held")
     duration = (k_held - k0) * DT
     U = A / c_
-    optimum = A / Jm + c_ / A                       # symmetric S-curve, both jerks at J/c
-    this_rule = 1.5 * A / Jm + c_ / A               # braking phase at J/(2c): the fallback's jerk
+    optimum = A / Jm + c_ / A  # symmetric S-curve, both jerks at J/c
+    this_rule = 1.5 * A / Jm + c_ / A  # braking phase at J/(2c): the fallback's jerk
     assert optimum - DT <= duration <= this_rule + 4 * DT
     assert duration == pytest.approx(this_rule, rel=0.02)
     u = run["dot"][k0:k_held]
-    assert -u.min() == pytest.approx(U, rel=0.01)   # the ramp uses the whole acceleration budget
+    assert -u.min() == pytest.approx(U, rel=0.01)  # the ramp uses the whole acceleration budget
     assert np.all(-u <= U * (1 + 1e-9))
-    assert_within(plan, clock, {k: v[:k_held + 1] for k, v in run.items() if k != "state"})
+    assert_within(plan, clock, {k: v[: k_held + 1] for k, v in run.items() if k != "state"})
 
 
 def quintic_plan(d=1.0, T=8.0):
@@ -334,7 +347,7 @@ def test_quintic_override_is_capped_at_the_known_peaks():
     run = run_clock(clock)
     assert_within(plan, clock, run)
     tau, r = run["tau"], run["rate"]
-    mid = np.argmin(np.abs(tau - T / 2))           # the velocity peak: r q' <= v_max = q'(T/2) forces r <= 1
+    mid = np.argmin(np.abs(tau - T / 2))  # the velocity peak: r q' <= v_max = q'(T/2) forces r <= 1
     assert r[mid] <= 1.0 + 1e-6
     assert r.max() == pytest.approx(MAX_OVERRIDE)  # and where the plan is slow the override is used
     elapsed = (len(tau) - 1) * DT
@@ -363,7 +376,7 @@ def test_quintic_stop_is_blocked_where_the_plan_brakes_at_a_max():
             rates.append(c.rate)
         rate[name] = rates[100]
         assert c.stop_duration_s <= bound
-    assert rate["braking"] > 0.99 and rate["accelerating"] < 0.95      # 0.2 s after the stop
+    assert rate["braking"] > 0.99 and rate["accelerating"] < 0.95  # 0.2 s after the stop
 
 
 @pytest.mark.parametrize("which", ["353", "double-s"])
@@ -378,15 +391,16 @@ def test_stop_finishes_within_its_bound_from_random_states(which):
         c = PathClock(plan, DT, limits, stop_bound=False)
         k_stop = int(rng.integers(1, n))
         events = {k_stop: PathClock.stop}
-        if rng.random() < 0.5:                       # mid-ramp: after an override change
+        if rng.random() < 0.5:  # mid-ramp: after an override change
             events[max(0, k_stop - int(rng.integers(1, 200)))] = lambda cl: cl.set_override(
-                float(rng.choice([0.3, MAX_OVERRIDE])))
+                float(rng.choice([0.3, MAX_OVERRIDE]))
+            )
         run = run_clock(c, events)
         if c.stop_duration_s is None:
-            continue                                 # the plan ended first
+            continue  # the plan ended first
         worst = max(worst, c.stop_duration_s)
         assert c.stop_duration_s <= bound
-        assert_within(plan, c, {k: v[max(0, k_stop - 3):] for k, v in run.items() if k != "state"})
+        assert_within(plan, c, {k: v[max(0, k_stop - 3) :] for k, v in run.items() if k != "state"})
     assert worst > 0.0
 
 
@@ -403,7 +417,7 @@ def test_fallback_stays_inside_the_box_it_is_certified_with():
         db = dt * (0.5 * au + (nb - 1) * au - 0.5 * wb * dt * nb * (nb - 1)) if nb else 0.0
         top = r1 + db if u0 > 0 else r1
         if u0 < 0 and r1 - db < 0:
-            continue                                 # never certified (r would go negative)
+            continue  # never certified (r would go negative)
         span = dt * (2 + nb)
         lo_r = r1 - db if u0 < 0 else r1
         if top > 1 + 1e-12:
@@ -428,14 +442,14 @@ def test_commands_states_and_bad_input():
     lim = plan.limits_for(task)
     c = PathClock(plan, DT, lim)
     assert c.state == "running" and c.tau == 0.0 and c.rate == 1.0
-    assert not c.resume()                            # not held
+    assert not c.resume()  # not held
     for _ in range(300):
         c.step()
     assert c.hold() and c.state == "ramping"
     while c.state != "held":
         c.step()
     assert c.rate == 0.0 and c.rate_dot == 0.0
-    c.set_override(0.7)                              # remembered, applied on resume
+    c.set_override(0.7)  # remembered, applied on resume
     assert c.state == "held" and c.override == 0.7
     assert c.resume()
     while c.state != "running":

@@ -61,7 +61,7 @@ def _shift(c: np.ndarray, s0: np.ndarray) -> np.ndarray:
     i = np.arange(K)
     binom = np.array([[math.comb(a, b) for b in range(K)] for a in range(K)], dtype=float)
     expo = np.clip(i[:, None] - i[None, :], 0, None)
-    mat = np.where(i[:, None] >= i[None, :], binom * s0[:, None, None] ** expo, 0.0)   # (S, K_from, K_to)
+    mat = np.where(i[:, None] >= i[None, :], binom * s0[:, None, None] ** expo, 0.0)  # (S, K_from, K_to)
     return np.einsum("...si,sik->...sk", c, mat)
 
 
@@ -81,7 +81,7 @@ def _cell_bounds(pp, b0: float, width: float, n: int) -> np.ndarray:
     mid = 0.5 * (lo + hi)
     m = np.clip(np.searchsorted(br, mid, side="right") - 1, 0, br.size - 2)
     cell = np.clip(((mid - b0) / width).astype(int), 0, n - 1)
-    shifted = _shift(pp.coeffs[:, m, :], lo - br[m])                    # (J, S, K)
+    shifted = _shift(pp.coeffs[:, m, :], lo - br[m])  # (J, S, K)
     J, S = shifted.shape[:2]
     out = np.zeros((J, S, 6))
     c = shifted
@@ -91,7 +91,7 @@ def _cell_bounds(pp, b0: float, width: float, n: int) -> np.ndarray:
         out[:, :, 2 * nu] = -mn
         out[:, :, 2 * nu + 1] = mx
     red = np.full((n, J, 6), -np.inf)
-    np.maximum.at(red, cell, out.transpose(1, 0, 2))                     # every cell holds a sub-interval
+    np.maximum.at(red, cell, out.transpose(1, 0, 2))  # every cell holds a sub-interval
     return red
 
 
@@ -139,8 +139,15 @@ class PathClock:
         The latest step was below the preferred ramp (the rate is capped by the limits).
     """
 
-    def __init__(self, plan, cycle_s: float, limits: Sequence | None = None, override: float = 1.0,
-                 max_override: float = MAX_OVERRIDE, stop_bound: bool = True):
+    def __init__(
+        self,
+        plan,
+        cycle_s: float,
+        limits: Sequence | None = None,
+        override: float = 1.0,
+        max_override: float = MAX_OVERRIDE,
+        stop_bound: bool = True,
+    ):
         if not (isinstance(cycle_s, (int, float)) and math.isfinite(cycle_s) and cycle_s > 0):
             raise UsageError(f"cycle: must be a finite number > 0 s, got {cycle_s!r}")
         if not (isinstance(max_override, (int, float)) and 1.0 <= max_override <= 2.0):
@@ -152,13 +159,17 @@ class PathClock:
         if len(joints) != pp.n_joints:
             raise TaskError(f"limits: {len(joints)} joints, plan has {pp.n_joints}")
         pk = pp.peaks(3)
-        excess = [LimitExcess(i, jt.name, nm, float(pk[i, k]), float(lim), jt.unit)
-                  for i, jt in enumerate(joints) for k, (nm, lim) in enumerate((("v_max", jt.v_max),
-                                                                                 ("a_max", jt.a_max)))
-                  if not pk[i, k] <= lim * (1.0 + REL_TOL)]
+        excess = [
+            LimitExcess(i, jt.name, nm, float(pk[i, k]), float(lim), jt.unit)
+            for i, jt in enumerate(joints)
+            for k, (nm, lim) in enumerate((("v_max", jt.v_max), ("a_max", jt.a_max)))
+            if not pk[i, k] <= lim * (1.0 + REL_TOL)
+        ]
         if excess:
-            raise VerificationError("path clock: the plan exceeds its limits at rate 1: "
-                                    + "; ".join(e.describe() for e in excess), tuple(excess))
+            raise VerificationError(
+                "path clock: the plan exceeds its limits at rate 1: " + "; ".join(e.describe() for e in excess),
+                tuple(excess),
+            )
         v = np.array([j.v_max for j in joints], float)
         a = np.array([j.a_max for j in joints], float)
         jb = np.array([DEFAULT_JERK_PER_ACC * j.a_max if j.j_max is None else j.j_max for j in joints], float)
@@ -285,21 +296,24 @@ class PathClock:
             return self.tau
         r, u, goal, dt = self.rate, self.rate_dot, self._goal, self.dt
         if u == 0.0 and r == goal and r <= 1.0:
-            u0 = 0.0                      # steady at r <= 1: the plan scaled by r is within its limits
+            u0 = 0.0  # steady at r <= 1: the plan scaled by r is within its limits
             self.limited = False
         else:
             u0 = self._choose(r, u, goal)
         tau = self.tau + dt * r + dt * dt * (2.0 * u + u0) / 6.0
         r1 = r + 0.5 * dt * (u + u0)
         if abs(r1 - goal) <= _EPS and abs(u0) <= _EPS:
-            r1, u0 = goal, 0.0            # landed (rounding only)
+            r1, u0 = goal, 0.0  # landed (rounding only)
         self.rate = r1 if r1 > 0.0 else 0.0
         self.rate_dot = u0
         self.cycles += 1
         tau = min(tau, self.t_end)
         self.tau = tau
-        if self._mode == _STOP and self._stopped_cycle is None and (
-                tau >= self.t_end or (self.rate == 0.0 and u0 == 0.0)):
+        if (
+            self._mode == _STOP
+            and self._stopped_cycle is None
+            and (tau >= self.t_end or (self.rate == 0.0 and u0 == 0.0))
+        ):
             self._stopped_cycle = self.cycles
         return tau
 
@@ -307,7 +321,7 @@ class PathClock:
         """dr/dt at the end of this cycle on the S-curve to ``goal`` (slew ``wmax``, braking jerk ``brake_jerk``)."""
         dt, wb = self.dt, self.brake_jerk
         d = goal - r - 0.5 * dt * u
-        land = d / dt                     # two-step deadbeat landing: this cycle to land, the next to u = 0
+        land = d / dt  # two-step deadbeat landing: this cycle to land, the next to u = 0
         if abs(land) <= wb * dt and abs(land - u) <= wmax * dt:
             return land
         s = wb * (math.sqrt(0.25 * dt * dt + 2.0 * abs(d) / wb) - 0.5 * dt)
@@ -359,7 +373,7 @@ class PathClock:
         low = base + 0.125 * f * (pref - base)
         if self._certified(r, u, low):
             self._tight = False
-            for g in ((f, 0.5 * f) if tight else (0.5 * f,)):
+            for g in (f, 0.5 * f) if tight else (0.5 * f,):
                 cand = base + g * (pref - base)
                 if self._certified(r, u, cand):
                     self._frac = g
@@ -369,8 +383,8 @@ class PathClock:
         self._tight = True
         self._frac = max(0.0625 * f, 1.0 / 1024.0)
         if base == u and self._certified(r, u, u):
-            return u                       # keep dr/dt: on a limit
-        return fb                          # certified when it was committed (an earlier cycle's check)
+            return u  # keep dr/dt: on a limit
+        return fb  # certified when it was committed (an earlier cycle's check)
 
     def _certified(self, r: float, u: float, u0: float) -> bool:
         """Whether the cycle ending at dr/dt = ``u0`` and the fallback after it keep every joint within its limits.
@@ -384,12 +398,12 @@ class PathClock:
         r1 = r + 0.5 * dt * (u + u0)
         rl, rh = (r, r1) if r <= r1 else (r1, r)
         if (u < 0.0 < u0) or (u0 < 0.0 < u):
-            rx = r - u * u / (2.0 * w)    # extremum of r inside the cycle
+            rx = r - u * u / (2.0 * w)  # extremum of r inside the cycle
             rl, rh = min(rl, rx), max(rh, rx)
         au = abs(u0)
-        nb = math.ceil(au / (wb * dt)) if au > 0.0 else 0    # braking cycles of the fallback (db is max at nb)
+        nb = math.ceil(au / (wb * dt)) if au > 0.0 else 0  # braking cycles of the fallback (db is max at nb)
         span = dt * (2 + nb)
-        db = dt * (0.5 * au + (nb - 1) * au - 0.5 * wb * dt * nb * (nb - 1)) if nb else 0.0   # r change
+        db = dt * (0.5 * au + (nb - 1) * au - 0.5 * wb * dt * nb * (nb - 1)) if nb else 0.0  # r change
         ul, uh = min(u, u0, 0.0), max(u, u0, 0.0)
         top = r1
         if u0 > 0.0:
@@ -401,11 +415,11 @@ class PathClock:
             wl, wh = min(w, 0.0), max(w, wb)
         else:
             wl, wh = min(w, 0.0), max(w, 0.0)
-        if top > 1.0 + _EPS:              # the fallback descends to r = 1
+        if top > 1.0 + _EPS:  # the fallback descends to r = 1
             span += (top - 1.0) / ud + ud / wb + 3.0 * dt
             ul, wl, wh = min(ul, -ud), min(wl, -wb), max(wh, wb)
             rl = min(rl, 1.0 - wb * dt * dt)
-        if rl < -_EPS:                     # r would go negative (below 0 by rounding only: the step clamps it)
+        if rl < -_EPS:  # r would go negative (below 0 by rounding only: the step clamps it)
             return False
         b = self._bounds(self.tau, self.tau + rh * span)
         # every u, w and r*u interval contains 0 (and r >= 0): an interval product is two corners.
@@ -447,7 +461,7 @@ class PathClock:
         lvl = (k - i + 1).bit_length() - 1
         tab, M = self._levels[lvl], self._M
         a0, b0 = i * M, (k - (1 << lvl) + 1) * M
-        return list(map(max, tab[a0:a0 + M], tab[b0:b0 + M]))
+        return list(map(max, tab[a0 : a0 + M], tab[b0 : b0 + M]))
 
     # ------------------------------------------------------------------ stop bound
     @property
@@ -521,12 +535,16 @@ class PathSampler:
         for j, c in enumerate(cpu):
             for x in rng[j]:
                 if abs(round(x * c)) > _INT32_MAX:
-                    raise TaskError(f"can.counts_per_unit[{j}]: joint {names[j]} setpoint {x:g} is "
-                                    f"{x * c:.0f} counts, outside int32")
+                    raise TaskError(
+                        f"can.counts_per_unit[{j}]: joint {names[j]} setpoint {x:g} is "
+                        f"{x * c:.0f} counts, outside int32"
+                    )
         self.cpu = cpu
         self._breaks = [float(b) for b in pp.breaks]
-        self._coef = [[tuple(float(x) for x in pp.coeffs[j, m, ::-1]) for j in range(pp.n_joints)]
-                      for m in range(pp.coeffs.shape[1])]
+        self._coef = [
+            [tuple(float(x) for x in pp.coeffs[j, m, ::-1]) for j in range(pp.n_joints)]
+            for m in range(pp.coeffs.shape[1])
+        ]
 
     def positions(self, tau: float, out: list[float] | None = None) -> list[float]:
         """q(tau) per joint (m or rad), tau clamped to the plan; written into ``out`` when given."""
