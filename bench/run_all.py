@@ -50,6 +50,7 @@ QUICK_FALLBACK: dict[str, str] = {
     "bench_table3": "--runs 3 --iters 100 --out bench-out/quick/table3-timing",
     "bench_reference": "--repeat 1 --ks 5,10 --sweep 2 --out bench-out/quick/results_reference.md",
     "bench_stream_timing": "--runs 1 --cycles 2",
+    "bench_demo_series": "--runs 2 --cycle-ms 2",
 }
 
 

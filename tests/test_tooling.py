@@ -14,12 +14,17 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def _run_all():
-    spec = importlib.util.spec_from_file_location("bench_run_all", ROOT / "bench" / "run_all.py")
+def _load(name: str, path: Path):
+    """Import a script of the repository (bench/, tools/) as a module."""
+    spec = importlib.util.spec_from_file_location(name, path)
     mod = importlib.util.module_from_spec(spec)
-    sys.modules["bench_run_all"] = mod
+    sys.modules[name] = mod
     spec.loader.exec_module(mod)
     return mod
+
+
+def _run_all():
+    return _load("bench_run_all", ROOT / "bench" / "run_all.py")
 
 
 # ---------------------------------------------------------------------------- --version
@@ -254,11 +259,7 @@ def test_plot_convergence_draws_the_medians_with_zeros_at_the_floor():
 
 
 def _layout():
-    spec = importlib.util.spec_from_file_location("check_layout", ROOT / "tools" / "check_layout.py")
-    mod = importlib.util.module_from_spec(spec)
-    sys.modules["check_layout"] = mod
-    spec.loader.exec_module(mod)
-    return mod
+    return _load("check_layout", ROOT / "tools" / "check_layout.py")
 
 
 def test_check_layout_finds_each_rule(tmp_path):
