@@ -267,7 +267,7 @@ def test_check_layout_finds_each_rule(tmp_path):
     pkg = tmp_path / "woodctl"
     (pkg / "bus").mkdir(parents=True)
     (pkg / "__init__.py").write_text('"""Package."""\n')
-    (pkg / "a.py").write_text('"""A (see DESIGN 3.7)."""\nfrom . import b\n')
+    (pkg / "a.py").write_text('"""A (see DESIGN 3.7, docs/nothing.md)."""\nfrom . import b\n')
     (pkg / "b.py").write_text('"""B."""\nfrom .a import x\n\n\ndef f():\n    from . import c\n')
     (pkg / "c.py").write_text('"""C."""\n\n\ndef g():\n    from .b import f\n' + "    y = 1\n" * 100)
     (pkg / "bus" / "__init__.py").write_text('"""Bus."""\n')
@@ -275,6 +275,7 @@ def test_check_layout_finds_each_rule(tmp_path):
     (pkg / "plot.py").write_text('"""' + "line\n" * 21 + '"""\nimport matplotlib\n' + "z = 1\n" * 600)
     got = {(path, code, msg) for path, _, code, msg in cl.check(pkg)}
     assert ("woodctl/a.py", "R001", "points outside the repository: 'DESIGN' (use docs/)") in got
+    assert ("woodctl/a.py", "R002", "points to docs/nothing.md, which does not exist") in got
     assert ("woodctl/a.py", "C001", "import cycle: woodctl.a <-> woodctl.b") in got
     assert ("woodctl/a.py", "C002", "import cycle through lazy imports: woodctl.a <-> woodctl.b <-> woodctl.c") in got
     assert ("woodctl/c.py", "L100", "function g has 102 lines (> 100)") in got
@@ -284,7 +285,7 @@ def test_check_layout_finds_each_rule(tmp_path):
     assert ("woodctl/plot.py", "L600", "module has 623 lines (> 600)") in got
     assert ("woodctl/plot.py", "L020", "module docstring has 21 lines (> 20)") in got
     assert not any(code == "I001" and path == "woodctl/plot.py" for path, code, _ in got)
-    assert len(got) == 9
+    assert len(got) == 10
     assert cl.main(["--root", str(pkg)]) == 1
 
 
@@ -292,6 +293,8 @@ def test_check_layout_is_quiet_on_a_clean_package(tmp_path, capsys):
     cl = _layout()
     pkg = tmp_path / "woodctl"
     (pkg / "reference").mkdir(parents=True)
+    (tmp_path / "docs").mkdir()
+    (tmp_path / "docs" / "design.md").write_text("# design\n")
     (pkg / "__init__.py").write_text('"""Package: see docs/design.md §3."""\n')
     (pkg / "reference" / "__init__.py").write_text('"""Ref."""\nimport casadi\nfrom .. import spline\n')
     (pkg / "spline.py").write_text('"""Spline."""\nimport numpy\n')

@@ -12,6 +12,7 @@ Codes (the rules are in docs/design.md §3.2 and §8):
 - ``I001`` a heavy import outside its place: CasADi outside woodctl/reference/, matplotlib outside
   woodctl/plot.py, CasADi / scipy / filterpy / python-control / matplotlib in woodctl/bus/
 - ``R001`` a pointer outside the repository ("DESIGN 3.7", "issue item 5", "items 3-6", "../shared")
+- ``R002`` a pointer to a file under docs/ that does not exist
 
 Standard library only; nothing is imported from the checked package.
 """
@@ -29,6 +30,7 @@ from pathlib import Path
 MAX_FUNCTION = 100
 MAX_MODULE = 600
 MAX_MODULE_DOC = 20
+DOCS = re.compile(r"\bdocs/[\w./-]*\w")
 OUTSIDE = re.compile(r"DESIGN(\.md)?\b|\bissue items?\b|\bitems? \d+(-\d+)?\b|\.\./shared|/work/shared")
 #: (top-level package, where it may be imported: path prefixes relative to the root's parent)
 PLACES: dict[str, tuple[str, ...]] = {
@@ -150,6 +152,9 @@ def check(root: Path) -> list[tuple[str, int, str, str]]:
             m = OUTSIDE.search(text)
             if m:
                 found.append((rel, i, "R001", f"points outside the repository: {m.group(0)!r} (use docs/)"))
+            for d in DOCS.findall(text):
+                if not (base / d).exists():
+                    found.append((rel, i, "R002", f"points to {d}, which does not exist"))
         mod = names[p]
         for target, line, lazy in imports(tree, mod, p.name == "__init__.py", known):
             top = target.split(".")[0]
