@@ -119,7 +119,7 @@ def test_range_kept_where_the_unconstrained_optimum_leaves_it(paper_task):
     out = _jerk_nlp.solve_segments(solver, guess, wp, (np.zeros(4), np.zeros(4)), lim, K, jerk_mod.T_MIN, False)
     assert out["ok"]
     with pytest.raises(InfeasibleError, match=r"joint 1 \(X\) leaves its range \[0, 1\]") as ei:
-        jerk_mod._exact_result(task, wp, lim, {"T": out["T"], "jerk": out["jerk"], "log": []}, K)
+        jerk_mod._exact_result(task, wp, lim, {**out, "log": []}, K)
     assert ei.value.exit_code == 3
     # both strategies keep to the range, exactly from the coefficients, using the certificate
     for strategy in ("window", "global"):

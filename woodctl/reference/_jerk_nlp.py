@@ -145,8 +145,8 @@ def solve_segments(solver: Any, guess: tuple, wp: np.ndarray, start: tuple[np.nd
     Returns
     -------
     dict
-        ``ok``, ``status``, ``iters``; when ok: ``T`` (S,), ``jerk`` (J, S K) in SI units; else ``x`` (the
-        last iterate) and ``peak`` ((joint, limit name, value/limit) nearest to binding).
+        ``ok``, ``status``, ``iters``; when ok: ``T`` (S,), ``jerk`` (J, S K), ``v_end``, ``a_end`` (J, S:
+        the NLP's node states at the segment ends) in SI units; else ``peak`` ((joint, limit name, value/limit) nearest to binding).
     """
     P, J = wp.shape
     S = P - 1
@@ -189,8 +189,13 @@ def solve_segments(solver: Any, guess: tuple, wp: np.ndarray, start: tuple[np.nd
     if status not in OK_STATUS:
         return {"ok": False, "status": status, "iters": iters, "peak": _nearest_limit(xs, S, N, J)}
     xs = np.clip(xs, lbx, ubx)
-    jerk = np.stack([xs[S + j * nb + o["u"].start:S + j * nb + o["u"].stop] for j in range(J)]) * jmax[:, None]
-    return {"ok": True, "status": status, "iters": iters, "T": xs[:S].copy(), "jerk": jerk}
+    blk = [xs[S + j * nb:S + (j + 1) * nb] for j in range(J)]
+    jerk = np.stack([b[o["u"]] for b in blk]) * jmax[:, None]
+    ends = K * np.arange(1, S + 1)
+    v_end = np.stack([b[o["v"]][ends] for b in blk]) * vmax[:, None]
+    a_end = np.stack([b[o["a"]][ends] for b in blk]) * amax[:, None]
+    return {"ok": True, "status": status, "iters": iters, "T": xs[:S].copy(), "jerk": jerk, "v_end": v_end,
+            "a_end": a_end}
 
 
 def _nearest_limit(x: np.ndarray, S: int, N: int, J: int) -> tuple[int, str, float]:

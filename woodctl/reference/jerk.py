@@ -67,17 +67,22 @@ def _propagate(start: tuple, jerk: np.ndarray, h: np.ndarray) -> tuple[np.ndarra
     return q, v, a
 
 
-def _exact_jerk_plan(wp: np.ndarray, T: np.ndarray, jerk: np.ndarray, K: int) -> tuple[np.ndarray, np.ndarray]:
-    """Exact trajectory from durations (S,) and jerks (J, S K): breaks (S K + 1,), coefficients (J, S K, 4).
+def _exact_jerk_plan(wp: np.ndarray, T: np.ndarray, jerk: np.ndarray, K: int, v_end: np.ndarray,
+                     a_end: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Exact trajectory from durations (S,), jerks (J, S K) and the NLP's end states (J, S) of every segment.
 
     Segment by segment from the exact state where the previous one ended: the states are
     re-propagated in floating point and the segment's jerks get the minimum-norm correction (linear
-    in the jerks for fixed durations) that puts it on its end point; the last ``L = ceil(3 / K)``
-    segments are corrected together so that the motion also ends at rest.  Cost linear in S K.
+    in the jerks for fixed durations) that puts it on its path point and on the NLP's velocity and
+    acceleration there (rest at the last point), so rounding never accumulates from segment to
+    segment.  With ``K < 3`` only the position is matched per segment and the last ``ceil(3 / K)``
+    segments are corrected together onto the final rest.  Cost linear in S K.
     """
     S = T.size
     J = wp.shape[1]
-    L = min(S, -(-3 // K))
+    v_end, a_end = v_end.copy(), a_end.copy()
+    v_end[:, -1] = a_end[:, -1] = 0.0
+    L = 1 if K >= 3 else min(S, -(-3 // K))
     h = np.repeat(T / K, K)
     jerk = jerk.copy()
     C = np.empty((J, S * K, 4))
@@ -87,15 +92,13 @@ def _exact_jerk_plan(wp: np.ndarray, T: np.ndarray, jerk: np.ndarray, K: int) ->
         sl = slice(s0 * K, s1 * K)
         hb = h[sl]
         ends = K * np.arange(1, s1 - s0 + 1)
-        last = s1 == S
-        target = wp[s0 + 1:s1 + 1].T
-        if last:
-            target = np.hstack([target, np.zeros((J, 2))])
+        full = K >= 3 or s1 == S
+        target = np.hstack([wp[s0 + 1:s1 + 1].T] + ([v_end[:, s1 - 1:s1], a_end[:, s1 - 1:s1]] if full else []))
         zq, zv, za = _propagate((np.zeros(hb.size),) * 3, np.eye(hb.size), hb)
-        M = np.vstack([zq[:, ends].T] + ([zv[:, -1], za[:, -1]] if last else []))
+        M = np.vstack([zq[:, ends].T] + ([zv[:, -1], za[:, -1]] if full else []))
         for _ in range(2):
             q, v, a = _propagate(state, jerk[:, sl], hb)
-            now = np.hstack([q[:, ends]] + ([v[:, -1:], a[:, -1:]] if last else []))
+            now = np.hstack([q[:, ends]] + ([v[:, -1:], a[:, -1:]] if full else []))
             jerk[:, sl] += np.linalg.lstsq(M, (target - now).T, rcond=None)[0].T
         q, v, a = _propagate(state, jerk[:, sl], hb)
         q[:, ends] = wp[s0 + 1:s1 + 1].T             # the last rounding (<= 1e-15) at the path points
@@ -272,7 +275,7 @@ def _windows(task: Any, wp: np.ndarray, lim: np.ndarray, K: int, guesses: list, 
     S, J = wp.shape[0] - 1, wp.shape[1]
     i, prev = 0, None
     start = (wp[0], np.zeros(J), np.zeros(J))
-    Ts, jerks, log, per_window, setup = [], [], [], [], 0.0
+    Ts, jerks, vs, acs, log, per_window, setup = [], [], [], [], [], [], 0.0
     n_win = 1 if S <= WINDOW else 1 + -(-(S - WINDOW) // COMMIT)
     while True:
         W = min(WINDOW, S - i)
@@ -293,15 +296,18 @@ def _windows(task: Any, wp: np.ndarray, lim: np.ndarray, K: int, guesses: list, 
         q, v, a = _propagate(start, out["jerk"], h)
         Ts.append(out["T"][:c])
         jerks.append(out["jerk"][:, :c * K])
+        vs.append(out["v_end"][:, :c])
+        acs.append(out["a_end"][:, :c])
         if last:
             break
-        start = (wp[i + c], v[:, c * K], a[:, c * K])
+        start = (wp[i + c], out["v_end"][:, c - 1], out["a_end"][:, c - 1])
         # next window's first guess: this window's tail, then rest-to-rest through the new points
         tail = (out["T"][c:], q[:, c * K:], v[:, c * K:], a[:, c * K:])
         new = _sub_guess(guesses[-2][1], i + W, min(i + c + WINDOW, S), K)
         prev = (np.concatenate([tail[0], new[0]]),) + tuple(np.hstack([t, n[:, 1:]]) for t, n in zip(tail[1:], new[1:]))
         i += c
-    return {"ok": True, "T": np.concatenate(Ts), "jerk": np.hstack(jerks), "log": log, "per_window": per_window,
+    return {"ok": True, "T": np.concatenate(Ts), "jerk": np.hstack(jerks), "v_end": np.hstack(vs),
+            "a_end": np.hstack(acs), "log": log, "per_window": per_window,
             "setup": setup, "warm_start": out["warm_start"]}
 
 
@@ -313,7 +319,7 @@ def _global(task: Any, wp: np.ndarray, lim: np.ndarray, K: int, guesses: list, m
     out = _solve_one(J, K, guesses, wp, (wp[0], np.zeros(J), np.zeros(J)), lim, log)
     if not out["ok"]:
         return {"ok": False, "out": out, "log": log, "window": (0, S), "setup": out["setup"]}
-    return {"ok": True, "T": out["T"], "jerk": out["jerk"], "log": log,
+    return {"ok": True, "T": out["T"], "jerk": out["jerk"], "v_end": out["v_end"], "a_end": out["a_end"], "log": log,
             "per_window": [sum(a["iterations"] for a in log)], "setup": out["setup"], "warm_start": out["warm_start"]}
 
 
@@ -393,7 +399,7 @@ def solve_jerk(task: Any, K: int = 20, warm_start: Any = None, strategy: str | N
 
 def _exact_result(task: Any, wp: np.ndarray, lim: np.ndarray, res: dict, K: int) -> tuple:
     """Exact plan from the solver's durations and jerks, time-scaled onto the limits; range checked."""
-    breaks, C = _exact_jerk_plan(wp, res["T"], res["jerk"], K)
+    breaks, C = _exact_jerk_plan(wp, res["T"], res["jerk"], K, res["v_end"], res["a_end"])
     pp = PiecewisePolynomial(breaks, C)
     ratios = pp.peaks(3) / lim[:3].T
     s = max(1.0, float(ratios[:, 0].max()), math.sqrt(float(ratios[:, 1].max())), float(np.cbrt(ratios[:, 2].max())))
