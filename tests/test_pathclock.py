@@ -479,3 +479,5 @@ def test_commands_states_and_bad_input():
     done = PathClock(plan, DT, lim, stop_bound=False)
     run_clock(done)
     assert done.state == "done" and done.tau == plan.total_time and not done.hold()
+    done.stop()
+    assert done.stop_duration_s == 0.0 and done.state == "done"

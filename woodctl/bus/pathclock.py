@@ -257,6 +257,8 @@ class PathClock:
         if self._mode != _STOP:
             self._mode, self._goal = _STOP, 0.0
             self._stop_cycle = self.cycles
+            if self.done:
+                self._stopped_cycle = self.cycles
         return self._stop_bound
 
     # ------------------------------------------------------------------ state
