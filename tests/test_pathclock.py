@@ -300,7 +300,7 @@ def test_sampler_is_the_plan_at_tau():
     taus = np.concatenate([np.random.default_rng(0).uniform(-1, plan.total_time + 1, 500), plan.breaks])
     q = plan.pp(taus)
     for tau, row in zip(taus, q, strict=True):
-        assert s.positions(float(tau)) == pytest.approx(list(row), rel=0, abs=1e-15)
+        assert s.positions(float(tau)) == list(row)  # the same Horner steps: bit for bit
         out = [0] * 4
         assert s.counts(float(tau), out) is out
         assert out == [int(x) for x in np.rint(row * np.array(cpu))]
