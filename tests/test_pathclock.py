@@ -300,7 +300,7 @@ def test_sampler_is_the_plan_at_tau():
     taus = np.concatenate([np.random.default_rng(0).uniform(-1, plan.total_time + 1, 500), plan.breaks])
     q = plan.pp(taus)
     for tau, row in zip(taus, q, strict=True):
-        assert s.positions(float(tau)) == pytest.approx(list(row), rel=0, abs=1e-15)
+        assert s.positions(float(tau)) == list(row)  # the same Horner steps: bit for bit
         out = [0] * 4
         assert s.counts(float(tau), out) is out
         assert out == [int(x) for x in np.rint(row * np.array(cpu))]
@@ -479,3 +479,5 @@ def test_commands_states_and_bad_input():
     done = PathClock(plan, DT, lim, stop_bound=False)
     run_clock(done)
     assert done.state == "done" and done.tau == plan.total_time and not done.hold()
+    done.stop()
+    assert done.stop_duration_s == 0.0 and done.state == "done"
