@@ -6,8 +6,8 @@ References
   length, so the K-interval grid holds the continuous optimum exactly): jerk-bound only,
   ``T = (32 d / j)^(1/3)``; acceleration reached, ``d = 6 a^3 / j^2``, ``T = 6 a / j``.
 * The scaling law: limits ``(lam v, lam^2 a, lam^3 j)`` give the same motion ``lam`` times faster.
-* The global NLP (the ``"global"`` strategy, today's planner) on small tasks: the windowed default
-  is no more than 0.2 % slower.
+* The global NLP (the ``"global"`` strategy, K = 20) on small tasks: the default (Ruckig segments
+  between searched path-point states) and the windowed NLP are no more than 0.2 % slower.
 * The paper's task: the issue's bounds (2 a_max: <= 4.06 s, 10 a_max: <= 3.48 s).
 * Feasibility only from the plan's coefficients (``Plan.verify(task)``: v, a, j and the range).
 """
@@ -26,18 +26,29 @@ pytest.importorskip("casadi")
 
 from woodctl.errors import InfeasibleError, UsageError  # noqa: E402
 from woodctl.planner import plan_jerk  # noqa: E402
-from woodctl.reference import _jerk_nlp, jerk as jerk_mod  # noqa: E402
+from woodctl.reference import _casadi, _jerk_nlp, _jerk_ruckig, _jerk_states, jerk as jerk_mod  # noqa: E402
 from woodctl.reference.jerk import solve_jerk  # noqa: E402
-from woodctl.task import load_task  # noqa: E402
+from woodctl.spline import PiecewisePolynomial  # noqa: E402
+from woodctl.trajectory import Plan, limits_of  # noqa: E402
 from woodctl.tolerance import REL_TOL  # noqa: E402
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 
 
-def _check(p, task, K):
+def _plan(task, K=20, strategy=None):
+    """A Plan from solve_jerk with the given strategy (plan_jerk takes the default)."""
+    sol = solve_jerk(task, K=K, strategy=strategy)
+    return Plan(PiecewisePolynomial(sol.breaks, sol.coeffs), limits_of(task.joints), task.waypoints.copy(),
+                sol.waypoint_times, method="jerk", mode="sync", info=sol.info)
+
+
+def _check(p, task, K=None):
     P, J = task.waypoints.shape
-    assert p.coefficients.shape == (J, (P - 1) * K, 4)
-    np.testing.assert_array_equal(p.waypoint_times, p.breaks[::K])
+    if K is not None:                                   # the NLP strategies: K equal intervals per segment
+        assert p.coefficients.shape == (J, (P - 1) * K, 4)
+        np.testing.assert_array_equal(p.waypoint_times, p.breaks[::K])
+    else:
+        assert np.all(np.isin(p.waypoint_times, p.breaks))
     rep = p.verify(task)
     assert rep.feasible, rep.violations
     assert np.all(rep.ratios <= 1 + REL_TOL)
@@ -59,27 +70,46 @@ def _one_axis(paper_task, d, v, a, j):
     return dataclasses.replace(paper_task, joints=joints, waypoints=wp)
 
 
-def test_closed_form_jerk_bound_only(paper_task):
+@pytest.mark.parametrize("strategy", ["ruckig", "global"])
+def test_closed_form_jerk_bound_only(paper_task, strategy):
     # four phases +j, -j, -j, +j of length t: d = 2 j t^3, peaks a = j t, v = j t^2 (below the limits)
     j, d = 2.0, 0.2
     T = (32 * d / j) ** (1 / 3)
     task = _one_axis(paper_task, d, v=0.6, a=0.8, j=j)
     assert j * (T / 4) < 0.8 and j * (T / 4) ** 2 < 0.6
-    p = plan_jerk(task, K=8)
-    _check(p, task, 8)
+    K = 8 if strategy == "global" else None
+    p = _plan(task, K=8, strategy=strategy)
+    _check(p, task, K)
     assert p.total_time == pytest.approx(T, rel=1e-7)
 
 
-def test_closed_form_acceleration_reached(paper_task):
+@pytest.mark.parametrize("strategy", ["ruckig", "global"])
+def test_closed_form_acceleration_reached(paper_task, strategy):
     # six phases of length t = a / j (+j, 0, -j, -j, 0, +j): d = 6 a^3 / j^2, T = 6 a / j, v peak 2 a^2 / j
     a, j = 0.5, 1.6
     d, T = 6 * a ** 3 / j ** 2, 6 * a / j
     task = _one_axis(paper_task, d, v=0.9, a=a, j=j)
     assert 2 * a * a / j < 0.9
-    p = plan_jerk(task, K=12)
-    _check(p, task, 12)
+    K = 12 if strategy == "global" else None
+    p = _plan(task, K=12, strategy=strategy)
+    _check(p, task, K)
     assert p.total_time == pytest.approx(T, rel=1e-7)
     assert p.peaks[0]["acceleration"] == pytest.approx(a, rel=1e-6)
+
+
+def test_closed_form_velocity_reached(paper_task):
+    # seven phases: jerk t1 = a / j, constant a for t2, -j for t1, cruise at v, mirrored:
+    # v = a t1 + a t2 (t1 + t2 = v / a), d = v (v / a + a / j) + v tc, T = 2 (v / a + a / j) - ... closed form:
+    # T = d / v + v / a + a / j when the cruise exists (d >= v (v / a + a / j))
+    v, a, j = 0.3, 0.6, 2.4
+    d = 0.6
+    assert d >= v * (v / a + a / j)
+    T = d / v + v / a + a / j
+    task = _one_axis(paper_task, d, v=v, a=a, j=j)
+    p = plan_jerk(task)
+    _check(p, task)
+    assert p.total_time == pytest.approx(T, rel=1e-9)
+    assert p.peaks[0]["velocity"] == pytest.approx(v, rel=1e-9)
 
 
 def test_scaling_law(paper_task):
@@ -88,14 +118,16 @@ def test_scaling_law(paper_task):
     fast = dataclasses.replace(base, joints=tuple(
         dataclasses.replace(jt, v_max=lam * jt.v_max, a_max=lam ** 2 * jt.a_max, j_max=lam ** 3 * jt.j_max)
         for jt in base.joints))
-    s1, s2 = solve_jerk(base, K=10), solve_jerk(fast, K=10)
-    assert s2.waypoint_times[-1] == pytest.approx(s1.waypoint_times[-1] / lam, rel=1e-6)
+    for strategy in ("ruckig", "global"):
+        s1, s2 = solve_jerk(base, K=10, strategy=strategy), solve_jerk(fast, K=10, strategy=strategy)
+        assert s2.waypoint_times[-1] == pytest.approx(s1.waypoint_times[-1] / lam, rel=1e-6)
 
 
 @pytest.mark.parametrize("scale, bound", [(2.0, 4.06), (10.0, 3.48)])
 def test_paper_task_bounds_and_global_reference(paper_task, scale, bound):
     p = plan_jerk(paper_task, K=20, jerk_scale=scale)
-    _check(p, paper_task.with_jerk_scale(scale), 20)
+    _check(p, paper_task.with_jerk_scale(scale))
+    assert p.info["strategy"] == "ruckig"
     assert p.total_time <= bound
     ref = solve_jerk(paper_task.with_jerk_scale(scale), K=20, strategy="global")
     assert p.total_time <= ref.waypoint_times[-1] * (1 + 2e-3)
@@ -127,13 +159,48 @@ def test_range_kept_where_the_unconstrained_optimum_leaves_it(paper_task):
         assert any(a.get("range_certificate") for a in sol.info["attempts"])
         assert sol.waypoint_times[-1] >= out["T"].sum() * (1 - 1e-9)     # the range costs time, never gains it
     p = plan_jerk(task, K=K)
-    _check(p, task, K)
+    _check(p, task)
     assert p.verify(task).position[0, 1] <= 1.0 + 1e-12
+
+
+def test_range_repair_when_ruckig_leaves_the_range(paper_task, monkeypatch):
+    # states searched without the range (the search itself rejects out-of-range segments): at them,
+    # Ruckig's segment between path points 2 and 3 takes Z above 1.5 (Ruckig ignores ranges)
+    task = _random_task(paper_task, 4, 0, scale=10.0)
+    wp = task.waypoints
+    lim = np.vstack([task.v_max, task.a_max, task.j_max] + list(np.array([j.range for j in task.joints]).T))
+    free = _jerk_states.Otg(*lim[:3], np.full(4, -1e3), np.full(4, 1e3))
+    V, A, T = _jerk_states.initial_states(wp, free)
+    with _casadi.interruptible("test") as mon:
+        _jerk_states.refine_states(wp, free, V, A, T, mon)
+    otg = _jerk_states.Otg(*lim)
+    names = [j.name for j in task.joints]
+    out = _jerk_ruckig.ruckig_plan(wp, V.copy(), A.copy(), otg, lim, names, "t")
+    assert [1, 1] in [list(r) for r in out["repairs"]]
+    lo, hi = jerk_mod.poly_min_max(out["coeffs"], np.broadcast_to(np.diff(out["breaks"]), out["coeffs"].shape[:2]))
+    assert np.all(lo.min(axis=1) >= lim[3]) and np.all(hi.max(axis=1) <= lim[4])
+    assert out["T"].sum() >= T.sum()                                 # the repair costs time, never gains it
+    p = plan_jerk(task)                                              # the default keeps to the range
+    _check(p, task)
+    monkeypatch.setattr(_jerk_ruckig, "REPAIR_FACTORS", ())          # no repair: the exact check refuses
+    with pytest.raises(InfeasibleError, match=r"t: jerk planner: joint 2 \(Z\) leaves its range bound 1.5 by "
+                                              r".* between path points 2 and 3, even at rest at both") as ei:
+        _jerk_ruckig.ruckig_plan(wp, V.copy(), A.copy(), otg, lim, names, "t")
+    assert ei.value.exit_code == 3
+
+
+@pytest.mark.parametrize("scale", [2.0, 10.0])
+def test_default_against_global_on_random_tasks(paper_task, scale):
+    task = _random_task(paper_task, 8, 1, scale=scale)
+    p = plan_jerk(task)
+    _check(p, task)
+    ref = solve_jerk(task, K=20, strategy="global")
+    assert p.total_time <= ref.waypoint_times[-1] * (1 + 2e-3)
 
 
 def test_window_against_global_on_a_random_task(paper_task):
     task = _random_task(paper_task, 11, 3)
-    p = plan_jerk(task, K=10)
+    p = _plan(task, K=10, strategy="window")
     _check(p, task, 10)
     assert p.info["strategy"] == "window" and p.info["windows"] == len(p.info["window_iterations"]) >= 2
     ref = solve_jerk(task, K=10, strategy="global")

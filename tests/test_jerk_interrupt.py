@@ -44,12 +44,15 @@ RUNNER = ("import sys; import woodctl.reference.jerk as j; j.DEFAULT_STRATEGY = 
           "from woodctl.cli import main; sys.argv = ['woodctl'] + sys.argv[1:]; raise SystemExit(main())")
 
 
-def _interrupt(tmp_path, sig):
-    task = _task_file(tmp_path, 24)
+def _interrupt(tmp_path, sig, default=False):
+    """SIGINT/SIGTERM at the first progress line: the global NLP on 24 points (progress after 1 s), or the
+    default strategy on 256 points with progress from the start (WOODCTL_PROGRESS_AFTER=0)."""
+    task = _task_file(tmp_path, 256 if default else 24)
     out = tmp_path / "plan.json"
-    cmd = [sys.executable, "-c", RUNNER, "plan", str(task), "--method", "jerk", "--jerk-scale", "2",
-           "--out", str(out)]
-    p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT)
+    head = ["-m", "woodctl.cli"] if default else ["-c", RUNNER]
+    cmd = [sys.executable, *head, "plan", str(task), "--method", "jerk", "--jerk-scale", "2", "--out", str(out)]
+    env = dict(os.environ, WOODCTL_PROGRESS_AFTER="0") if default else None
+    p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT, env=env)
     try:
         first = p.stderr.readline()          # the first progress line: the solve has run for > 1 s
         sent = time.perf_counter()
@@ -63,10 +66,11 @@ def _interrupt(tmp_path, sig):
     return first, p.returncode, latency, stdout, stderr, out
 
 
-@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
-def test_signal_during_solve_exits_130_within_a_second(tmp_path, sig):
-    first, rc, latency, stdout, stderr, out = _interrupt(tmp_path, sig)
-    assert first.startswith("woodctl: jerk planner") and "iteration" in first and "objective" in first
+@pytest.mark.parametrize("sig, default", [(signal.SIGINT, False), (signal.SIGTERM, False), (signal.SIGINT, True)])
+def test_signal_during_solve_exits_130_within_a_second(tmp_path, sig, default):
+    first, rc, latency, stdout, stderr, out = _interrupt(tmp_path, sig, default)
+    assert first.startswith("woodctl: jerk planner") and "objective" in first
+    assert ("states, level" in first) if default else ("iteration" in first)
     assert rc == 130
     assert latency < 1.0, latency
     assert not out.exists()
@@ -77,14 +81,25 @@ def test_signal_during_solve_exits_130_within_a_second(tmp_path, sig):
     assert stdout == ""
 
 
+PROGRESS_LINE = re.compile(r"woodctl: jerk planner(, [^:]+)?: \d+\.\d s, (iteration \d+, )?objective [-+0-9.e]+"
+                           r"(, primal infeasibility \S+)?")
+
+
 def test_short_solve_keeps_stderr_clean(tmp_path):
+    # whatever the machine's load: stderr holds nothing but progress lines (none once the solve is
+    # shorter than PROGRESS_AFTER), no warning, no traceback; with the threshold at 0 they do appear
     out = tmp_path / "plan.json"
-    r = subprocess.run([sys.executable, "-m", "woodctl.cli", "plan", str(PAPER), "--method", "jerk",
-                        "--jerk-scale", "2", "--out", str(out)], capture_output=True, text=True, cwd=ROOT,
-                       timeout=120)
-    assert r.returncode == 0, r.stderr
-    assert r.stderr == ""
-    assert out.exists()
+    cmd = [sys.executable, "-m", "woodctl.cli", "plan", str(PAPER), "--method", "jerk", "--jerk-scale", "2",
+           "--out", str(out)]
+    for after in (None, "0"):
+        env = dict(os.environ, **({} if after is None else {"WOODCTL_PROGRESS_AFTER": after}))
+        r = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT, timeout=120, env=env)
+        assert r.returncode == 0, r.stderr
+        lines = r.stderr.splitlines()
+        assert all(PROGRESS_LINE.fullmatch(line) for line in lines), r.stderr
+        assert out.exists()
+        if after == "0":
+            assert lines
 
 
 def test_region_restores_handlers_and_raises_after_a_signal():

@@ -48,8 +48,11 @@ IPOPT_BASE: dict[str, Any] = {
 OK_STATUS = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
 #: Solvers and grids built once per structure (number of joints, segments, intervals).
 CACHE: dict[tuple, Any] = {}
-#: A guarded region prints progress once it has run this long, s.
-PROGRESS_AFTER = 1.0
+#: A guarded region prints progress once it has run this long, s (environment ``WOODCTL_PROGRESS_AFTER`` overrides).
+try:
+    PROGRESS_AFTER = max(0.0, float(os.environ.get("WOODCTL_PROGRESS_AFTER", "1.0")))
+except ValueError:
+    PROGRESS_AFTER = 1.0
 #: At most one progress line per this many seconds.
 PROGRESS_EVERY = 1.0
 
@@ -105,16 +108,29 @@ class SolveMonitor:
             self._progress(now, float(f), g)
         return 1 if self.signum is not None else 0
 
-    def _progress(self, now: float, f: float, g: Any) -> None:
+    def step(self, stage: str, objective: float) -> None:
+        """Progress from a Python loop (no IPOPT iteration): sets ``stage``, prints as an iteration would."""
+        self.stage = stage
+        now = time.perf_counter()
+        if now - self.t0 >= PROGRESS_AFTER and now - self._last >= PROGRESS_EVERY and self.signum is None:
+            self._last = now
+            self._progress(now, objective, None)
+
+    def _line(self, now: float, f: float, g: Any) -> str:
+        stage = f", {self.stage}" if self.stage else ""
+        if g is None:
+            return f"woodctl: {self.label}{stage}: {now - self.t0:.1f} s, objective {f:.6g}"
         inf = float("nan")
-        if self._bounds is not None and g is not None:
+        if self._bounds is not None:
             gv = np.asarray(g, float).ravel()
             lo, hi = self._bounds
             if gv.size == lo.size:
                 inf = float(np.max(np.maximum(lo - gv, gv - hi), initial=0.0))
-        stage = f", {self.stage}" if self.stage else ""
-        line = (f"woodctl: {self.label}{stage}: {now - self.t0:.1f} s, iteration {self.iterations}, "
+        return (f"woodctl: {self.label}{stage}: {now - self.t0:.1f} s, iteration {self.iterations}, "
                 f"objective {f:.6g}, primal infeasibility {inf:.1e}")
+
+    def _progress(self, now: float, f: float, g: Any) -> None:
+        line = self._line(now, f, g)
         sys.stderr.write(f"\r{line}\x1b[K" if self._tty else line + "\n")
         sys.stderr.flush()
         self._printed = True

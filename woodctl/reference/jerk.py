@@ -1,12 +1,12 @@
-"""Jerk-limited time-optimal trajectory through any number of path points (CasADi/IPOPT, exact verification).
+"""Jerk-limited time-optimal trajectory through any number of path points (Ruckig or CasADi/IPOPT, exact).
 
-Piecewise-constant jerk on ``K`` equal intervals per segment, segment durations free, ``|v|`` and the
-travel range certified on whole intervals (:mod:`._jerk_nlp`).  Default strategy ``"window"``:
-fixed-size windows of :data:`WINDOW` segments solved in sequence, each from the exact state where
-the previous one committed its first :data:`COMMIT` segments and ending at rest (so every window
-is feasible and the cost is linear in the number of path points); ``"global"``: one NLP over the
-whole task (the reference).  The result is re-propagated, corrected segment by segment and
-time-scaled so that it is exact-feasible in floating point.  Derivation and measurements:
+Default strategy ``"ruckig"``: time-synchronized Ruckig segments between path-point states chosen
+by a linear-cost search (:mod:`._jerk_states`), converted exactly into piecewise cubics with the
+travel range repaired (:mod:`._jerk_ruckig`).  The NLP strategies (:mod:`._jerk_nlp`): piecewise-
+constant jerk on ``K`` equal intervals per segment, ``|v|`` and the range certified on whole
+intervals; ``"window"``: windows of :data:`WINDOW` segments in sequence, :data:`COMMIT` committed
+per window, each ending at rest; ``"global"``: one NLP over the whole task (the reference).  Every
+result is time-scaled onto the limits and checked exactly.  Derivation and measurements:
 ``docs/reference.md``, ``docs/results.md``.
 """
 
@@ -24,6 +24,8 @@ from ..spline import PiecewisePolynomial, coeffs_353, poly_min_max
 from ..tolerance import RANGE_TOL
 from ._casadi import interruptible
 from ._jerk_nlp import jerk_solver, solve_segments
+from ._jerk_ruckig import correct_onto, ruckig_solve
+from ._jerk_ruckig import propagate as _propagate
 from .ipopt353 import solve_353
 
 __all__ = ["JerkSolution", "solve_jerk", "T_MIN", "JERK_MAX_SCALE", "WINDOW", "COMMIT", "STRATEGIES",
@@ -36,35 +38,31 @@ JERK_MAX_SCALE = 1e-6
 #: Segments per window of the ``"window"`` strategy, and segments committed per window.
 WINDOW = 8
 COMMIT = 4
-STRATEGIES = ("window", "global")
-DEFAULT_STRATEGY = "window"
+STRATEGIES = ("ruckig", "window", "global")
+DEFAULT_STRATEGY = "ruckig"
 #: Memory the planner may use for its NLP and result, bytes; checked before anything is built.
 MEMORY_BUDGET = 1.5 * 2**30
 #: Measured NLP memory (CasADi SX graph, derivatives, IPOPT/MUMPS) per joint and interval, bytes.
 NLP_BYTES_PER_JOINT_INTERVAL = 100_000
 #: Result and post-processing memory per joint and interval, bytes.
 RESULT_BYTES_PER_JOINT_INTERVAL = 400
+#: Tasks of at most this many segments also start the Ruckig strategy from a coarse NLP's states (K intervals).
+NLP_START_SEGMENTS = WINDOW
+NLP_START_K = 4
+#: Memory of the Ruckig strategy per joint and path point (states, up to 30 pieces per segment), bytes.
+RUCKIG_BYTES_PER_JOINT_POINT = 4000
 
 
 def nlp_memory_estimate(J: int, S: int, K: int, strategy: str = DEFAULT_STRATEGY) -> float:
-    """Estimated peak memory of a jerk solve, bytes (the NLP of one window, or of the whole task)."""
+    """Estimated peak memory of a jerk solve, bytes (the NLP of one window, or of the whole task).
+
+    For ``"ruckig"`` the larger of its own need and the window strategy's at this ``K``: ``K`` is
+    checked the same way for every strategy.
+    """
+    if strategy == "ruckig":
+        return max(float(J) * (S + 1) * RUCKIG_BYTES_PER_JOINT_POINT, nlp_memory_estimate(J, S, K, "window"))
     S_nlp = S if strategy == "global" else min(S, WINDOW)
     return float(J) * K * (S_nlp * NLP_BYTES_PER_JOINT_INTERVAL + S * RESULT_BYTES_PER_JOINT_INTERVAL)
-
-
-def _propagate(start: tuple, jerk: np.ndarray, h: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Exact node states.  start = (q0, v0, a0) each (J,), jerk (J, N), h (N,) -> q, v, a each (J, N+1)."""
-    J, N = jerk.shape
-    q = np.empty((J, N + 1))
-    v = np.empty((J, N + 1))
-    a = np.empty((J, N + 1))
-    q[:, 0], v[:, 0], a[:, 0] = start
-    for n in range(N):
-        hn, jn = h[n], jerk[:, n]
-        q[:, n + 1] = q[:, n] + hn * (v[:, n] + hn * (a[:, n] / 2.0 + hn * jn / 6.0))
-        v[:, n + 1] = v[:, n] + hn * (a[:, n] + hn * jn / 2.0)
-        a[:, n + 1] = a[:, n] + hn * jn
-    return q, v, a
 
 
 def _exact_jerk_plan(wp: np.ndarray, T: np.ndarray, jerk: np.ndarray, K: int, v_end: np.ndarray,
@@ -94,13 +92,7 @@ def _exact_jerk_plan(wp: np.ndarray, T: np.ndarray, jerk: np.ndarray, K: int, v_
         ends = K * np.arange(1, s1 - s0 + 1)
         full = K >= 3 or s1 == S
         target = np.hstack([wp[s0 + 1:s1 + 1].T] + ([v_end[:, s1 - 1:s1], a_end[:, s1 - 1:s1]] if full else []))
-        zq, zv, za = _propagate((np.zeros(hb.size),) * 3, np.eye(hb.size), hb)
-        M = np.vstack([zq[:, ends].T] + ([zv[:, -1], za[:, -1]] if full else []))
-        for _ in range(2):
-            q, v, a = _propagate(state, jerk[:, sl], hb)
-            now = np.hstack([q[:, ends]] + ([v[:, -1:], a[:, -1:]] if full else []))
-            jerk[:, sl] += np.linalg.lstsq(M, (target - now).T, rcond=None)[0].T
-        q, v, a = _propagate(state, jerk[:, sl], hb)
+        jerk[:, sl], q, v, a = correct_onto(state, jerk[:, sl], hb, ends, target, full)
         q[:, ends] = wp[s0 + 1:s1 + 1].T             # the last rounding (<= 1e-15) at the path points
         C[:, sl] = np.stack([q[:, :-1], v[:, :-1], a[:, :-1] / 2.0, jerk[:, sl] / 6.0], axis=-1)
         state = (q[:, -1], v[:, -1], a[:, -1])
@@ -368,6 +360,8 @@ def solve_jerk(task: Any, K: int = 20, warm_start: Any = None, strategy: str | N
         SIGINT or SIGTERM during the solve (nothing is returned).
     """
     K, strategy, wp, lim = _check_inputs(task, K, strategy)
+    if strategy == "ruckig":
+        return _solve_ruckig(task, K, wp, lim, warm_start)
     tw = time.perf_counter()
     guesses = _guesses(task, wp, lim, K, warm_start, strategy)
     warm_seconds = time.perf_counter() - tw
@@ -397,15 +391,47 @@ def solve_jerk(task: Any, K: int = 20, warm_start: Any = None, strategy: str | N
     return JerkSolution(breaks, C, breaks[::K].copy(), info)
 
 
+def _solve_ruckig(task: Any, K: int, wp: np.ndarray, lim: np.ndarray, warm_start: Any) -> JerkSolution:
+    """The default strategy: path-point states, Ruckig segments, exact conversion and checks."""
+    with interruptible("jerk planner") as mon:
+        t0 = time.perf_counter()
+        starts = []
+        if wp.shape[0] - 1 <= NLP_START_SEGMENTS:
+            starts.append(_nlp_states(task, wp, lim, mon))
+        res = ruckig_solve(task, wp, lim, warm_start, mon, starts)
+        breaks, C, s = _scaled_and_checked(task, lim, res.pop("breaks"), res.pop("coeffs"), "the Ruckig plan")
+        wpt = res.pop("waypoint_times") * s
+        solve_seconds = time.perf_counter() - t0
+    info = {"solver": "ruckig", "strategy": "ruckig", "K": K, "scale": s, "solve_seconds": solve_seconds,
+            "setup_seconds": 0.0, "j_max": lim[2].tolist(), **res}
+    return JerkSolution(breaks, C, wpt, info)
+
+
+def _nlp_states(task: Any, wp: np.ndarray, lim: np.ndarray, mon: Any) -> tuple:
+    """Path-point states of the coarse NLP (``NLP_START_K`` intervals, one window): (name, V, A) or None."""
+    res = _windows(task, wp, lim, NLP_START_K, _guesses(task, wp, lim, NLP_START_K, None, "window"), mon)
+    if not res["ok"]:
+        return ("coarse NLP", None, None)
+    J = wp.shape[1]
+    return (f"coarse NLP (K = {NLP_START_K})", np.vstack([np.zeros(J), res["v_end"].T]),
+            np.vstack([np.zeros(J), res["a_end"].T]))
+
+
 def _exact_result(task: Any, wp: np.ndarray, lim: np.ndarray, res: dict, K: int) -> tuple:
     """Exact plan from the solver's durations and jerks, time-scaled onto the limits; range checked."""
     breaks, C = _exact_jerk_plan(wp, res["T"], res["jerk"], K, res["v_end"], res["a_end"])
+    status = res["log"][-1]["status"] if res.get("log") else res.get("status", "?")
+    return _scaled_and_checked(task, lim, breaks, C, f"IPOPT's point ({status})")
+
+
+def _scaled_and_checked(task: Any, lim: np.ndarray, breaks: np.ndarray, C: np.ndarray, what: str) -> tuple:
+    """Time scaling ``s <= 1 + JERK_MAX_SCALE`` onto the limits, then the exact range check: (breaks, C, s)."""
     pp = PiecewisePolynomial(breaks, C)
     ratios = pp.peaks(3) / lim[:3].T
     s = max(1.0, float(ratios[:, 0].max()), math.sqrt(float(ratios[:, 1].max())), float(np.cbrt(ratios[:, 2].max())))
     if s - 1.0 > JERK_MAX_SCALE:
         j, k = np.unravel_index(int(np.argmax(ratios)), ratios.shape)
-        raise InfeasibleError(f"{task.source}: jerk planner: IPOPT's point ({res['log'][-1]['status']}) exceeds "
+        raise InfeasibleError(f"{task.source}: jerk planner: {what} exceeds "
                               f"joint {j + 1} ({task.joints[j].name}) {('v_max', 'a_max', 'j_max')[k]} by a "
                               f"factor {ratios[j, k]:.6g} under the exact check")
     pos = pp.position_range()
