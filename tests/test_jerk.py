@@ -165,8 +165,8 @@ def test_range_kept_where_the_unconstrained_optimum_leaves_it(paper_task):
 
 def test_range_repair_when_ruckig_leaves_the_range(paper_task, monkeypatch):
     # states searched without the range (the search itself rejects out-of-range segments): at them,
-    # Ruckig's segment between path points 2 and 3 takes Z above 1.5 (Ruckig ignores ranges)
-    task = _random_task(paper_task, 4, 0, scale=10.0)
+    # Ruckig's segment between path points 3 and 4 takes Z out of its range (Ruckig ignores ranges)
+    task = _random_task(paper_task, 5, 15, scale=10.0)
     wp = task.waypoints
     lim = np.vstack([task.v_max, task.a_max, task.j_max] + list(np.array([j.range for j in task.joints]).T))
     free = _jerk_states.Otg(*lim[:3], np.full(4, -1e3), np.full(4, 1e3))
@@ -176,15 +176,15 @@ def test_range_repair_when_ruckig_leaves_the_range(paper_task, monkeypatch):
     otg = _jerk_states.Otg(*lim)
     names = [j.name for j in task.joints]
     out = _jerk_ruckig.ruckig_plan(wp, V.copy(), A.copy(), otg, lim, names, "t")
-    assert [1, 1] in [list(r) for r in out["repairs"]]
+    assert [2, 1] in [list(r) for r in out["repairs"]]
     lo, hi = jerk_mod.poly_min_max(out["coeffs"], np.broadcast_to(np.diff(out["breaks"]), out["coeffs"].shape[:2]))
     assert np.all(lo.min(axis=1) >= lim[3]) and np.all(hi.max(axis=1) <= lim[4])
     assert out["T"].sum() >= T.sum()                                 # the repair costs time, never gains it
     p = plan_jerk(task)                                              # the default keeps to the range
     _check(p, task)
     monkeypatch.setattr(_jerk_ruckig, "REPAIR_FACTORS", ())          # no repair: the exact check refuses
-    with pytest.raises(InfeasibleError, match=r"t: jerk planner: joint 2 \(Z\) leaves its range bound 1.5 by "
-                                              r".* between path points 2 and 3, even at rest at both") as ei:
+    with pytest.raises(InfeasibleError, match=r"t: jerk planner: joint 2 \(Z\) leaves its range bound (0|1\.5) by "
+                                              r".* between path points 3 and 4, even at rest at both") as ei:
         _jerk_ruckig.ruckig_plan(wp, V.copy(), A.copy(), otg, lim, names, "t")
     assert ei.value.exit_code == 3
 

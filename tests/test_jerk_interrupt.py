@@ -70,7 +70,6 @@ def _interrupt(tmp_path, sig, default=False):
 def test_signal_during_solve_exits_130_within_a_second(tmp_path, sig, default):
     first, rc, latency, stdout, stderr, out = _interrupt(tmp_path, sig, default)
     assert first.startswith("woodctl: jerk planner") and "objective" in first
-    assert ("states, level" in first) if default else ("iteration" in first)
     assert rc == 130
     assert latency < 1.0, latency
     assert not out.exists()

@@ -16,13 +16,16 @@ import numpy as np
 
 from ._casadi import CACHE, IPOPT_BASE, OK_STATUS, ca, ipopt_call, nlpsol
 
-__all__ = ["jerk_solver", "solve_segments", "NB", "RANGE_MARGIN"]
+__all__ = ["jerk_solver", "solve_segments", "NB", "RANGE_MARGIN", "LEAN_TOL", "LEAN_MAX_ITER"]
 
 #: Variables per joint and interval (q, v, a at nodes; jerk, 2 velocity and 4 range multipliers).
 NB = 10
 OPTS_OVERRIDE: dict = {}
 #: The range is shrunk by this fraction of its width in the NLP (IPOPT's residual stays inside).
 RANGE_MARGIN = 1e-9
+#: Tolerance and iteration limit of the lean NLP (states only; no certificates).
+LEAN_TOL = 1e-4
+LEAN_MAX_ITER = 500
 
 
 def _offsets(N: int) -> dict[str, slice]:
@@ -49,7 +52,7 @@ def _range_rows(d0, d1, d2, d3, b01, b11) -> list:
     return [d0 * b11 - b01 ** 2, a00, a11, a00 * a11 - a01 ** 2]
 
 
-def jerk_solver(J: int, S: int, K: int, with_range: bool = True) -> tuple[Any, float]:
+def jerk_solver(J: int, S: int, K: int, with_range: bool = True, lean: bool = False) -> tuple[Any, float]:
     """Cached NLP for ``J`` joints, ``S`` segments, ``K`` intervals per segment; returns (solver, build s).
 
     Variables ``x = [T_1..T_S, then per joint the block of _offsets(S K)]`` with ``v, a, u`` as ratios
@@ -59,9 +62,11 @@ def jerk_solver(J: int, S: int, K: int, with_range: bool = True) -> tuple[Any, f
     side (4 rows each, :func:`_range_rows` on ``(q_hi - q(tau)) / w`` and ``(q(tau) - q_lo) / w``
     with ``tau = s h`` and ``w`` the range's width).  Without ``with_range`` the range rows are
     left out (their multipliers are then fixed to 0 by :func:`solve_segments`): the range is only
-    bounded at the nodes.
+    bounded at the nodes.  ``lean`` replaces the velocity certificate by the state domain at the nodes
+    (``|v| + a^2 / (2 j_max) <= v_max``, 2 rows) and solves to :data:`LEAN_TOL`: path-point states
+    for the Ruckig strategy, not a plan.
     """
-    key = ("jerk", J, S, K, with_range)
+    key = ("jerk", J, S, K, with_range, lean)
     if key in CACHE:
         return CACHE[key], 0.0
     t0 = time.perf_counter()
@@ -83,6 +88,10 @@ def jerk_solver(J: int, S: int, K: int, with_range: bool = True) -> tuple[Any, f
         g.append((q[1:] - (q[:N] + h * (V + h * (A / 2 + h * Jk / 6)))) / vm)
         g.append(v[1:] - (V + h * (A + h * Jk / 2)) / vm)
         g.append(a[1:] - (A + h * Jk) / am)
+        if lean:                                           # the state domain at the nodes instead
+            dom = (am * a[:N]) ** 2 / (2.0 * jm * vm)
+            g.extend([1.0 - v[:N] - dom, 1.0 + v[:N] - dom])
+            continue
         alpha = A / vm
         g.append((1.0 - v[:N]) * (mp - u) - (alpha + c * mp * h) ** 2 / (4.0 * c))
         g.append(mp - u)
@@ -96,8 +105,10 @@ def jerk_solver(J: int, S: int, K: int, with_range: bool = True) -> tuple[Any, f
     nlp = {"x": x, "p": p, "f": ca.sum1(T), "g": ca.vertcat(*g)}
     opts = dict(IPOPT_BASE)
     opts.update({"ipopt.tol": 1e-10, "ipopt.max_iter": 3000, "ipopt.mu_strategy": "adaptive"})
+    if lean:
+        opts.update({"ipopt.tol": LEAN_TOL, "ipopt.constr_viol_tol": 1e-8, "ipopt.max_iter": LEAN_MAX_ITER})
     opts.update(OPTS_OVERRIDE)
-    solver = nlpsol(f"woodctl_jerk_{S}x{K}{'r' if with_range else ''}", nlp, opts)
+    solver = nlpsol(f"woodctl_jerk_{S}x{K}{'r' if with_range else ''}{'l' if lean else ''}", nlp, opts)
     CACHE[key] = solver
     return solver, time.perf_counter() - t0
 
@@ -128,7 +139,8 @@ def _start_point(guess: tuple, lim: np.ndarray, K: int) -> tuple[np.ndarray, lis
 
 
 def solve_segments(solver: Any, guess: tuple, wp: np.ndarray, start: tuple[np.ndarray, np.ndarray],
-                   lim: np.ndarray, K: int, t_min: float, with_range: bool = True) -> dict[str, Any]:
+                   lim: np.ndarray, K: int, t_min: float, with_range: bool = True,
+                   lean: bool = False) -> dict[str, Any]:
     """One IPOPT solve through the path points ``wp`` (S+1, J) from ``start = (v0, a0)`` to rest.
 
     Parameters
@@ -139,8 +151,8 @@ def solve_segments(solver: Any, guess: tuple, wp: np.ndarray, start: tuple[np.nd
         ``v_max, a_max, j_max``, lower and upper range ends.
     t_min : float
         Smallest segment duration, s.
-    with_range : bool
-        Whether ``solver`` was built with the range certificate.
+    with_range, lean : bool
+        How ``solver`` was built (:func:`jerk_solver`).
 
     Returns
     -------
@@ -171,6 +183,8 @@ def solve_segments(solver: Any, guess: tuple, wp: np.ndarray, start: tuple[np.nd
         if not with_range:
             for k in ("ub01", "ub11", "lb01", "lb11"):
                 lbx[sl[k]] = ubx[sl[k]] = 0.0
+        if lean:
+            lbx[sl["mp"]] = ubx[sl["mp"]] = lbx[sl["mm"]] = ubx[sl["mm"]] = 0.0
         qi = base + o["q"].start + K * np.arange(P)
         lbx[qi] = ubx[qi] = wp[:, j]                                 # path points: fixed
         fixed = {"v": (start[0][j] / vmax[j], 0.0), "a": (start[1][j] / amax[j], 0.0)}
@@ -178,7 +192,7 @@ def solve_segments(solver: Any, guess: tuple, wp: np.ndarray, start: tuple[np.nd
             lbx[sl[k].start] = ubx[sl[k].start] = first
             lbx[sl[k].stop - 1] = ubx[sl[k].stop - 1] = last
     x = np.clip(x, lbx, ubx)
-    rows = np.r_[np.zeros(3 * N), np.full((12 if with_range else 4) * N, np.inf)]
+    rows = np.r_[np.zeros(3 * N), np.full(((8 if with_range else 0) + (2 if lean else 4)) * N, np.inf)]
     lbg = np.zeros(J * rows.size)
     ubg = np.tile(rows, J)
     p = np.concatenate([vmax, amax, jmax, lo + marg, hi - marg])

@@ -18,7 +18,7 @@ import numpy as np
 from ..errors import InfeasibleError, UsageError
 from ..spline import poly_min_max
 from ..tolerance import RANGE_TOL
-from ._jerk_states import Otg, in_domain, initial_states, refine_states, spline_states
+from ._jerk_states import Otg, finite_times, in_domain, initial_states, refine_states, spline_states
 
 __all__ = ["propagate", "correct_onto", "ruckig_pieces", "ruckig_plan", "ruckig_solve", "REPAIR_FACTORS", "MIN_PIECE"]
 
@@ -29,17 +29,16 @@ MIN_PIECE = 1e-10
 
 
 def propagate(start: tuple, jerk: np.ndarray, h: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Exact node states.  start = (q0, v0, a0) each (J,), jerk (J, N), h (N,) -> q, v, a each (J, N+1)."""
-    J, N = jerk.shape
-    q = np.empty((J, N + 1))
-    v = np.empty((J, N + 1))
-    a = np.empty((J, N + 1))
-    q[:, 0], v[:, 0], a[:, 0] = start
-    for n in range(N):
-        hn, jn = h[n], jerk[:, n]
-        q[:, n + 1] = q[:, n] + hn * (v[:, n] + hn * (a[:, n] / 2.0 + hn * jn / 6.0))
-        v[:, n + 1] = v[:, n] + hn * (a[:, n] + hn * jn / 2.0)
-        a[:, n + 1] = a[:, n] + hn * jn
+    """Exact node states.  start = (q0, v0, a0) each (J,), jerk (J, N), h (N,) -> q, v, a each (J, N+1).
+
+    ``x[n+1] = x[n] + h_n (...)`` in Horner form, summed in that order (``cumsum`` from the start value),
+    so each node is the previous piece's polynomial evaluated at its end.
+    """
+    q0, v0, a0 = (np.asarray(x, float).reshape(-1, 1) for x in start)
+    a = np.cumsum(np.hstack([a0 + 0.0 * jerk[:, :1], h * jerk]), axis=1)
+    v = np.cumsum(np.hstack([v0 + 0.0 * jerk[:, :1], h * (a[:, :-1] + h * jerk / 2.0)]), axis=1)
+    q = np.cumsum(np.hstack([q0 + 0.0 * jerk[:, :1], h * (v[:, :-1] + h * (a[:, :-1] / 2.0 + h * jerk / 6.0))]),
+                  axis=1)
     return q, v, a
 
 
@@ -196,11 +195,11 @@ def _warm_states(wp: np.ndarray, otg: Otg, warm_start: Any) -> tuple[np.ndarray,
 
 
 def ruckig_solve(task: Any, wp: np.ndarray, lim: np.ndarray, warm_start: Any, mon: Any,
-                 extra: list | tuple = ()) -> dict[str, Any]:
+                 extra: list | tuple = (), fixed_point: bool = True) -> dict[str, Any]:
     """States (initial fixed point or warm start, then refined), Ruckig segments, range repair.
 
-    ``extra`` holds more starts ``(name, V, A)`` (states (P, J) or None); every start is refined and
-    the best is kept.
+    ``extra`` holds more starts ``(name, V, A)`` (states (P, J) or None), ``fixed_point`` whether the
+    spline/Ruckig fixed point is one; every start is refined and the best is kept.
 
     Returns the :func:`ruckig_plan` result (unscaled) and statistics: ``initial_total``,
     ``initial_totals``, ``refined_total`` (Ruckig's synchronized totals, s, per start and of the best),
@@ -208,8 +207,7 @@ def ruckig_solve(task: Any, wp: np.ndarray, lim: np.ndarray, warm_start: Any, mo
     ``point_moves``, ``joint_moves``, ``ruckig_calls``, ``calls_per_point``, ``warm_start``.
     """
     otg = Otg(lim[0], lim[1], lim[2], lim[3], lim[4])
-    V, A, T = initial_states(wp, otg)
-    starts = [("spline/Ruckig fixed point", V, A)]
+    starts = [("spline/Ruckig fixed point",) + initial_states(wp, otg)[:2]] if fixed_point else []
     starts += [(n,) + _domain(otg, v, a) for n, v, a in extra if v is not None]
     warm = _warm_states(wp, otg, warm_start)
     if warm is not None:
@@ -218,7 +216,7 @@ def ruckig_solve(task: Any, wp: np.ndarray, lim: np.ndarray, warm_start: Any, mo
     initial, history = [], []
     for name, V, A in starts:
         V, A = V.copy(), A.copy()
-        T = otg.times(wp, V, A)
+        T = finite_times(wp, otg, V, A)
         if not np.all(np.isfinite(T)):
             continue
         initial.append(float(T.sum()))

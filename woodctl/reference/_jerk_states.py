@@ -17,13 +17,17 @@ from typing import Any
 import numpy as np
 import ruckig
 
-__all__ = ["Otg", "spline_states", "initial_states", "refine_states", "in_domain", "LEVELS", "R0", "MARGIN"]
+__all__ = ["Otg", "spline_states", "finite_times", "initial_states", "refine_states", "in_domain", "LEVELS", "R0", "MARGIN"]
 
 #: Grid levels of the refinement (the step halves from level to level) and the first step (of v_max, a_max).
-LEVELS = 8
-R0 = 0.2
+LEVELS = 5
+R0 = 0.05
+#: Joint moves from this level on (0: every level; the coarse levels only need point moves).
+JOINT_MOVES_FROM = 3
 #: A joint move gives a joint candidates next to the segments where its own duration is at least this share of T_s.
 NEAR = 0.9
+#: Scalings toward rest tried for a start segment that leaves the range (0 = rest).
+FIX_FACTORS = (0.9, 0.75, 0.5, 0.25, 0.0)
 #: States are kept this fraction inside ``|a| <= a_max``, ``|v| + a^2 / (2 j_max) <= v_max``.
 MARGIN = 1e-9
 #: Segments are kept this fraction of the range's width inside it (more than Ruckig's position precision, 1e-8).
@@ -46,6 +50,7 @@ class Otg:
         w = np.asarray(hi, float) - np.asarray(lo, float)
         self.lo, self.hi = np.asarray(lo, float) + RANGE_MARGIN * w, np.asarray(hi, float) - RANGE_MARGIN * w
         self.calls = 0
+        self.out_of_range: list[int] = []               # joints that left the range in the last sync()
         self._one = []
         for j in range(J):
             inp = ruckig.InputParameter(1)
@@ -65,7 +70,9 @@ class Otg:
         except ruckig.RuckigError:
             return np.inf
         b = tr.position_extrema[0]
-        return tr.duration if self.lo[j] <= b.min and b.max <= self.hi[j] else np.inf
+        if b.min < self.lo[j] or b.max > self.hi[j] or not _flat_phases_in(tr.profiles[0][0], self.lo[j], self.hi[j]):
+            return np.inf
+        return tr.duration
 
     def sync(self, p0: np.ndarray, v0: np.ndarray, a0: np.ndarray, p1: np.ndarray, v1: np.ndarray,
              a1: np.ndarray, in_range: bool = True) -> float:
@@ -81,15 +88,32 @@ class Otg:
             return np.inf
         if not in_range:
             return self.trajectory.duration
-        for b, lo, hi in zip(self.trajectory.position_extrema, self.lo, self.hi):
-            if b.min < lo or b.max > hi:
-                return np.inf
-        return self.trajectory.duration
+        self.out_of_range = [j for j, (b, p, lo, hi) in enumerate(zip(
+            self.trajectory.position_extrema, self.trajectory.profiles[0], self.lo, self.hi))
+            if b.min < lo or b.max > hi or not _flat_phases_in(p, lo, hi)]
+        return np.inf if self.out_of_range else self.trajectory.duration
 
     def times(self, wp: np.ndarray, V: np.ndarray, A: np.ndarray, segs: Any = None) -> np.ndarray:
         """Synchronized durations of the segments ``segs`` (default all), shape (len(segs),)."""
         segs = range(wp.shape[0] - 1) if segs is None else segs
         return np.array([self.sync(wp[s], V[s], A[s], wp[s + 1], V[s + 1], A[s + 1]) for s in segs])
+
+
+def _flat_phases_in(p: Any, lo: float, hi: float) -> bool:
+    """Whether the position stays in ``[lo, hi]`` inside the zero-jerk phases 1, 3, 5 of a Ruckig profile.
+
+    Ruckig's ``position_extrema`` looks for velocity roots only in phases with nonzero jerk, so a
+    turn inside a constant-acceleration phase is missed (ruckig 0.19: a 0.13 m miss seen); the
+    turn is where the velocity changes sign, at ``-v / a`` into the phase.
+    """
+    v = p.v
+    for k in (1, 3, 5):
+        if v[k] * v[k + 1] < 0.0:
+            a = p.a[k]
+            x = p.p[k] - v[k] * v[k] / (2.0 * a)
+            if x < lo or x > hi:
+                return False
+    return True
 
 
 def in_domain(c: np.ndarray, vmax: float, amax: float, jmax: float) -> np.ndarray:
@@ -119,6 +143,36 @@ def spline_states(wp: np.ndarray, T: np.ndarray, otg: Otg) -> tuple[np.ndarray, 
     return V, A
 
 
+def finite_times(wp: np.ndarray, otg: Otg, V: np.ndarray, A: np.ndarray) -> np.ndarray:
+    """Ruckig's durations (S,) after fixing every segment without a finite in-range one (in place).
+
+    The states of the joints that leave the range (all joints if there is no profile) are scaled
+    toward rest at the segment's start, end or both by one of :data:`FIX_FACTORS`: the option with
+    the shortest three segments around it is kept; rest at both ends (factor 0) is always finite.
+    """
+    S = wp.shape[0] - 1
+    T = otg.times(wp, V, A)
+    for s in np.flatnonzero(~np.isfinite(T)):
+        if np.isfinite(T[s]):                              # fixed on the way
+            continue
+        otg.sync(wp[s], V[s], A[s], wp[s + 1], V[s + 1], A[s + 1])
+        joints = otg.out_of_range or list(range(otg.J))
+        segs = [m for m in (s - 1, s, s + 1) if 0 <= m < S]
+        best = (np.inf, V, A)
+        for f in FIX_FACTORS:
+            for ends in ((s, s + 1), (s,), (s + 1,)):
+                V2, A2 = V.copy(), A.copy()
+                for e in ends:
+                    V2[e, joints] *= f
+                    A2[e, joints] *= f
+                tot = float(otg.times(wp, V2, A2, segs).sum())
+                if tot < best[0]:
+                    best = (tot, V2, A2)
+        V[:], A[:] = best[1], best[2]
+        T[segs] = otg.times(wp, V, A, segs)
+    return T
+
+
 def initial_states(wp: np.ndarray, otg: Otg, iterations: int = 12) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """States from the spline/Ruckig fixed point: returns V, A (P, J) and Ruckig's durations T (S,).
 
@@ -132,10 +186,7 @@ def initial_states(wp: np.ndarray, otg: Otg, iterations: int = 12) -> tuple[np.n
     best = (float(T.sum()), V, A, T)
     for _ in range(iterations):
         Vn, An = spline_states(wp, T, otg)
-        Tn = otg.times(wp, Vn, An)
-        for s in np.flatnonzero(~np.isfinite(Tn)):        # out of range (or no profile): rest at its ends
-            Vn[s:s + 2] = An[s:s + 2] = 0.0
-            Tn = otg.times(wp, Vn, An)
+        Tn = finite_times(wp, otg, Vn, An)
         if not np.all(np.isfinite(Tn)):
             break
         if Tn.sum() < best[0]:
@@ -243,7 +294,7 @@ def _joint_move(otg: Otg, wp: np.ndarray, V: np.ndarray, A: np.ndarray, T: np.nd
 
 
 def refine_states(wp: np.ndarray, otg: Otg, V: np.ndarray, A: np.ndarray, T: np.ndarray, mon: Any,
-                  levels: int = LEVELS, r0: float = R0) -> dict[str, Any]:
+                  levels: int | None = None, r0: float | None = None) -> dict[str, Any]:
     """Refine the states in place (``V``, ``A`` (P, J), durations ``T`` (S,)); returns statistics.
 
     Per level (grid step ``r0 / 2**level`` of the limits): one sweep of point moves (forward on even
@@ -251,6 +302,8 @@ def refine_states(wp: np.ndarray, otg: Otg, V: np.ndarray, A: np.ndarray, T: np.
     :class:`._casadi.SolveMonitor`) is checked at every point, and shows progress.
     """
     P = wp.shape[0]
+    levels = LEVELS if levels is None else levels
+    r0 = R0 if r0 is None else r0
     history = [float(T.sum())]
     moves = [0, 0]
     for level in range(levels):
@@ -260,7 +313,7 @@ def refine_states(wp: np.ndarray, otg: Otg, V: np.ndarray, A: np.ndarray, T: np.
             mon.check()
             moves[0] += _point_move(otg, wp, V, A, T, s, r)
             mon.step(f"states, level {level + 1}/{levels}, point {s + 1}/{P}", float(T.sum()))
-        for j in range(otg.J):
+        for j in range(otg.J if level >= JOINT_MOVES_FROM else 0):
             mon.check()
             moves[1] += _joint_move(otg, wp, V, A, T, j, r)
         history.append(float(T.sum()))

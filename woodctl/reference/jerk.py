@@ -46,9 +46,13 @@ MEMORY_BUDGET = 1.5 * 2**30
 NLP_BYTES_PER_JOINT_INTERVAL = 100_000
 #: Result and post-processing memory per joint and interval, bytes.
 RESULT_BYTES_PER_JOINT_INTERVAL = 400
-#: Tasks of at most this many segments also start the Ruckig strategy from a coarse NLP's states (K intervals).
-NLP_START_SEGMENTS = WINDOW
-NLP_START_K = 4
+#: The Ruckig strategy starts from the states of a lean windowed NLP: K, window and committed segments.
+LEAN_K = 3
+LEAN_K_ONE_WINDOW = 4          # when the task fits in one window
+LEAN_WINDOW = 12
+LEAN_COMMIT = 8
+#: Tasks of at most this many segments are also refined from the spline/Ruckig fixed point.
+FIXED_POINT_SEGMENTS = 8
 #: Memory of the Ruckig strategy per joint and path point (states, up to 30 pieces per segment), bytes.
 RUCKIG_BYTES_PER_JOINT_POINT = 4000
 
@@ -236,17 +240,18 @@ def _in_range(out: dict, start: tuple, lim: np.ndarray, K: int) -> bool:
 
 
 def _solve_one(J: int, K: int, guesses: list, wp: np.ndarray, start: tuple, lim: np.ndarray,
-               log: list) -> dict[str, Any]:
+               log: list, lean: bool = False) -> dict[str, Any]:
     """Solve the NLP through ``wp`` from ``start = (q0, v0, a0)``: the guesses in turn, first without the
     range certificate; when the exact check finds the range left, again with it (from that point first).
-    Every attempt is logged; ``setup`` is the NLP construction time."""
+    Every attempt is logged; ``setup`` is the NLP construction time.  ``lean``: the NLP without
+    certificates, solved once (states for the Ruckig strategy)."""
     W = wp.shape[0] - 1
     setup = 0.0
     for with_range in (False, True):
-        solver, build = jerk_solver(J, W, K, with_range)
+        solver, build = jerk_solver(J, W, K, with_range, lean)
         setup += build
         for name, g in guesses:
-            out = solve_segments(solver, g, wp, start[1:], lim, K, T_MIN, with_range)
+            out = solve_segments(solver, g, wp, start[1:], lim, K, T_MIN, with_range, lean)
             log.append({"warm_start": name, "status": out["status"], "iterations": out["iters"],
                         "range_certificate": with_range})
             if out["ok"]:
@@ -255,15 +260,17 @@ def _solve_one(J: int, K: int, guesses: list, wp: np.ndarray, start: tuple, lim:
         if not out["ok"]:
             return out
         out["warm_start"] = name
-        if with_range or _in_range(out, start, lim, K):
+        if lean or with_range or _in_range(out, start, lim, K):
             return out
         h = np.repeat(out["T"] / K, K)
         guesses = [("without the range certificate", (out["T"],) + _propagate(start, out["jerk"], h))] + guesses
     return out
 
 
-def _windows(task: Any, wp: np.ndarray, lim: np.ndarray, K: int, guesses: list, mon: Any) -> dict[str, Any]:
+def _windows(task: Any, wp: np.ndarray, lim: np.ndarray, K: int, guesses: list, mon: Any, window: int = WINDOW,
+             commit: int = COMMIT, lean: bool = False) -> dict[str, Any]:
     """Solve window after window; returns T (S,), jerk (J, S K), the attempts and per-window iterations."""
+    WINDOW, COMMIT = window, commit  # noqa: N806
     S, J = wp.shape[0] - 1, wp.shape[1]
     i, prev = 0, None
     start = (wp[0], np.zeros(J), np.zeros(J))
@@ -278,7 +285,7 @@ def _windows(task: Any, wp: np.ndarray, lim: np.ndarray, K: int, guesses: list, 
         if prev is not None:
             cands.insert(0, ("previous window", prev))
         n_log = len(log)
-        out = _solve_one(J, K, cands, wp[i:i + W + 1], start, lim, log)
+        out = _solve_one(J, K, cands, wp[i:i + W + 1], start, lim, log, lean)
         setup += out["setup"]
         per_window.append(sum(a["iterations"] for a in log[n_log:]))
         if not out["ok"]:
@@ -395,10 +402,10 @@ def _solve_ruckig(task: Any, K: int, wp: np.ndarray, lim: np.ndarray, warm_start
     """The default strategy: path-point states, Ruckig segments, exact conversion and checks."""
     with interruptible("jerk planner") as mon:
         t0 = time.perf_counter()
-        starts = []
-        if wp.shape[0] - 1 <= NLP_START_SEGMENTS:
-            starts.append(_nlp_states(task, wp, lim, mon))
-        res = ruckig_solve(task, wp, lim, warm_start, mon, starts)
+        name, V, A, nlp_iterations = _nlp_states(task, wp, lim, mon)
+        fixed_point = wp.shape[0] - 1 <= FIXED_POINT_SEGMENTS or V is None
+        res = ruckig_solve(task, wp, lim, warm_start, mon, [(name, V, A)], fixed_point)
+        res["window_iterations"] = nlp_iterations
         breaks, C, s = _scaled_and_checked(task, lim, res.pop("breaks"), res.pop("coeffs"), "the Ruckig plan")
         wpt = res.pop("waypoint_times") * s
         solve_seconds = time.perf_counter() - t0
@@ -408,13 +415,18 @@ def _solve_ruckig(task: Any, K: int, wp: np.ndarray, lim: np.ndarray, warm_start
 
 
 def _nlp_states(task: Any, wp: np.ndarray, lim: np.ndarray, mon: Any) -> tuple:
-    """Path-point states of the coarse NLP (``NLP_START_K`` intervals, one window): (name, V, A) or None."""
-    res = _windows(task, wp, lim, NLP_START_K, _guesses(task, wp, lim, NLP_START_K, None, "window"), mon)
+    """Path-point states of the lean windowed NLP (:data:`LEAN_K` or, for one window, :data:`LEAN_K_ONE_WINDOW`
+    intervals per segment, :data:`LEAN_WINDOW` segments per window, :data:`LEAN_COMMIT` committed):
+    (name, V, A, iterations per window); V and A are None when a window failed."""
+    K = LEAN_K if wp.shape[0] - 1 > LEAN_WINDOW else LEAN_K_ONE_WINDOW
+    guesses = _guesses(task, wp, lim, K, None, "window")[-2:]
+    res = _windows(task, wp, lim, K, guesses, mon, LEAN_WINDOW, LEAN_COMMIT, lean=True)
+    name = f"lean NLP (K = {K}, windows {LEAN_WINDOW}/{LEAN_COMMIT})"
     if not res["ok"]:
-        return ("coarse NLP", None, None)
+        return (name, None, None, res["log"])
     J = wp.shape[1]
-    return (f"coarse NLP (K = {NLP_START_K})", np.vstack([np.zeros(J), res["v_end"].T]),
-            np.vstack([np.zeros(J), res["a_end"].T]))
+    return (name, np.vstack([np.zeros(J), res["v_end"].T]), np.vstack([np.zeros(J), res["a_end"].T]),
+            res["per_window"])
 
 
 def _exact_result(task: Any, wp: np.ndarray, lim: np.ndarray, res: dict, K: int) -> tuple:
