@@ -1,17 +1,19 @@
 """How the jerk-limited planner scales with the number of path points, against TOPP-RA (a script, not a test).
 
 Random tasks with a fixed seed: the paper's robot and limits, N path points drawn uniformly inside
-its ranges (X in [0.1, 0.9] m, Z in [0.1, 1.4] m, A and B in [-1.4, 1.4] rad; any such points are
-reachable in range: a rest-to-rest quintic between two in-range points stays between them).  Per N,
-interleaved: TOPP-RA (grid of 333 points per segment, see ``toppra_ref.py``), the jerk planner with
-``j_max = 2 a_max`` and ``10 a_max`` (default windowed strategy, K = 20), and with ``--global-max-n``
-the global NLP as reference.  Every case runs in a fresh process, so its peak RSS is its own; the
-times are measured inside it (the jerk time includes the NLP construction and the warm start).
-Prints solve time, ratio to TOPP-RA, motion time, peak RSS, exact peak ratios (v, a, j, range) and
-the IPOPT iterations per window, fits the growth exponent over N = 8..256, writes the table to
-``--out`` and the log-log figure to ``--figure``.
+its ranges (X in [0.1, 0.9] m, Z in [0.1, 1.4] m, A and B in [-1.4, 1.4] rad).  Per N, interleaved,
+every case in a fresh process (its peak RSS is its own): TOPP-RA (333 grid points per segment,
+``toppra_ref.py``; its ``compute_trajectory`` time after a warm-up call), the jerk planner's default
+(Ruckig strategy) with ``j_max = 2 a_max`` and ``10 a_max`` (the whole ``solve_jerk`` call after the
+imports: NLP construction, search, exact conversion and checks), and the reference: the windowed
+NLP at K = 20 (the first round's planner; equal to the global NLP up to 8 points), given up after
+``--ref-timeout`` s.  Prints solve time, ratio to TOPP-RA, motion time, its ratio to the
+reference, peak RSS, exact peak ratios (v, a, j) and range margin, the NLP iterations per window
+and the Ruckig calls per path point; fits the growth exponent over N = 8..256.  ``--rows`` keeps
+every case as a JSON line (append), ``--render`` makes the table and the log-log figure from such
+files, so a long series can run in chunks.
 
-    .venv/bin/python bench/bench_scale.py [--quick] [--ns 4,8,...] [--seed 1] [--global-max-n 16]
+    .venv/bin/python bench/bench_scale.py [--quick] [--ns 4,8,...] [--seed 1] [--rows F] [--render F ...]
 """
 
 from __future__ import annotations
@@ -30,11 +32,14 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "bench"))
 
+#: Arguments for ``bench/run_all.py --quick`` (N = 4..16, reference up to 8 points; under bench-out/quick/).
+QUICK_ARGS = "--quick"
+
 LO = np.array([0.1, 0.1, -1.4, -1.4])
 HI = np.array([0.9, 1.4, 1.4, 1.4])
 NS_FULL = (4, 8, 16, 32, 64, 128, 256)
-NS_QUICK = (4, 8, 16, 32)
-CASES = ("toppra", "jerk2", "jerk10")
+NS_QUICK = (4, 8, 16)
+CASES = ("toppra", "jerk2", "jerk10", "jerk2-ref", "jerk10-ref")
 
 
 def random_task(n: int, seed: int):
@@ -49,9 +54,9 @@ def random_task(n: int, seed: int):
 
 
 def run_case(n: int, seed: int, case: str, K: int) -> dict:
-    """One case in this process: returns times, motion time, exact ratios, iterations, peak RSS."""
+    """One case in this process: returns times, motion time, exact ratios, counts, peak RSS."""
     task = random_task(n, seed)
-    out: dict = {"n": n, "case": case}
+    out: dict = {"n": n, "case": case, "seed": seed}
     if case == "toppra":
         from toppra_ref import toppra_plan
 
@@ -59,20 +64,18 @@ def run_case(n: int, seed: int, case: str, K: int) -> dict:
         dur, solve, extra = toppra_plan(task, gridpoints=333 * (n - 1) + 1)
         out.update(seconds=solve, motion=dur)
     else:
-        from woodctl.planner import plan_jerk
+        import casadi  # noqa: F401  (imports are not the planner's time)
+        import ruckig  # noqa: F401
+        import scipy.interpolate  # noqa: F401
 
-        scale = 2.0 if case.startswith("jerk2") else 10.0
-        strategy = "global" if case.endswith("global") else None
-        kw = {} if strategy is None else {"strategy": strategy}
         import woodctl.reference.jerk as jm
-
-        t0 = time.perf_counter()
-        t = task.with_jerk_scale(scale)
-        sol = jm.solve_jerk(t, K=K, **kw)
-        sec = time.perf_counter() - t0
         from woodctl.spline import PiecewisePolynomial
         from woodctl.trajectory import Plan, limits_of
 
+        t = task.with_jerk_scale(2.0 if case.startswith("jerk2") else 10.0)
+        t0 = time.perf_counter()
+        sol = jm.solve_jerk(t, K=K, strategy="window" if case.endswith("ref") else None)
+        sec = time.perf_counter() - t0
         p = Plan(PiecewisePolynomial(sol.breaks, sol.coeffs), limits_of(t.joints), t.waypoints.copy(),
                  sol.waypoint_times, method="jerk", mode="sync", info=sol.info)
         rep = p.verify(t)
@@ -80,7 +83,9 @@ def run_case(n: int, seed: int, case: str, K: int) -> dict:
         out.update(seconds=sec, motion=p.total_time, feasible=bool(rep.feasible),
                    ratios=np.max(rep.ratios, axis=0).tolist(),
                    range_margin=float(np.min(np.minimum(rep.position[:, 0] - lo, hi - rep.position[:, 1]))),
-                   iterations=sol.info["window_iterations"], setup=sol.info["setup_seconds"])
+                   iterations=sol.info["window_iterations"], setup=sol.info["setup_seconds"],
+                   calls_per_point=sol.info.get("calls_per_point"), repairs=len(sol.info.get("repairs", [])),
+                   start=sol.info.get("warm_start"))
     out["rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
     return out
 
@@ -90,9 +95,9 @@ def spawn(n: int, seed: int, case: str, K: int, timeout: float) -> dict:
     try:
         r = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, cwd=ROOT)
     except subprocess.TimeoutExpired:
-        return {"n": n, "case": case, "error": f"timeout {timeout:g} s"}
+        return {"n": n, "case": case, "seed": seed, "error": f"not finished within {timeout:g} s"}
     if r.returncode != 0:
-        return {"n": n, "case": case, "error": (r.stderr.strip().splitlines() or ["?"])[-1]}
+        return {"n": n, "case": case, "seed": seed, "error": (r.stderr.strip().splitlines() or ["?"])[-1]}
     return json.loads(r.stdout.strip().splitlines()[-1])
 
 
@@ -104,30 +109,33 @@ def fit_exponent(ns, ts) -> float:
     return float(np.polyfit(x, y, 1)[0])
 
 
-def table(rows: dict, ns, cases, out) -> None:
-    out("| N | case | time (s) | / TOPP-RA | motion (s) | peak RSS (MB) | max v, a, j ratio | range margin | "
-        "IPOPT iterations per window (median, max) |")
-    out("|---|---|---|---|---|---|---|---|---|")
+def table(rows: dict, ns, out) -> None:
+    out("| N | case | time (s) | / TOPP-RA | motion (s) | / reference | peak RSS (MB) | max v, a, j ratio | "
+        "range margin | NLP iterations per window (median, max) | Ruckig calls per point |")
+    out("|---|---|---|---|---|---|---|---|---|---|---|")
     for n in ns:
         tp = rows.get((n, "toppra"), {}).get("seconds")
-        for c in cases:
+        for c in CASES:
             r = rows.get((n, c))
             if r is None:
                 continue
             if "error" in r:
-                out(f"| {n} | {c} | {r['error']} | | | | | | |")
+                out(f"| {n} | {c} | {r['error']} | | | | | | | | |")
                 continue
             ratio = f"{r['seconds'] / tp:.2f}" if tp and c != "toppra" else ""
-            rat = ", ".join(f"{x:.6f}" for x in r.get("ratios", [])) if "ratios" in r else ""
+            ref = rows.get((n, c.split("-")[0] + "-ref"), {}).get("motion")
+            vs = f"{r['motion'] / ref:.5f}" if ref and c in ("jerk2", "jerk10") else ""
+            rat = ", ".join(f"{x:.9f}" for x in r["ratios"]) if "ratios" in r else ""
             it = r.get("iterations")
             its = f"{int(np.median(it))}, {max(it)} ({len(it)} windows)" if it else ""
             rm = f"{r['range_margin']:.3g}" if "range_margin" in r else ""
+            cpp = f"{r['calls_per_point']:.0f}" if r.get("calls_per_point") else ""
             feas = "" if r.get("feasible", True) else " **infeasible**"
-            out(f"| {n} | {c} | {r['seconds']:.3f} | {ratio} | {r['motion']:.4f}{feas} | {r['rss_mb']:.0f} | {rat} | "
-                f"{rm} | {its} |")
+            out(f"| {n} | {c} | {r['seconds']:.3f} | {ratio} | {r['motion']:.4f}{feas} | {vs} | {r['rss_mb']:.0f} | "
+                f"{rat} | {rm} | {its} | {cpp} |")
 
 
-def figure(rows: dict, ns, cases, path: Path) -> None:
+def figure(rows: dict, ns, path: Path) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -135,16 +143,21 @@ def figure(rows: dict, ns, cases, path: Path) -> None:
 
     from woodctl._io import atomic_output
 
-    fig, ax = plt.subplots(figsize=(6, 4))
-    for c in cases:
+    fig, ax = plt.subplots(figsize=(6.4, 4.2))
+    labels = {"toppra": "TOPP-RA", "jerk2": "jerk 2 a_max (Ruckig strategy)", "jerk10": "jerk 10 a_max (Ruckig)",
+              "jerk2-ref": "jerk 2 a_max, NLP K=20 windows", "jerk10-ref": "jerk 10 a_max, NLP K=20 windows"}
+    for c in CASES:
         pts = [(n, rows[(n, c)]["seconds"]) for n in ns if "seconds" in rows.get((n, c), {})]
         if pts:
-            ax.loglog(*zip(*pts), "o-", label=c)
+            ax.loglog(*zip(*pts), "o-" if "ref" not in c else "s--", label=labels[c])
+    tp = [(n, 3 * rows[(n, "toppra")]["seconds"]) for n in ns if "seconds" in rows.get((n, "toppra"), {})]
+    if tp:
+        ax.loglog(*zip(*tp), ":", color="gray", label="3 x TOPP-RA")
     ax.set_xlabel("path points N")
     ax.set_ylabel("solve time (s)")
     ax.grid(True, which="both", alpha=0.3)
-    ax.legend()
-    ax.set_title("jerk planner (K = 20) against TOPP-RA, random tasks")
+    ax.legend(fontsize=7)
+    ax.set_title("jerk-limited planner against TOPP-RA, random tasks")
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
     with atomic_output(str(path), "--figure", binary=True) as f:
@@ -152,56 +165,81 @@ def figure(rows: dict, ns, cases, path: Path) -> None:
     plt.close(fig)
 
 
-def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--quick", action="store_true", help="N = 4..32, no global reference beyond 8 (a few minutes)")
-    ap.add_argument("--ns", default=None, help="comma-separated N (default 4..256, quick 4..32)")
-    ap.add_argument("--seed", type=int, default=1)
-    ap.add_argument("--k", type=int, default=20)
-    ap.add_argument("--global-max-n", type=int, default=None, help="also the global NLP up to this N")
-    ap.add_argument("--timeout", type=float, default=900.0, help="per case, s")
-    ap.add_argument("--out", default=str(ROOT / "bench-out" / "results_scale.md"))
-    ap.add_argument("--figure", default=str(ROOT / "docs" / "figures" / "jerk_scale.png"))
-    ap.add_argument("--case", help=argparse.SUPPRESS)
-    ap.add_argument("--n", type=int, help=argparse.SUPPRESS)
-    ns_ = ap.parse_args(argv)
-    if ns_.case:
-        print(json.dumps(run_case(ns_.n, ns_.seed, ns_.case, ns_.k)))
-        return 0
-    ns = tuple(int(x) for x in ns_.ns.split(",")) if ns_.ns else (NS_QUICK if ns_.quick else NS_FULL)
-    gmax = ns_.global_max_n if ns_.global_max_n is not None else (8 if ns_.quick else 16)
-    cases = CASES + ("jerk2-global", "jerk10-global")
-    rows: dict = {}
-    for n in ns:
-        for c in cases:
-            if c.endswith("global") and n > gmax:
-                continue
-            rows[(n, c)] = r = spawn(n, ns_.seed, c, ns_.k, ns_.timeout)
-            print(json.dumps(r), flush=True)
+def render(rows: dict, command: str, seed: int, out_path: Path, fig_path: Path | None) -> None:
+    ns = sorted({n for n, _ in rows})
     lines: list[str] = []
 
     def out(s: str = "") -> None:
         print(s)
         lines.append(s)
 
-    args = list(argv if argv is not None else sys.argv[1:])
-    out(f"Command: `.venv/bin/python bench/bench_scale.py{''.join(' ' + a for a in args)}` (seed {ns_.seed}, "
-        f"K = {ns_.k})")
+    out(f"Command: `{command}` (seed {seed})")
     out()
-    table(rows, ns, cases, out)
+    table(rows, ns, out)
     out()
-    for c in cases:
+    for c in CASES:
         ts = [rows.get((n, c), {}).get("seconds") for n in ns]
         out(f"- growth exponent of {c} over N = 8..{max(ns)}: {fit_exponent(ns, ts):.2f}")
     for c in ("jerk2", "jerk10"):
-        d = [(n, rows[(n, c)]["motion"] / rows[(n, c + "-global")]["motion"] - 1) for n in ns
-             if "motion" in rows.get((n, c), {}) and "motion" in rows.get((n, c + "-global"), {})]
+        tp = [(n, rows[(n, c)]["seconds"] / rows[(n, "toppra")]["seconds"]) for n in ns
+              if "seconds" in rows.get((n, c), {}) and "seconds" in rows.get((n, "toppra"), {})]
+        if tp:
+            out(f"- {c} / TOPP-RA: " + ", ".join(f"N={n}: {x:.2f}" for n, x in tp))
+        d = [(n, rows[(n, c)]["motion"] / rows[(n, c + "-ref")]["motion"] - 1) for n in ns
+             if "motion" in rows.get((n, c), {}) and "motion" in rows.get((n, c + "-ref"), {})]
         if d:
-            out(f"- {c} motion time against the global NLP: " + ", ".join(f"N={n}: {100 * x:+.3f} %" for n, x in d))
-    Path(ns_.out).parent.mkdir(parents=True, exist_ok=True)
-    Path(ns_.out).write_text("\n".join(lines) + "\n")
-    figure(rows, ns, cases, Path(ns_.figure))
-    print(f"wrote {ns_.out} and {ns_.figure}", file=sys.stderr)
+            out(f"- {c} motion time against the reference: " + ", ".join(f"N={n}: {100 * x:+.3f} %" for n, x in d))
+    out_path.parent.mkdir(parents=True, exist_ok=True)
+    out_path.write_text("\n".join(lines) + "\n")
+    if fig_path is not None:
+        figure(rows, ns, fig_path)
+    print(f"wrote {out_path}" + (f" and {fig_path}" if fig_path else ""), file=sys.stderr)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="N = 4, 8, 16; reference up to 8 (under bench-out/quick/)")
+    ap.add_argument("--ns", default=None, help="comma-separated N (default 4..256)")
+    ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--k", type=int, default=20, help="K of the reference (and passed to the default)")
+    ap.add_argument("--ref-max-n", type=int, default=None, help="reference only up to this N (default all; quick 8)")
+    ap.add_argument("--ref-timeout", type=float, default=600.0, help="reference case given up after this, s")
+    ap.add_argument("--timeout", type=float, default=600.0, help="other cases, s")
+    ap.add_argument("--rows", default=None, help="append every case to this JSON-lines file")
+    ap.add_argument("--render", nargs="*", default=None, help="only make the table and figure from these rows files")
+    ap.add_argument("--out", default=None, help="table (default bench-out/results_scale.md, quick: bench-out/quick/)")
+    ap.add_argument("--figure", default=None, help="figure (default docs/figures/jerk_scale.png; quick: none)")
+    ap.add_argument("--case", help=argparse.SUPPRESS)
+    ap.add_argument("--n", type=int, help=argparse.SUPPRESS)
+    a = ap.parse_args(argv)
+    if a.case:
+        print(json.dumps(run_case(a.n, a.seed, a.case, a.k)))
+        return 0
+    base = ROOT / "bench-out" / ("quick" if a.quick else "")
+    out_path = Path(a.out) if a.out else base / "results_scale.md"
+    fig_path = Path(a.figure) if a.figure else (None if a.quick else ROOT / "docs" / "figures" / "jerk_scale.png")
+    command = ".venv/bin/python bench/bench_scale.py" + "".join(" " + x for x in (argv or sys.argv[1:]))
+    rows: dict = {}
+    if a.render is not None:
+        for f in a.render:
+            for line in Path(f).read_text().splitlines():
+                if line.strip():
+                    r = json.loads(line)
+                    rows[(r["n"], r["case"])] = r
+        render(rows, command, a.seed, out_path, fig_path)
+        return 0
+    ns = tuple(int(x) for x in a.ns.split(",")) if a.ns else (NS_QUICK if a.quick else NS_FULL)
+    ref_max = a.ref_max_n if a.ref_max_n is not None else (8 if a.quick else max(ns))
+    for n in ns:
+        for c in CASES:
+            if c.endswith("ref") and n > ref_max:
+                continue
+            rows[(n, c)] = r = spawn(n, a.seed, c, a.k, a.ref_timeout if c.endswith("ref") else a.timeout)
+            print(json.dumps(r), flush=True)
+            if a.rows:
+                with open(a.rows, "a") as f:
+                    f.write(json.dumps(r) + "\n")
+    render(rows, command, a.seed, out_path, fig_path)
     return 0
 
 

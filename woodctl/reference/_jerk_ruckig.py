@@ -6,7 +6,8 @@ the exact start state with its phase's constant jerk, and the residual at the se
 (Ruckig's own precision, about 1e-8) is removed by the minimum-norm jerk correction onto the next
 path point's state (linear in the jerks for fixed piece lengths).  Ruckig ignores travel ranges:
 a segment that leaves one is repaired by moving that joint's states at the segment's ends toward
-rest.  Derivation: ``docs/reference.md``.
+rest, and so is one that exceeds a limit inside a phase (Ruckig checks its phase boundaries).
+Derivation: ``docs/reference.md``.
 """
 
 from __future__ import annotations
@@ -16,7 +17,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import InfeasibleError, UsageError
-from ..spline import poly_min_max
+from ..spline import PiecewisePolynomial, poly_min_max
 from ..tolerance import RANGE_TOL
 from ._jerk_states import Otg, finite_times, in_domain, initial_states, refine_states, spline_states
 
@@ -24,6 +25,9 @@ __all__ = ["propagate", "correct_onto", "ruckig_pieces", "ruckig_plan", "ruckig_
 
 #: Factors applied to a joint's states at both ends of a segment that leaves the range, in turn (0 = rest).
 REPAIR_FACTORS = (0.999, 0.99, 0.9, 0.5, 0.0)
+#: A segment whose exact peak exceeds a limit by more than this share is repaired like a range excess
+#: (less is left to the final time scaling).
+LIMIT_REPAIR = 1e-7
 #: Phases shorter than this are merged into their neighbour (the end correction absorbs them), s.
 MIN_PIECE = 1e-10
 
@@ -111,18 +115,25 @@ def _build(wp: np.ndarray, V: np.ndarray, A: np.ndarray, otg: Otg) -> tuple[list
     return hs, Cs, T
 
 
-def _range_excess(hs: list, Cs: list, lim: np.ndarray) -> list[tuple[int, int, float, float]]:
-    """Segments that leave a range: (segment, joint, bound, extreme position)."""
-    lo_b, hi_b = lim[3], lim[4]
-    tol = RANGE_TOL * np.maximum(1.0, hi_b - lo_b)
+def _excess(hs: list, Cs: list, lim: np.ndarray) -> list[tuple[int, int, str]]:
+    """Segments that leave a range or exceed ``v_max``, ``a_max``, ``j_max`` by more than the final
+    time scaling may remove (:data:`LIMIT_REPAIR`), exactly: (segment, joint, description)."""
+    sizes = [h.size for h in hs]
+    C = np.concatenate(Cs, axis=1)
+    h = np.concatenate(hs)
+    first = np.concatenate([[0], np.cumsum(sizes)[:-1]])
+    lo, hi = poly_min_max(C, np.broadcast_to(h, C.shape[:2]))
+    lo, hi = np.minimum.reduceat(lo, first, axis=1), np.maximum.reduceat(hi, first, axis=1)     # (J, S)
+    peaks = np.maximum.reduceat(PiecewisePolynomial(np.concatenate([[0.0], np.cumsum(h)]), C).piece_peaks(3),
+                                first, axis=1) / lim[:3].T[:, None, :]                          # (J, S, 3)
+    tol = RANGE_TOL * np.maximum(1.0, lim[4] - lim[3])
     out = []
-    for s, (h, C) in enumerate(zip(hs, Cs)):
-        lo, hi = poly_min_max(C, np.broadcast_to(h, C.shape[:2]))
-        lo, hi = lo.min(axis=1), hi.max(axis=1)
-        for j in np.flatnonzero(lo < lo_b - tol):
-            out.append((s, int(j), float(lo_b[j]), float(lo[j])))
-        for j in np.flatnonzero(hi > hi_b + tol):
-            out.append((s, int(j), float(hi_b[j]), float(hi[j])))
+    for j, s in zip(*np.nonzero(lo < (lim[3] - tol)[:, None])):
+        out.append((int(s), int(j), f"leaves its range bound {lim[3, j]:g} by {lim[3, j] - lo[j, s]:.3g}"))
+    for j, s in zip(*np.nonzero(hi > (lim[4] + tol)[:, None])):
+        out.append((int(s), int(j), f"leaves its range bound {lim[4, j]:g} by {hi[j, s] - lim[4, j]:.3g}"))
+    for j, s, k in zip(*np.nonzero(peaks > 1.0 + LIMIT_REPAIR)):
+        out.append((int(s), int(j), f"exceeds {('v_max', 'a_max', 'j_max')[k]} by a factor {peaks[j, s, k]:.6g}"))
     return out
 
 
@@ -137,7 +148,7 @@ def ruckig_plan(wp: np.ndarray, V: np.ndarray, A: np.ndarray, otg: Otg, lim: np.
     Raises
     ------
     InfeasibleError
-        A segment leaves a joint's range even with that joint at rest at both ends.
+        A segment leaves a joint's range (or exceeds a limit) even with that joint at rest at both ends.
     """
     P = wp.shape[0]
     V0, A0 = V.copy(), A.copy()
@@ -145,15 +156,14 @@ def ruckig_plan(wp: np.ndarray, V: np.ndarray, A: np.ndarray, otg: Otg, lim: np.
     repairs = []
     while True:
         hs, Cs, T = _build(wp, V, A, otg)
-        bad = _range_excess(hs, Cs, lim)
+        bad = _excess(hs, Cs, lim)
         if not bad:
             break
-        for s, j, bound, x in bad:
+        for s, j, what in dict(((s, j), (s, j, w)) for s, j, w in bad).values():
             k = level.get((s, j), 0)
             if k >= len(REPAIR_FACTORS):
-                raise InfeasibleError(
-                    f"{source}: jerk planner: joint {j + 1} ({names[j]}) leaves its range bound {bound:g} by "
-                    f"{abs(x - bound):.3g} between path points {s + 1} and {s + 2}, even at rest at both")
+                raise InfeasibleError(f"{source}: jerk planner: joint {j + 1} ({names[j]}) {what} between path "
+                                      f"points {s + 1} and {s + 2}, even at rest at both")
             level[(s, j)] = k + 1
             repairs.append((s, j))
             for p in (s, s + 1):

@@ -39,8 +39,8 @@ _GRID3 = np.array([(dv, da) for dv in (-1, 0, 1) for da in (-1, 0, 1)], float)
 class Otg:
     """Ruckig for one task: one synchronized instance over all joints and one per joint.
 
-    A motion that leaves the travel range ``[lo, hi]`` (shrunk by :data:`RANGE_MARGIN` of its width;
-    Ruckig's own position extrema) counts as infinitely long.  ``calls`` counts the Ruckig
+    A motion that leaves the travel range ``[lo, hi]`` (shrunk by :data:`RANGE_MARGIN` of its width)
+    or ``|v| <= v_max`` inside a phase (see :func:`_inside`) counts as infinitely long.  ``calls`` counts the Ruckig
     calculations (both kinds).
     """
 
@@ -50,7 +50,7 @@ class Otg:
         w = np.asarray(hi, float) - np.asarray(lo, float)
         self.lo, self.hi = np.asarray(lo, float) + RANGE_MARGIN * w, np.asarray(hi, float) - RANGE_MARGIN * w
         self.calls = 0
-        self.out_of_range: list[int] = []               # joints that left the range in the last sync()
+        self.out_of_range: list[int] = []               # joints that left the range or v_max in the last sync()
         self._one = []
         for j in range(J):
             inp = ruckig.InputParameter(1)
@@ -70,7 +70,8 @@ class Otg:
         except ruckig.RuckigError:
             return np.inf
         b = tr.position_extrema[0]
-        if b.min < self.lo[j] or b.max > self.hi[j] or not _flat_phases_in(tr.profiles[0][0], self.lo[j], self.hi[j]):
+        if b.min < self.lo[j] or b.max > self.hi[j] or not _inside(tr.profiles[0][0], self.lo[j], self.hi[j],
+                                                                   self.vmax[j]):
             return np.inf
         return tr.duration
 
@@ -88,9 +89,9 @@ class Otg:
             return np.inf
         if not in_range:
             return self.trajectory.duration
-        self.out_of_range = [j for j, (b, p, lo, hi) in enumerate(zip(
-            self.trajectory.position_extrema, self.trajectory.profiles[0], self.lo, self.hi))
-            if b.min < lo or b.max > hi or not _flat_phases_in(p, lo, hi)]
+        self.out_of_range = [j for j, (b, p, lo, hi, vm) in enumerate(zip(
+            self.trajectory.position_extrema, self.trajectory.profiles[0], self.lo, self.hi, self.vmax))
+            if b.min < lo or b.max > hi or not _inside(p, lo, hi, vm)]
         return np.inf if self.out_of_range else self.trajectory.duration
 
     def times(self, wp: np.ndarray, V: np.ndarray, A: np.ndarray, segs: Any = None) -> np.ndarray:
@@ -99,18 +100,22 @@ class Otg:
         return np.array([self.sync(wp[s], V[s], A[s], wp[s + 1], V[s + 1], A[s + 1]) for s in segs])
 
 
-def _flat_phases_in(p: Any, lo: float, hi: float) -> bool:
-    """Whether the position stays in ``[lo, hi]`` inside the zero-jerk phases 1, 3, 5 of a Ruckig profile.
+def _inside(p: Any, lo: float, hi: float, vmax: float) -> bool:
+    """Whether one joint's Ruckig profile stays in ``[lo, hi]`` and ``|v| <= v_max`` inside its phases.
 
-    Ruckig's ``position_extrema`` looks for velocity roots only in phases with nonzero jerk, so a
-    turn inside a constant-acceleration phase is missed (ruckig 0.19: a 0.13 m miss seen); the
-    turn is where the velocity changes sign, at ``-v / a`` into the phase.
+    Ruckig checks the velocity only at phase boundaries and its ``position_extrema`` looks for turns
+    only in phases with nonzero jerk (ruckig 0.19; misses of 1 % of v_max and 0.13 m seen): a
+    velocity peak lies where the acceleration changes sign inside a jerk phase (0, 2, 4, 6), at
+    ``v - a^2 / (2 j)``; a turn where the velocity changes sign inside a zero-jerk phase (1, 3, 5),
+    at ``p - v^2 / (2 a)``.
     """
-    v = p.v
+    v, a = p.v, p.a
+    for k in (0, 2, 4, 6):
+        if a[k] * a[k + 1] < 0.0 and abs(v[k] - a[k] * a[k] / (2.0 * p.j[k])) > vmax:
+            return False
     for k in (1, 3, 5):
         if v[k] * v[k + 1] < 0.0:
-            a = p.a[k]
-            x = p.p[k] - v[k] * v[k] / (2.0 * a)
+            x = p.p[k] - v[k] * v[k] / (2.0 * a[k])
             if x < lo or x > hi:
                 return False
     return True

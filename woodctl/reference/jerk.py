@@ -402,15 +402,15 @@ def _solve_ruckig(task: Any, K: int, wp: np.ndarray, lim: np.ndarray, warm_start
     """The default strategy: path-point states, Ruckig segments, exact conversion and checks."""
     with interruptible("jerk planner") as mon:
         t0 = time.perf_counter()
-        name, V, A, nlp_iterations = _nlp_states(task, wp, lim, mon)
+        name, V, A, nlp = _nlp_states(task, wp, lim, mon)
         fixed_point = wp.shape[0] - 1 <= FIXED_POINT_SEGMENTS or V is None
         res = ruckig_solve(task, wp, lim, warm_start, mon, [(name, V, A)], fixed_point)
-        res["window_iterations"] = nlp_iterations
+        res.update(nlp)
         breaks, C, s = _scaled_and_checked(task, lim, res.pop("breaks"), res.pop("coeffs"), "the Ruckig plan")
         wpt = res.pop("waypoint_times") * s
         solve_seconds = time.perf_counter() - t0
     info = {"solver": "ruckig", "strategy": "ruckig", "K": K, "scale": s, "solve_seconds": solve_seconds,
-            "setup_seconds": 0.0, "j_max": lim[2].tolist(), **res}
+            "j_max": lim[2].tolist(), **res}
     return JerkSolution(breaks, C, wpt, info)
 
 
@@ -423,10 +423,11 @@ def _nlp_states(task: Any, wp: np.ndarray, lim: np.ndarray, mon: Any) -> tuple:
     res = _windows(task, wp, lim, K, guesses, mon, LEAN_WINDOW, LEAN_COMMIT, lean=True)
     name = f"lean NLP (K = {K}, windows {LEAN_WINDOW}/{LEAN_COMMIT})"
     if not res["ok"]:
-        return (name, None, None, res["log"])
+        return (name, None, None, {"window_iterations": [a["iterations"] for a in res["log"]],
+                                   "setup_seconds": res["setup"]})
     J = wp.shape[1]
     return (name, np.vstack([np.zeros(J), res["v_end"].T]), np.vstack([np.zeros(J), res["a_end"].T]),
-            res["per_window"])
+            {"window_iterations": res["per_window"], "setup_seconds": res["setup"]})
 
 
 def _exact_result(task: Any, wp: np.ndarray, lim: np.ndarray, res: dict, K: int) -> tuple:
