@@ -205,6 +205,7 @@ def main(argv=None) -> int:
     ap.add_argument("--ref-max-n", type=int, default=None, help="reference only up to this N (default all; quick 8)")
     ap.add_argument("--ref-timeout", type=float, default=600.0, help="reference case given up after this, s")
     ap.add_argument("--timeout", type=float, default=600.0, help="other cases, s")
+    ap.add_argument("--cases", default=",".join(CASES), help="comma-separated subset of " + ", ".join(CASES))
     ap.add_argument("--rows", default=None, help="append every case to this JSON-lines file")
     ap.add_argument("--render", nargs="*", default=None, help="only make the table and figure from these rows files")
     ap.add_argument("--out", default=None, help="table (default bench-out/results_scale.md, quick: bench-out/quick/)")
@@ -231,7 +232,7 @@ def main(argv=None) -> int:
     ns = tuple(int(x) for x in a.ns.split(",")) if a.ns else (NS_QUICK if a.quick else NS_FULL)
     ref_max = a.ref_max_n if a.ref_max_n is not None else (8 if a.quick else max(ns))
     for n in ns:
-        for c in CASES:
+        for c in (c for c in CASES if c in a.cases.split(",")):
             if c.endswith("ref") and n > ref_max:
                 continue
             rows[(n, c)] = r = spawn(n, a.seed, c, a.k, a.ref_timeout if c.endswith("ref") else a.timeout)

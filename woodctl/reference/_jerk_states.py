@@ -22,6 +22,8 @@ __all__ = ["Otg", "spline_states", "finite_times", "initial_states", "refine_sta
 #: Grid levels of the refinement (the step halves from level to level) and the first step (of v_max, a_max).
 LEVELS = 5
 R0 = 0.05
+#: Point moves on a 5x5 grid per joint before this level, 3x3 from it on.
+FINE_GRID_FROM = 2
 #: Joint moves from this level on (0: every level; the coarse levels only need point moves).
 JOINT_MOVES_FROM = 3
 #: A joint move gives a joint candidates next to the segments where its own duration is at least this share of T_s.
@@ -60,7 +62,8 @@ class Otg:
         self._inp.max_velocity, self._inp.max_acceleration, self._inp.max_jerk = self.vmax, self.amax, self.jmax
 
     def one(self, j: int, p0: float, v0: float, a0: float, p1: float, v1: float, a1: float) -> float:
-        """Time-optimal duration of joint ``j`` alone between two states, s (inf where Ruckig fails)."""
+        """Time-optimal duration of joint ``j`` alone between two states, s (inf where Ruckig fails or its
+        position extrema leave the range; a guide for the moves, whose results :meth:`sync` checks)."""
         otg, inp, tr = self._one[j]
         self.calls += 1
         inp.current_position, inp.current_velocity, inp.current_acceleration = [p0], [v0], [a0]
@@ -69,11 +72,8 @@ class Otg:
             otg.calculate(inp, tr)
         except ruckig.RuckigError:
             return np.inf
-        b = tr.position_extrema[0]
-        if b.min < self.lo[j] or b.max > self.hi[j] or not _inside(tr.profiles[0][0], self.lo[j], self.hi[j],
-                                                                   self.vmax[j]):
-            return np.inf
-        return tr.duration
+        b = tr.position_extrema[0]                          # guidance only: sync() decides exactly
+        return tr.duration if self.lo[j] <= b.min and b.max <= self.hi[j] else np.inf
 
     def sync(self, p0: np.ndarray, v0: np.ndarray, a0: np.ndarray, p1: np.ndarray, v1: np.ndarray,
              a1: np.ndarray, in_range: bool = True) -> float:
@@ -200,8 +200,10 @@ def initial_states(wp: np.ndarray, otg: Otg, iterations: int = 12) -> tuple[np.n
     return best[1].copy(), best[2].copy(), best[3].copy()
 
 
-def _point_move(otg: Otg, wp: np.ndarray, V: np.ndarray, A: np.ndarray, T: np.ndarray, s: int, r: float) -> bool:
-    """Best states at interior point ``s`` on a 5x5 grid per joint (step ``r`` of the limits), neighbours fixed.
+def _point_move(otg: Otg, wp: np.ndarray, V: np.ndarray, A: np.ndarray, T: np.ndarray, s: int, r: float,
+                grid: np.ndarray) -> bool:
+    """Best states at interior point ``s`` on a grid per joint (offsets ``grid`` (n, 2) in steps ``r`` of
+    the limits), neighbours fixed.
 
     Per joint and candidate, its own durations ``g`` (incoming) and ``h`` (outgoing segment); for
     every incoming duration ``A`` the outgoing one is ``B(A) = max_j min {h_j : g_j <= A}``; the
@@ -211,7 +213,7 @@ def _point_move(otg: Otg, wp: np.ndarray, V: np.ndarray, A: np.ndarray, T: np.nd
     J = otg.J
     G, H, C = [], [], []
     for j in range(J):
-        c = in_domain(np.c_[V[s, j] + _GRID5[:, 0] * r * otg.vmax[j], A[s, j] + _GRID5[:, 1] * r * otg.amax[j]],
+        c = in_domain(np.c_[V[s, j] + grid[:, 0] * r * otg.vmax[j], A[s, j] + grid[:, 1] * r * otg.amax[j]],
                       otg.vmax[j], otg.amax[j], otg.jmax[j])
         p0, v0, a0, p, p1, v1, a1 = wp[s - 1, j], V[s - 1, j], A[s - 1, j], wp[s, j], wp[s + 1, j], V[s + 1, j], \
             A[s + 1, j]
@@ -316,7 +318,7 @@ def refine_states(wp: np.ndarray, otg: Otg, V: np.ndarray, A: np.ndarray, T: np.
         order = range(1, P - 1) if level % 2 == 0 else range(P - 2, 0, -1)
         for s in order:
             mon.check()
-            moves[0] += _point_move(otg, wp, V, A, T, s, r)
+            moves[0] += _point_move(otg, wp, V, A, T, s, r, _GRID5 if level < FINE_GRID_FROM else _GRID3)
             mon.step(f"states, level {level + 1}/{levels}, point {s + 1}/{P}", float(T.sum()))
         for j in range(otg.J if level >= JOINT_MOVES_FROM else 0):
             mon.check()

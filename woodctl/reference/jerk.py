@@ -290,7 +290,8 @@ def _windows(task: Any, wp: np.ndarray, lim: np.ndarray, K: int, guesses: list, 
         per_window.append(sum(a["iterations"] for a in log[n_log:]))
         if not out["ok"]:
             return {"ok": False, "out": out, "log": log, "window": (i, i + W), "setup": setup}
-        c = W if last else COMMIT
+        # commit less before the last window when that lets it have the full length (one NLP structure)
+        c = W if last else (min(COMMIT, S - i - WINDOW) if lean and S - i > WINDOW else COMMIT)
         h = np.repeat(out["T"] / K, K)
         q, v, a = _propagate(start, out["jerk"], h)
         Ts.append(out["T"][:c])
