@@ -48,11 +48,11 @@ NLP_BYTES_PER_JOINT_INTERVAL = 100_000
 RESULT_BYTES_PER_JOINT_INTERVAL = 400
 #: The Ruckig strategy starts from the states of a lean windowed NLP: K, window and committed segments.
 LEAN_K = 3
-LEAN_K_ONE_WINDOW = 4          # when the task fits in one window
+LEAN_K_ONE_WINDOW = 6          # when the task fits in one window
 LEAN_WINDOW = 12
 LEAN_COMMIT = 8
 #: Tasks of at most this many segments are also refined from the spline/Ruckig fixed point.
-FIXED_POINT_SEGMENTS = 8
+FIXED_POINT_SEGMENTS = 0
 #: Memory of the Ruckig strategy per joint and path point (states, up to 30 pieces per segment), bytes.
 RUCKIG_BYTES_PER_JOINT_POINT = 4000
 
