@@ -48,7 +48,8 @@ NLP_BYTES_PER_JOINT_INTERVAL = 100_000
 RESULT_BYTES_PER_JOINT_INTERVAL = 400
 #: The Ruckig strategy starts from the states of a lean windowed NLP: K, window and committed segments.
 LEAN_K = 3
-LEAN_K_ONE_WINDOW = 6          # when the task fits in one window
+#: K of the lean NLP for small tasks: (at most this many segments, K), first match (cheap there, better starts).
+LEAN_K_SMALL = ((4, 6), (12, 4))
 LEAN_WINDOW = 12
 LEAN_COMMIT = 8
 #: Tasks of at most this many segments are also refined from the spline/Ruckig fixed point.
@@ -416,10 +417,10 @@ def _solve_ruckig(task: Any, K: int, wp: np.ndarray, lim: np.ndarray, warm_start
 
 
 def _nlp_states(task: Any, wp: np.ndarray, lim: np.ndarray, mon: Any) -> tuple:
-    """Path-point states of the lean windowed NLP (:data:`LEAN_K` or, for one window, :data:`LEAN_K_ONE_WINDOW`
+    """Path-point states of the lean windowed NLP (:data:`LEAN_K` or, for small tasks, :data:`LEAN_K_SMALL`
     intervals per segment, :data:`LEAN_WINDOW` segments per window, :data:`LEAN_COMMIT` committed):
     (name, V, A, iterations per window); V and A are None when a window failed."""
-    K = LEAN_K if wp.shape[0] - 1 > LEAN_WINDOW else LEAN_K_ONE_WINDOW
+    K = next((k for n, k in LEAN_K_SMALL if wp.shape[0] - 1 <= n), LEAN_K)
     guesses = _guesses(task, wp, lim, K, None, "window")[-2:]
     res = _windows(task, wp, lim, K, guesses, mon, LEAN_WINDOW, LEAN_COMMIT, lean=True)
     name = f"lean NLP (K = {K}, windows {LEAN_WINDOW}/{LEAN_COMMIT})"
