@@ -52,6 +52,8 @@ LEAN_K = 3
 LEAN_K_SMALL = ((4, 6), (12, 4))
 LEAN_WINDOW = 12
 LEAN_COMMIT = 8
+#: Tasks of at most this many segments are one window (one NLP instead of two overlapping ones).
+LEAN_ONE_WINDOW = 16
 #: Tasks of at most this many segments are also refined from the spline/Ruckig fixed point.
 FIXED_POINT_SEGMENTS = 0
 #: Memory of the Ruckig strategy per joint and path point (states, up to 30 pieces per segment), bytes.
@@ -420,10 +422,12 @@ def _nlp_states(task: Any, wp: np.ndarray, lim: np.ndarray, mon: Any) -> tuple:
     """Path-point states of the lean windowed NLP (:data:`LEAN_K` or, for small tasks, :data:`LEAN_K_SMALL`
     intervals per segment, :data:`LEAN_WINDOW` segments per window, :data:`LEAN_COMMIT` committed):
     (name, V, A, iterations per window); V and A are None when a window failed."""
-    K = next((k for n, k in LEAN_K_SMALL if wp.shape[0] - 1 <= n), LEAN_K)
+    S = wp.shape[0] - 1
+    K = next((k for n, k in LEAN_K_SMALL if S <= n), LEAN_K)
+    W = S if S <= LEAN_ONE_WINDOW else LEAN_WINDOW
     guesses = _guesses(task, wp, lim, K, None, "window")[-2:]
-    res = _windows(task, wp, lim, K, guesses, mon, LEAN_WINDOW, LEAN_COMMIT, lean=True)
-    name = f"lean NLP (K = {K}, windows {LEAN_WINDOW}/{LEAN_COMMIT})"
+    res = _windows(task, wp, lim, K, guesses, mon, W, LEAN_COMMIT, lean=True)
+    name = f"lean NLP (K = {K}, windows {W}/{LEAN_COMMIT})"
     if not res["ok"]:
         return (name, None, None, {"window_iterations": [a["iterations"] for a in res["log"]],
                                    "setup_seconds": res["setup"]})
