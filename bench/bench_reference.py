@@ -7,9 +7,11 @@ Side by side, in one run, on the paper task (``examples/paper.toml``):
 * the exact 3-5-3 optimum with IPOPT, synchronized and per-joint: optimum,
   local optima found, IPOPT iterations/solves, solve time (screen + every
   IPOPT call + exact checks; the one-time NLP construction separately);
-* the jerk-limited planner: total time against ``K`` for ``j_max = 2 a_max``
-  and ``10 a_max``, IPOPT iterations and solve time (the 3-5-3 warm start and
-  the NLP construction separately); and the 2- and 6-point examples.
+* the jerk-limited planner's NLP (the ``"global"`` strategy, the reference of
+  the default Ruckig strategy; ``bench_scale.py --paper`` measures the default):
+  total time against ``K`` for ``j_max = 2 a_max`` and ``10 a_max``, IPOPT
+  iterations and solve time (the 3-5-3 warm start and the NLP construction
+  separately); and the 2- and 6-point examples.
 
 Timing on a shared 2-core machine is noisy: every time is the median of
 ``--repeat`` runs (first, cache-building call excluded).  Writes the tables
@@ -36,7 +38,10 @@ sys.path.insert(0, str(ROOT / "bench"))
 
 from toppra_ref import toppra_plan  # noqa: E402
 
+import woodctl.reference.jerk  # noqa: E402
 from woodctl.planner import plan_ipopt, plan_jerk  # noqa: E402
+
+woodctl.reference.jerk.DEFAULT_STRATEGY = "global"   # the K tables are the NLP's (the default ignores K)
 from woodctl.reference import SCREEN_LOG, SCREEN_N, U_GRID, solve_353  # noqa: E402
 from woodctl.errors import InfeasibleError  # noqa: E402
 from woodctl.spline import peaks_353  # noqa: E402
@@ -215,7 +220,7 @@ def main(argv=None) -> int:
     out()
 
     # ---------------- jerk planner
-    out("### Jerk-limited planner (paper task), total time against K")
+    out("### Jerk-limited planner's NLP (global strategy, paper task), total time against K")
     out()
     out("| j_max | K | total (s) | segment times (s) | IPOPT iterations | solve (s) | NLP build (s) | "
         "3-5-3 warm start (s) |")

@@ -14,6 +14,7 @@ every case as a JSON line (append), ``--render`` makes the table and the log-log
 files, so a long series can run in chunks.
 
     .venv/bin/python bench/bench_scale.py [--quick] [--ns 4,8,...] [--seed 1] [--rows F] [--render F ...]
+    .venv/bin/python bench/bench_scale.py --paper 21      # the paper's task, interleaved with TOPP-RA
 """
 
 from __future__ import annotations
@@ -88,6 +89,39 @@ def run_case(n: int, seed: int, case: str, K: int) -> dict:
                    start=sol.info.get("warm_start"))
     out["rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
     return out
+
+
+def paper(repeats: int, out) -> None:
+    """The paper's task: TOPP-RA (1001 grid points) and the default jerk planner (2 a_max, 10 a_max),
+    interleaved in this process; the first jerk call (NLP construction included) and the medians."""
+    import woodctl.reference.jerk as jm
+    from toppra_ref import toppra_plan
+    from woodctl.task import load_task
+
+    task = load_task(ROOT / "examples" / "paper.toml")
+    tasks = {js: task.with_jerk_scale(js) for js in (2.0, 10.0)}
+    toppra_plan(task, gridpoints=101)
+    t0 = time.perf_counter()
+    first = {js: jm.solve_jerk(t) for js, t in tasks.items()}
+    cold = time.perf_counter() - t0
+    times: dict = {"toppra": [], 2.0: [], 10.0: []}
+    for _ in range(repeats):
+        times["toppra"].append(toppra_plan(task, gridpoints=1001)[1])
+        for js, t in tasks.items():
+            t1 = time.perf_counter()
+            sol = jm.solve_jerk(t)
+            times[js].append(time.perf_counter() - t1)
+    tp = float(np.median(times["toppra"]))
+    out(f"Paper task, {repeats} interleaved repeats (medians): TOPP-RA {1e3 * tp:.1f} ms")
+    out()
+    out("| j_max | motion (s) | solve, median (ms) | / TOPP-RA | segment times (s) | start |")
+    out("|---|---|---|---|---|---|")
+    for js, sol in first.items():
+        med = float(np.median(times[js]))
+        out(f"| {js:g} a_max | {sol.waypoint_times[-1]:.4f} | {1e3 * med:.1f} | {med / tp:.2f} | "
+            f"{', '.join(f'{x:.4f}' for x in np.diff(sol.waypoint_times))} | {sol.info['warm_start']} |")
+    out()
+    out(f"First calls of this process (both limits, the NLP structure built once): {1e3 * cold:.0f} ms.")
 
 
 def spawn(n: int, seed: int, case: str, K: int, timeout: float) -> dict:
@@ -210,11 +244,15 @@ def main(argv=None) -> int:
     ap.add_argument("--render", nargs="*", default=None, help="only make the table and figure from these rows files")
     ap.add_argument("--out", default=None, help="table (default bench-out/results_scale.md, quick: bench-out/quick/)")
     ap.add_argument("--figure", default=None, help="figure (default docs/figures/jerk_scale.png; quick: none)")
+    ap.add_argument("--paper", type=int, default=None, metavar="R", help="only the paper task, R interleaved repeats")
     ap.add_argument("--case", help=argparse.SUPPRESS)
     ap.add_argument("--n", type=int, help=argparse.SUPPRESS)
     a = ap.parse_args(argv)
     if a.case:
         print(json.dumps(run_case(a.n, a.seed, a.case, a.k)))
+        return 0
+    if a.paper is not None:
+        paper(a.paper, print)
         return 0
     base = ROOT / "bench-out" / ("quick" if a.quick else "")
     out_path = Path(a.out) if a.out else base / "results_scale.md"

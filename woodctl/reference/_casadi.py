@@ -24,15 +24,16 @@ import signal
 import sys
 import threading
 import time
+from collections.abc import Iterator
 from contextlib import contextmanager
-from typing import Any, Iterator
+from typing import Any
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")     # MUMPS/BLAS threads only load the second core (docs/results.md)
 
-import casadi as ca  # noqa: E402
-import numpy as np  # noqa: E402
+import casadi as ca
+import numpy as np
 
-from ..errors import Interrupted  # noqa: E402
+from ..errors import Interrupted
 
 __all__ = ["ca", "IPOPT_BASE", "OK_STATUS", "CACHE", "nlpsol", "interruptible", "ipopt_call", "SolveMonitor",
            "PROGRESS_AFTER", "PROGRESS_EVERY"]
@@ -57,7 +58,7 @@ except ValueError:
 PROGRESS_EVERY = 1.0
 
 _SIGNALS = (signal.SIGINT, signal.SIGTERM)
-_ACTIVE: list["SolveMonitor"] = []
+_ACTIVE: list[SolveMonitor] = []
 _CALLBACKS: list[Any] = []        # keep the Python callback objects alive as long as their solvers
 
 

@@ -128,11 +128,11 @@ def _excess(hs: list, Cs: list, lim: np.ndarray) -> list[tuple[int, int, str]]:
                                 first, axis=1) / lim[:3].T[:, None, :]                          # (J, S, 3)
     tol = RANGE_TOL * np.maximum(1.0, lim[4] - lim[3])
     out = []
-    for j, s in zip(*np.nonzero(lo < (lim[3] - tol)[:, None])):
+    for j, s in zip(*np.nonzero(lo < (lim[3] - tol)[:, None]), strict=True):
         out.append((int(s), int(j), f"leaves its range bound {lim[3, j]:g} by {lim[3, j] - lo[j, s]:.3g}"))
-    for j, s in zip(*np.nonzero(hi > (lim[4] + tol)[:, None])):
+    for j, s in zip(*np.nonzero(hi > (lim[4] + tol)[:, None]), strict=True):
         out.append((int(s), int(j), f"leaves its range bound {lim[4, j]:g} by {hi[j, s] - lim[4, j]:.3g}"))
-    for j, s, k in zip(*np.nonzero(peaks > 1.0 + LIMIT_REPAIR)):
+    for j, s, k in zip(*np.nonzero(peaks > 1.0 + LIMIT_REPAIR), strict=True):
         out.append((int(s), int(j), f"exceeds {('v_max', 'a_max', 'j_max')[k]} by a factor {peaks[j, s, k]:.6g}"))
     return out
 
@@ -159,7 +159,7 @@ def ruckig_plan(wp: np.ndarray, V: np.ndarray, A: np.ndarray, otg: Otg, lim: np.
         bad = _excess(hs, Cs, lim)
         if not bad:
             break
-        for s, j, what in dict(((s, j), (s, j, w)) for s, j, w in bad).values():
+        for s, j, what in {(s, j): (s, j, w) for s, j, w in bad}.values():
             k = level.get((s, j), 0)
             if k >= len(REPAIR_FACTORS):
                 raise InfeasibleError(f"{source}: jerk planner: joint {j + 1} ({names[j]}) {what} between path "

@@ -17,7 +17,8 @@ from typing import Any
 import numpy as np
 import ruckig
 
-__all__ = ["Otg", "spline_states", "finite_times", "initial_states", "refine_states", "in_domain", "LEVELS", "R0", "MARGIN"]
+__all__ = ["Otg", "spline_states", "finite_times", "initial_states", "refine_states", "in_domain", "LEVELS", "R0",
+           "MARGIN"]
 
 #: Grid levels of the refinement (the step halves from level to level) and the first step (of v_max, a_max).
 LEVELS = 5
@@ -90,7 +91,7 @@ class Otg:
         if not in_range:
             return self.trajectory.duration
         self.out_of_range = [j for j, (b, p, lo, hi, vm) in enumerate(zip(
-            self.trajectory.position_extrema, self.trajectory.profiles[0], self.lo, self.hi, self.vmax))
+            self.trajectory.position_extrema, self.trajectory.profiles[0], self.lo, self.hi, self.vmax, strict=True))
             if b.min < lo or b.max > hi or not _inside(p, lo, hi, vm)]
         return np.inf if self.out_of_range else self.trajectory.duration
 
@@ -224,7 +225,7 @@ def _point_move(otg: Otg, wp: np.ndarray, V: np.ndarray, A: np.ndarray, T: np.nd
     cand = np.unique(np.concatenate(G))
     cand = cand[np.isfinite(cand) & (cand >= max(g.min() for g in G))]
     B = np.full(cand.size, -np.inf)
-    for g, h in zip(G, H):
+    for g, h in zip(G, H, strict=True):
         B = np.maximum(B, np.where(g[None, :] <= cand[:, None], h[None, :], np.inf).min(axis=1))
     total = cand + B
     for k in np.argsort(total)[:3]:

@@ -273,7 +273,7 @@ def _solve_one(J: int, K: int, guesses: list, wp: np.ndarray, start: tuple, lim:
 def _windows(task: Any, wp: np.ndarray, lim: np.ndarray, K: int, guesses: list, mon: Any, window: int = WINDOW,
              commit: int = COMMIT, lean: bool = False) -> dict[str, Any]:
     """Solve window after window; returns T (S,), jerk (J, S K), the attempts and per-window iterations."""
-    WINDOW, COMMIT = window, commit  # noqa: N806
+    WINDOW, COMMIT = window, commit
     S, J = wp.shape[0] - 1, wp.shape[1]
     i, prev = 0, None
     start = (wp[0], np.zeros(J), np.zeros(J))
@@ -327,7 +327,7 @@ def _global(task: Any, wp: np.ndarray, lim: np.ndarray, K: int, guesses: list, m
 
 
 def solve_jerk(task: Any, K: int = 20, warm_start: Any = None, strategy: str | None = None) -> JerkSolution:
-    """Jerk-limited time-optimal trajectory through the path points (IPOPT, exact verification).
+    """Jerk-limited time-optimal trajectory through the path points (Ruckig or IPOPT, exact verification).
 
     Parameters
     ----------
@@ -335,27 +335,40 @@ def solve_jerk(task: Any, K: int = 20, warm_start: Any = None, strategy: str | N
         Any number (>= 2) of path points and of joints; ``v_max``, ``a_max``, ``j_max`` and ``range``
         per joint.  ``segment_time_bounds`` is not used: the durations are free (``>= T_MIN``).
     K : int
-        Intervals of constant jerk per segment (equal within a segment).
+        NLP strategies: intervals of constant jerk per segment (equal within a segment).  The default
+        ``"ruckig"`` strategy does not use it (its segments have as many pieces as Ruckig's phases
+        need; its internal lean NLP has its own ``K``, see ``docs/reference.md``), but checks it the
+        same way (an integer >= 1 within the memory budget), so the flag means one thing.
     warm_start : Plan or sequence of float, optional
         Initial guess: a plan (anything with ``pp``, ``waypoints``, ``waypoint_times`` and
-        ``method``) through the same path points (its states are sampled at the new nodes), or
-        segment durations (a rest-at-every-point quintic profile with those durations).  Default:
-        the rest-at-every-point quintic profile with durations that meet every limit (for the
-        ``"global"`` strategy with 4 path points, the 3-5-3 synchronized optimum first).
-    strategy : {"window", "global"}, optional
-        ``"window"`` (default, :data:`DEFAULT_STRATEGY`): windows of :data:`WINDOW` segments in
-        sequence, :data:`COMMIT` committed per window (one window when the task is no longer);
-        ``"global"``: one NLP over the whole task (the reference; cost superlinear in the points).
+        ``method``) through the same path points, or segment durations.  NLP strategies: the plan's
+        states sampled at the new nodes, or a rest-at-every-point quintic profile with those
+        durations (default: that profile with durations that meet every limit; for ``"global"``
+        with 4 path points, the 3-5-3 synchronized optimum first).  ``"ruckig"``: one more start for
+        the path-point states (the plan's states at its path-point times, or the clamped cubic
+        spline's with those durations); the best refined start is kept.
+    strategy : {"ruckig", "window", "global"}, optional
+        ``"ruckig"`` (default, :data:`DEFAULT_STRATEGY`): Ruckig segments between path-point states
+        from a lean windowed NLP refined with Ruckig's times (linear in the points);
+        ``"window"``: NLP windows of :data:`WINDOW` segments in sequence, :data:`COMMIT` committed
+        per window; ``"global"``: one NLP over the whole task (the reference; superlinear cost).
 
     Returns
     -------
     JerkSolution
-        ``breaks`` are all interval boundaries (S K + 1), ``waypoint_times = breaks[::K]``,
-        coefficients (J, S K, 4); exact-feasible (jerk and travel range included) and C2.  ``info``:
-        ``K``, ``strategy``, ``iterations`` (all attempts), ``window_iterations`` (per window),
-        ``windows``, ``status``, ``scale`` (final exact time scaling, ``<= 1 + JERK_MAX_SCALE``),
-        ``solve_seconds`` (IPOPT + exact post-processing), ``warm_start``, ``attempts``,
-        ``warm_start_seconds``, ``setup_seconds`` (NLP construction, 0 when cached), ``j_max``.
+        Exact-feasible (jerk and travel range included) and C2; coefficients (J, M, 4) of M pieces.
+        NLP strategies: ``breaks`` are all interval boundaries (M = S K), ``waypoint_times =
+        breaks[::K]``; ``info``: ``K``, ``strategy``, ``iterations`` (all attempts),
+        ``window_iterations`` (per window), ``windows``, ``status``, ``scale`` (final exact time
+        scaling, ``<= 1 + JERK_MAX_SCALE``), ``solve_seconds`` (IPOPT + exact post-processing),
+        ``warm_start``, ``attempts``, ``warm_start_seconds``, ``setup_seconds`` (NLP construction, 0
+        when cached), ``j_max``.  ``"ruckig"``: the pieces of every segment are the union of its
+        joints' phase switching times; ``info``: ``solver``, ``strategy``, ``K``, ``scale``,
+        ``solve_seconds`` (everything), ``setup_seconds`` (lean NLP construction),
+        ``window_iterations`` (lean NLP), ``warm_start`` (the start kept), ``initial_totals``,
+        ``refined_total``, ``history``, ``point_moves``, ``joint_moves``, ``ruckig_calls``,
+        ``calls_per_point``, ``T`` (segment durations before scaling), ``repairs`` ((segment, joint)
+        pairs moved toward rest after the exact check), ``j_max``.
 
     Raises
     ------
@@ -363,10 +376,11 @@ def solve_jerk(task: Any, K: int = 20, warm_start: Any = None, strategy: str | N
         A joint has no ``j_max``, or fewer than 2 path points.
     UsageError
         Bad ``K`` or ``strategy``, ``K`` beyond the memory budget (named ``--jerk-intervals``), or a
-        warm-start plan through other path points.
+        warm start through other path points.
     InfeasibleError
         IPOPT fails (infeasible, iteration limit), or its point needs more than the tolerated final
-        scaling, or leaves a joint's range, under the exact check.
+        scaling, or a segment leaves a joint's range (for ``"ruckig"``: even with that joint at rest
+        at both ends; the message names joint, bound and overshoot), under the exact check.
     Interrupted
         SIGINT or SIGTERM during the solve (nothing is returned).
     """
@@ -423,7 +437,7 @@ def _nlp_states(task: Any, wp: np.ndarray, lim: np.ndarray, mon: Any) -> tuple:
     intervals per segment, :data:`LEAN_WINDOW` segments per window, :data:`LEAN_COMMIT` committed):
     (name, V, A, iterations per window); V and A are None when a window failed."""
     S = wp.shape[0] - 1
-    K = next((k for n, k in LEAN_K_SMALL if S <= n), LEAN_K)
+    K = next((k for n, k in LEAN_K_SMALL if n >= S), LEAN_K)
     W = S if S <= LEAN_ONE_WINDOW else LEAN_WINDOW
     guesses = _guesses(task, wp, lim, K, None, "window")[-2:]
     res = _windows(task, wp, lim, K, guesses, mon, W, LEAN_COMMIT, lean=True)
