@@ -105,7 +105,7 @@ def test_emcy_injection_sends_its_code_and_register(code, register):
         cycle(axis, clock, 0x0F, round(p))
     assert sent == [(code, register)]
     assert axis.error_code == code and axis.state is S.FAULT_REACTION_ACTIVE
-    t0, p0, v0, d, duration = axis.ramp
+    _t0, p0, v0, _d, duration = axis.ramp
     assert duration == pytest.approx(abs(v0) / 4e6)
     while axis.state is S.FAULT_REACTION_ACTIVE:
         clock.t += T

@@ -1,0 +1,144 @@
+"""Per-frame cost and send->receive latency of the ``localcan`` interface against python-can's ``virtual`` bus.
+
+    woodctl-quiet .venv/bin/python bench/bench_localcan.py [--frames 20000] [--latency 3000]
+
+Cost: CPU time per ``send`` (one receiver) and per ``recv`` of a frame that
+is already queued.  Latency: a sender paced at 1 ms puts ``perf_counter_ns``
+(CLOCK_MONOTONIC, one clock for every process) in the frame; the receiver,
+blocked in ``recv`` as python-can's Notifier thread is, subtracts it on
+arrival.  Measured for the virtual bus (two threads, one process), localcan
+between two threads of one process, and localcan between two processes (what
+the demo's separate drives process uses).  Prints a Markdown table.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import struct
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+
+import can
+
+STAMP = struct.Struct("<q")
+
+
+def _bus(kind: str, channel: str) -> can.BusABC:
+    if kind == "fastvirtual":                   # the executor's virtual bus (cheap copy per receiver)
+        from woodctl.bus.vbus import FastVirtualBus
+        return FastVirtualBus(channel=channel)
+    return can.Bus(interface=kind, channel=channel)
+
+
+def cost(kind: str, n: int) -> tuple[float, float]:
+    """(µs per send with one receiver, µs per recv of a queued frame), in batches that fit the queue."""
+    chan = f"bench-cost-{os.getpid()}"
+    tx, rx = _bus(kind, chan), _bus(kind, chan)
+    msg = can.Message(arbitration_id=0x181, data=b"\x27\x00\x10\x20\x30\x40", is_extended_id=False)
+    batch = 200
+    t_send = t_recv = 0.0
+    try:
+        for _ in range(max(1, n // batch)):
+            t0 = time.perf_counter()
+            for _ in range(batch):
+                tx.send(msg)
+            t1 = time.perf_counter()
+            for _ in range(batch):
+                assert rx.recv(1.0) is not None
+            t_send += t1 - t0
+            t_recv += time.perf_counter() - t1
+    finally:
+        tx.shutdown()
+        rx.shutdown()
+    k = max(1, n // batch) * batch
+    return t_send / k * 1e6, t_recv / k * 1e6
+
+
+def _receive(bus: can.BusABC, n: int, out: list[int]) -> None:
+    while len(out) < n:
+        m = bus.recv(2.0)
+        if m is None:
+            return
+        out.append(time.perf_counter_ns() - STAMP.unpack_from(m.data)[0])
+
+
+def _send_paced(bus: can.BusABC, n: int, period_s: float = 1e-3) -> None:
+    t = time.perf_counter()
+    for _ in range(n):
+        t += period_s
+        while time.perf_counter() < t:
+            time.sleep(max(0.0, t - time.perf_counter() - 2e-4))
+        bus.send(can.Message(arbitration_id=0x80, data=STAMP.pack(time.perf_counter_ns()), is_extended_id=False))
+
+
+def latency_threads(kind: str, n: int) -> list[int]:
+    """Latencies (ns) between two threads of this process."""
+    chan = f"bench-lat-{os.getpid()}"
+    tx, rx = _bus(kind, chan), _bus(kind, chan)
+    out: list[int] = []
+    th = threading.Thread(target=_receive, args=(rx, n, out))
+    th.start()
+    try:
+        time.sleep(0.05)
+        _send_paced(tx, n)
+        th.join(5)
+    finally:
+        tx.shutdown()
+        rx.shutdown()
+    return out
+
+
+def latency_processes(n: int) -> list[int]:
+    """Latencies (ns) from this process to a receiver in another process (localcan only)."""
+    chan = f"bench-proc-{os.getpid()}"
+    code = ("import sys, struct, time, can\n"
+            "bus = can.Bus(interface='localcan', channel=sys.argv[1]); S = struct.Struct('<q'); out = []\n"
+            "print('ready', flush=True)\n"
+            "while len(out) < int(sys.argv[2]):\n"
+            "    m = bus.recv(5.0)\n"
+            "    if m is None: break\n"
+            "    out.append(time.perf_counter_ns() - S.unpack_from(m.data)[0])\n"
+            "print(' '.join(map(str, out)), flush=True); bus.shutdown()\n")
+    tx = _bus("localcan", chan)
+    p = subprocess.Popen([sys.executable, "-c", code, chan, str(n)], stdout=subprocess.PIPE, text=True)
+    try:
+        assert p.stdout is not None and p.stdout.readline() == "ready\n"
+        time.sleep(0.05)
+        _send_paced(tx, n)
+        out, _ = p.communicate(timeout=60)
+    finally:
+        if p.poll() is None:
+            p.kill()
+        tx.shutdown()
+    return [int(x) for x in out.split()]
+
+
+def _pct(values: list[int]) -> str:
+    v = sorted(values)
+    if not v:
+        return "- | - | -"
+    q = lambda f: v[min(len(v) - 1, int(f * (len(v) - 1)))] / 1e3   # noqa: E731
+    return f"{q(0.5):.1f} | {q(0.99):.1f} | {v[-1] / 1e3:.1f}"
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--frames", type=int, default=20000, help="frames for the cost figures")
+    ap.add_argument("--latency", type=int, default=3000, help="frames (1 ms apart) for the latency figures")
+    ns = ap.parse_args()
+    os.environ.setdefault("WOODCTL_LOCALCAN_DIR", tempfile.mkdtemp(prefix="lcb"))
+    print("| bus | send, µs/frame | recv, µs/frame | latency p50 | p99 | max (µs) |")
+    print("|---|---|---|---|---|---|")
+    for kind, label in (("virtual", "python-can virtual (threads)"),
+                        ("fastvirtual", "woodctl FastVirtualBus (threads)"), ("localcan", "localcan (threads)")):
+        s, r = cost(kind, ns.frames)
+        print(f"| {label} | {s:.2f} | {r:.2f} | {_pct(latency_threads(kind, ns.latency))} |")
+    print(f"| localcan (two processes) | | | {_pct(latency_processes(ns.latency))} |")
+
+
+if __name__ == "__main__":
+    main()
