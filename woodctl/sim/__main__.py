@@ -1,29 +1,33 @@
 """Simulated CiA 402 drives as their own process.
 
-    python -m woodctl.sim --interface socketcan --channel vcan0 --nodes 1-4 \\
-        [--cycle-ms 2] [--inject SPEC ...] [--initial 0.8,1.2,3.141,0.0] \\
-        [--counts-per-unit C[,C...]] [--task FILE] [--heartbeat-ms 100] \\
+    python -m woodctl.sim --interface localcan --channel demo --nodes 1-4 [--cycle-ms 2] [--inject SPEC ...]
+        [--initial 0.8,1.2,3.141,0.0] [--counts-per-unit C[,C...]] [--task FILE] [--heartbeat-ms 100]
         [--quick-stop-decel D[,D...]] [--following-error W[,W...]] [--wn-hz 40] [--zeta 0.9]
+        [--sync-timeout-factor 1.5] [--eds FILE] [--rt-priority N] [--exit-with-parent]
 
 Prints exactly one line on stdout when every drive has booted::
 
-    ready nodes=1,2,3,4 interface=socketcan channel=vcan0 cycle_ms=2
+    ready nodes=1,2,3,4 interface=localcan channel=demo cycle_ms=2
 
-then runs until SIGTERM or SIGINT, stops the drives and exits 0 (one summary
-line on stderr).  With ``--task FILE`` the defaults come from the task: nodes,
-cycle, counts per unit, heartbeat and following-error window from its
-``[can]`` table and the initial positions from its first waypoint; explicit
-flags win.  Bad flags: one line on stderr, exit 2.
+(plus `` realtime=fifo:N`` or `` realtime=refused`` with ``--rt-priority``),
+then runs until SIGTERM or SIGINT (or, with ``--exit-with-parent``, until the
+process that started it is gone), stops the drives and exits 0 with one
+summary line on stderr.  ``--task FILE`` gives defaults (nodes, cycle,
+counts, heartbeat, following error from ``[can]``, initial positions from the
+first waypoint); explicit flags win.  Bad flags: one line on stderr, exit 2.
 """
 
 from __future__ import annotations
 
 import argparse
+import math
+import os
 import signal
 import sys
 import threading
 from collections.abc import Sequence
 
+from ..bus import cia402 as c4
 from ..errors import UsageError, WoodctlError, one_line
 
 PROG = "python -m woodctl.sim"
@@ -85,6 +89,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--following-error", default=None, help="stored following-error window 0x6065, units")
     p.add_argument("--wn-hz", type=float, default=40.0, help="servo natural frequency, Hz (default 40)")
     p.add_argument("--zeta", type=float, default=0.9, help="servo damping ratio (default 0.9)")
+    p.add_argument("--sync-timeout-factor", type=float, default=None,
+                   help="drive-side SYNC timeout in cycles of 0x1006 (default 1.5)")
+    p.add_argument("--eds", default=None, help="EDS of the drives (default: the simulated drive's own)")
+    p.add_argument("--rt-priority", type=int, default=0,
+                   help="run every thread at SCHED_FIFO with this priority 1..99 (default 0: normal scheduling)")
+    p.add_argument("--exit-with-parent", action="store_true", help="stop when the starting process is gone")
     return p
 
 
@@ -123,42 +133,68 @@ def _config(ns: argparse.Namespace) -> dict:
     for f in faults:
         if f.on_drive and f.node not in nodes:
             raise UsageError(f"--inject: bad value {f.spec()!r}: node {f.node} is not one of --nodes {nodes}")
+    factor = c4.SYNC_TIMEOUT_FACTOR if ns.sync_timeout_factor is None else ns.sync_timeout_factor
+    if not (math.isfinite(factor) and factor >= 1.0):
+        raise UsageError(f"--sync-timeout-factor: bad value {ns.sync_timeout_factor!r}: must be >= 1 (cycles)")
+    if not 0 <= ns.rt_priority <= 99:
+        raise UsageError(f"--rt-priority: bad value {ns.rt_priority!r}: must be 0 (off) or 1..99")
     return {"nodes": nodes, "cycle_s": cycle_ms / 1000.0, "cpu": cpu, "initial": initial, "few": few,
-            "decel": decel, "hb": hb, "faults": faults}
+            "decel": decel, "hb": hb, "faults": faults, "sync_timeout_factor": factor}
+
+
+def _realtime(priority: int) -> str:
+    """SCHED_FIFO at ``priority`` for this process (threads started later inherit it); the ready-line note."""
+    if not priority:
+        return ""
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+    except (OSError, AttributeError):
+        return " realtime=refused"
+    return f" realtime=fifo:{priority}"
+
+
+def _start(ns: argparse.Namespace, cfg: dict):
+    """The drives on the bus, or a one-line UsageError when the bus cannot be opened."""
+    from .node import load_drive_od
+    from .rig import start_drives
+    from .servo import ServoParams
+
+    if ns.eds is not None:
+        load_drive_od(ns.eds, cfg["nodes"][0], flag="--eds")      # bad EDS: named by its flag
+    servo = ServoParams(wn=2 * math.pi * ns.wn_hz, zeta=ns.zeta)
+    bus_cfg = {"interface": ns.interface, "channel": ns.channel}
+    if ns.bitrate is not None:
+        bus_cfg["bitrate"] = ns.bitrate
+    try:
+        return start_drives(bus_cfg, cfg["nodes"], cfg["cycle_s"], cfg["cpu"], cfg["initial"], cfg["faults"],
+                            servo=servo, quick_stop_decel=cfg["decel"], heartbeat_ms=cfg["hb"],
+                            following_error_window=cfg["few"], sync_timeout_factor=cfg["sync_timeout_factor"],
+                            eds=ns.eds)
+    except WoodctlError:
+        raise
+    except Exception as exc:          # OSError, ImportError, can.CanError and friends
+        raise UsageError(f"--interface/--channel: cannot open {ns.interface}:{ns.channel}: "
+                         f"{one_line(str(exc))}") from None
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Run the drives until SIGTERM/SIGINT; returns the exit code."""
+    """Run the drives until SIGTERM/SIGINT (or the parent's exit); returns the exit code."""
     try:
         ns = build_parser().parse_args(argv)
         cfg = _config(ns)
-        import math
-
-        from .rig import start_drives
-        from .servo import ServoParams
-        servo = ServoParams(wn=2 * math.pi * ns.wn_hz, zeta=ns.zeta)
-        bus_cfg = {"interface": ns.interface, "channel": ns.channel}
-        if ns.bitrate is not None:
-            bus_cfg["bitrate"] = ns.bitrate
         stop = threading.Event()
         for sig in (signal.SIGTERM, signal.SIGINT):
             signal.signal(sig, lambda *_: stop.set())
-        try:
-            drives = start_drives(bus_cfg, cfg["nodes"], cfg["cycle_s"], cfg["cpu"], cfg["initial"], cfg["faults"],
-                                  servo=servo, quick_stop_decel=cfg["decel"], heartbeat_ms=cfg["hb"],
-                                  following_error_window=cfg["few"])
-        except (OSError, ImportError, ValueError) as exc:
-            if isinstance(exc, WoodctlError):
-                raise
-            raise UsageError(f"--interface/--channel: cannot open {ns.interface}:{ns.channel}: {exc}") from None
-        except Exception as exc:          # can.CanError and friends
-            raise UsageError(f"--interface/--channel: cannot open {ns.interface}:{ns.channel}: {exc}") from None
+        parent = os.getppid()
+        rt = _realtime(ns.rt_priority)
+        drives = _start(ns, cfg)
         with drives:
             sys.stdout.write(f"ready nodes={','.join(map(str, cfg['nodes']))} interface={ns.interface} "
-                             f"channel={ns.channel} cycle_ms={cfg['cycle_s'] * 1000:g}\n")
+                             f"channel={ns.channel} cycle_ms={cfg['cycle_s'] * 1000:g}{rt}\n")
             sys.stdout.flush()
             while not stop.wait(0.2):
-                pass
+                if ns.exit_with_parent and os.getppid() != parent:
+                    break
             summary = " ".join(f"{n}:{d.state.name}" for n, d in drives.drives.items())
         sys.stderr.write(f"{PROG}: stopped; {summary}\n")
         return 0

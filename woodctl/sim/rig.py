@@ -31,7 +31,8 @@ from .servo import ServoParams
 
 _log = logging.getLogger(__name__)
 
-__all__ = ["SimulatedDrives", "start_drives", "sim_sync_timeout_factor", "SIM_SYNC_TIMEOUT_S"]
+__all__ = ["SimulatedDrives", "start_drives", "sim_sync_timeout_factor", "SIM_SYNC_TIMEOUT_S", "DrivesProcess",
+           "start_drives_process"]
 
 #: bounds of the watchdog thread's poll period (default: half a cycle), s
 WATCHDOG_MIN_PERIOD_S = 1e-3
@@ -273,3 +274,165 @@ def start_drives(bus: can.BusABC | canopen.Network | Mapping[str, Any], nodes: S
         does not parse or lacks an object the simulated drive needs.
     """
     return SimulatedDrives(bus, nodes, cycle_s, counts_per_unit, initial_positions, faults, **options)
+
+
+def _csv(values: Any) -> str:
+    if isinstance(values, numbers.Real):
+        return repr(float(values))
+    return ",".join(repr(float(v)) for v in values)
+
+
+class DrivesProcess:
+    """Simulated drives in their own process: ``python -m woodctl.sim``, started and ready on return.
+
+    Parameters
+    ----------
+    interface, channel : str
+        The python-can bus (e.g. ``"localcan"``, ``"demo-1"``).
+    nodes : sequence of int
+    cycle_s : float
+        Cycle, s (the drives' stored 0x1006 / 0x60C2).
+    counts_per_unit, initial_positions : float or sequence of float, optional
+        Per node (or one for all); default 1e6 counts per unit and 0.
+    injections : iterable of Injection
+        Drive-side ones are passed on (``--inject``), the others are left to the executor.
+    heartbeat_ms : int, optional
+        Stored producer heartbeat 0x1017 (default 100).
+    sync_timeout_factor : float, optional
+        Drive-side SYNC timeout in cycles of 0x1006 (default 1.5; see :func:`sim_sync_timeout_factor`).
+    eds : str, optional
+        EDS of the drives.
+    rt_priority : int
+        SCHED_FIFO priority of every thread of the process, 1..99 (0: normal scheduling).
+    following_error_window, quick_stop_decel : float or sequence, optional
+        Stored 0x6065 (units) and 0x6085 (units/s^2).
+    ready_timeout_s : float
+        How long to wait for the ready line.
+    extra_args : sequence of str
+        More flags for ``python -m woodctl.sim``.
+
+    Attributes
+    ----------
+    ready_line : str
+        The line the process printed when every drive had booted.
+    pid : int
+    argv : list of str
+        The command line.
+
+    Raises
+    ------
+    woodctl.errors.UsageError
+        (exit 2) the process refused its flags (its one-line message).
+    woodctl.errors.BusError
+        (exit 4) the process died or was not ready within ``ready_timeout_s``.
+    """
+
+    def __init__(self, interface: str, channel: str, nodes: Sequence[int], cycle_s: float,
+                 counts_per_unit: float | Sequence[float] | None = None,
+                 initial_positions: float | Sequence[float] | None = None, injections: Iterable[Injection] = (),
+                 *, heartbeat_ms: int | None = None, sync_timeout_factor: float | None = None,
+                 eds: str | None = None, rt_priority: int = 0,
+                 following_error_window: float | Sequence[float] | None = None,
+                 quick_stop_decel: float | Sequence[float] | None = None, ready_timeout_s: float = 60.0,
+                 extra_args: Sequence[str] = ()) -> None:
+        import subprocess
+        import sys
+        import tempfile
+
+        argv = [sys.executable, "-m", "woodctl.sim", "--interface", interface, "--channel", channel,
+                "--nodes", ",".join(str(int(n)) for n in nodes), "--cycle-ms", f"{cycle_s * 1e3!r}",
+                "--exit-with-parent"]
+        for flag, value in (("--counts-per-unit", counts_per_unit), ("--initial", initial_positions),
+                            ("--following-error", following_error_window), ("--quick-stop-decel", quick_stop_decel)):
+            if value is not None:
+                argv += [flag, _csv(value)]
+        for flag, setting in (("--heartbeat-ms", heartbeat_ms), ("--sync-timeout-factor", sync_timeout_factor),
+                              ("--eds", eds)):
+            if setting is not None:
+                argv += [flag, str(setting)]
+        if rt_priority:
+            argv += ["--rt-priority", str(int(rt_priority))]
+        for inj in injections:
+            if inj.on_drive:
+                argv += ["--inject", inj.spec()]
+        self.argv = argv + list(extra_args)
+        self._stderr = tempfile.TemporaryFile(mode="w+", prefix="woodctl-sim-")   # noqa: SIM115 - closed by stop()
+        self._stderr_text: str | None = None
+        self.proc = subprocess.Popen(self.argv, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
+                                     stderr=self._stderr, text=True)
+        self.pid = self.proc.pid
+        self.ready_line = self._wait_ready(ready_timeout_s)
+
+    def _wait_ready(self, timeout_s: float) -> str:
+        import select
+
+        from ..errors import BusError
+
+        out = self.proc.stdout
+        assert out is not None
+        deadline = time.monotonic() + timeout_s
+        line = ""
+        while time.monotonic() < deadline:
+            readable, _, _ = select.select([out], [], [], min(0.5, max(0.0, deadline - time.monotonic())))
+            if readable:
+                line = out.readline()
+                break
+            if self.proc.poll() is not None:
+                break
+        if line.startswith("ready"):
+            return line.strip()
+        exited = self.proc.poll()
+        code = self.stop()
+        err = " ".join(self.stderr.split()) or "(nothing on stderr)"
+        if code == UsageError.exit_code:
+            raise UsageError(err.removeprefix("python -m woodctl.sim: error: "))
+        what = f"exited with {code}" if exited is not None else f"not ready within {timeout_s:g} s"
+        raise BusError(f"simulated drives ({' '.join(self.argv[2:8])}): {what}: {err}")
+
+    @property
+    def returncode(self) -> int | None:
+        """The exit code once the process ended (0 after a clean stop), else None."""
+        return self.proc.poll()
+
+    @property
+    def stderr(self) -> str:
+        """What the process wrote on stderr (complete after :meth:`stop`)."""
+        if self._stderr_text is not None:
+            return self._stderr_text
+        self._stderr.flush()
+        self._stderr.seek(0)
+        return self._stderr.read()
+
+    def stop(self, timeout_s: float = 10.0) -> int:
+        """SIGTERM, wait (SIGKILL after ``timeout_s``); returns the exit code.  Idempotent."""
+        import signal
+        import subprocess
+
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGTERM)
+            try:
+                self.proc.wait(timeout=timeout_s)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait()
+        if self._stderr_text is None:
+            self._stderr_text = self.stderr
+            self._stderr.close()
+            if self.proc.stdout is not None:
+                self.proc.stdout.close()
+        return self.proc.returncode
+
+    def __enter__(self) -> DrivesProcess:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
+
+
+def start_drives_process(interface: str, channel: str, nodes: Sequence[int], cycle_s: float,
+                         counts_per_unit: float | Sequence[float] | None = None,
+                         initial_positions: float | Sequence[float] | None = None,
+                         injections: Iterable[Injection] = (), **options: Any) -> DrivesProcess:
+    """Start simulated drives in their own process and return when they are up (see :class:`DrivesProcess`)."""
+    return DrivesProcess(interface, channel, nodes, cycle_s, counts_per_unit, initial_positions, injections,
+                         **options)
