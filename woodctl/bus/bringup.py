@@ -1,50 +1,50 @@
-"""Bring-up of the drives over NMT and SDO with canopen (issue item 2).
+"""Bring-up of the drives over NMT and SDO with canopen: what ``woodctl stream --dry-run`` prints.
 
-Sequence (what ``woodctl stream --dry-run`` prints, :func:`describe`):
+1. NMT reset communication and every drive's boot-up (the executor's receive listener).
+2. Per drive, by SDO: mode 0x6060 = 8 (CSP, read back from 0x6061), interpolation period
+   0x60C2, communication cycle 0x1006, heartbeat producer 0x1017 and consumer 0x1016:1
+   (watching the executor), following-error window 0x6065 and time-out 0x6066, quick-stop
+   option 0x605A (:func:`describe`).  0x1006 and 0x6066 are skipped when the drive's object
+   dictionary has none (``woodctl.bus.eds.OPTIONAL_OBJECTS``).
+3. RPDO1 (controlword + target) and TPDO1 (statusword + position, every SYNC) read with
+   canopen's ``node.rpdo[1]`` / ``node.tpdo[1]``, written when they differ, read back; every
+   other RPDO and TPDO the drive has is disabled (COB-ID bit 31) and read back, so the drive
+   sends exactly the frames the bus-load estimate counts (``woodctl.bus.busload``).
+4. The cyclic loop then starts (SYNC and the executor heartbeat come from it) and enables
+   the drives through the CiA 402 state machine (:mod:`woodctl.bus.cia402`).
 
-1. NMT reset communication (broadcast) and wait for every drive's boot-up
-   message (the executor's own receive listener records them).
-2. Per drive, by SDO (expedited, checked by canopen against aborts):
-   mode of operation 0x6060 = 8 (CSP), read back 0x6061 = 8; interpolation
-   period 0x60C2 (value, index) = the cycle; communication cycle period 0x1006
-   = the cycle in µs; heartbeat producer 0x1017; heartbeat consumer 0x1016:1
-   watching the executor (node 0x7F) with the consumer timeout; following
-   error window 0x6065 (counts) and timeout 0x6066; quick-stop option code
-   0x605A; RPDO1 (0x1400/0x1600: controlword + target position) and TPDO1
-   (0x1800/0x1A00: statusword + position actual, transmission type 1) read
-   with canopen's ``node.rpdo[1]`` / ``node.tpdo[1]`` (DESIGN 3.6: not
-   ``node.pdo[0x1600]``), written when they differ and read back again.
-3. The cyclic loop then starts (SYNC and the executor heartbeat come from it),
-   sends NMT start, reads the actual positions from the first TPDOs, refuses a
-   plan whose first point is too far, and enables every drive through the
-   CiA 402 state machine (:mod:`woodctl.bus.cia402`).
-
-The object dictionary canopen needs for the PDO maps is built here
-(:func:`executor_od`) with the standard CiA 301/402 types, unless the task
-names an EDS file.  The RPDO frame layout used by the cyclic loop is taken
-from the PDO map read back from the drive (:class:`PdoLayout`).
+:func:`executor_od` is the object dictionary canopen needs when the task names no EDS.  The
+RPDO frame layout of the cyclic loop comes from the map read back (:class:`PdoLayout`).
 """
 
 from __future__ import annotations
 
 import struct
 import time
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import Callable, Sequence
 
 import canopen
-from canopen.objectdictionary import ODRecord, ODVariable, ObjectDictionary, datatypes as dt
+from canopen.objectdictionary import ObjectDictionary, ODRecord, ODVariable
+from canopen.objectdictionary import datatypes as dt
 
-from . import cia402
 from ..errors import BusError
+from . import cia402
+from .eds import OPTIONAL_OBJECTS, skipped_objects
 
 __all__ = ["executor_od", "PdoLayout", "DriveSettings", "configure_drive", "interpolation_period", "describe",
-           "SDO_TIMEOUT_S"]
+           "disable_unused_pdos", "SDO_TIMEOUT_S", "PDO_INVALID"]
 
 #: SDO response timeout (canopen's default is 0.3 s; virtual machines are slow).
 SDO_TIMEOUT_S = 1.0
 #: Quick-stop option code written to 0x605A: ramp down and stay in QUICK_STOP_ACTIVE.
 QUICK_STOP_OPTION = 6
+#: PDOs per direction of the CiA 301 predefined connection set (checked on a drive without an EDS)
+PREDEFINED_PDOS = 4
+#: COB-ID bit 31: the PDO does not exist (is disabled)
+PDO_INVALID = 1 << 31
+#: SDO aborts that mean "the drive has no such object"
+_NO_OBJECT_ABORTS = (0x06020000, 0x06090011)
 
 
 def _var(name: str, index: int, sub: int, typ: int, access: str = "rw", default: int | None = None) -> ODVariable:
@@ -72,7 +72,7 @@ def _pdo_records(od: ObjectDictionary, com: int, mapping: int, cob: int, trans: 
 
 
 def executor_od(node: int) -> ObjectDictionary:
-    """The objects the executor reads and maps, with their CiA 301/402 types.
+    """The objects bring-up writes, reads and maps, with their CiA 301/402 types (used without an EDS).
 
     Parameters
     ----------
@@ -87,8 +87,23 @@ def executor_od(node: int) -> ObjectDictionary:
                              (0x6060, "Modes of operation", dt.INTEGER8),
                              (0x6061, "Modes of operation display", dt.INTEGER8)):
         od.add_object(_var(name, index, 0, typ))
-    _pdo_records(od, 0x1400, 0x1600, cia402.rpdo1_cob_id(node), cia402.RPDO_TRANSMISSION_TYPE)
-    _pdo_records(od, 0x1800, 0x1A00, cia402.tpdo1_cob_id(node), cia402.TPDO_TRANSMISSION_TYPE)
+    for index, name, typ in ((0x1006, "Communication cycle period", dt.UNSIGNED32),
+                             (0x1017, "Producer heartbeat time", dt.UNSIGNED16),
+                             (0x6065, "Following error window", dt.UNSIGNED32),
+                             (0x6066, "Following error time out", dt.UNSIGNED16),
+                             (0x605A, "Quick stop option code", dt.INTEGER16)):
+        od.add_object(_var(name, index, 0, typ))
+    for index, name, subs in ((0x1016, "Consumer heartbeat time", ((1, dt.UNSIGNED32),)),
+                              (0x60C2, "Interpolation time period", ((1, dt.UNSIGNED8), (2, dt.INTEGER8)))):
+        rec = ODRecord(name, index)
+        rec.add_member(_var("Highest sub-index supported", index, 0, dt.UNSIGNED8, "const", len(subs)))
+        for sub, typ in subs:
+            rec.add_member(_var(f"{name} {sub}", index, sub, typ))
+        od.add_object(rec)
+    # the predefined connection set: PDOs 2..4 may exist on the drive; bring-up disables them
+    for k in range(PREDEFINED_PDOS):
+        _pdo_records(od, 0x1400 + k, 0x1600 + k, 0x200 + 0x100 * k + node, cia402.RPDO_TRANSMISSION_TYPE)
+        _pdo_records(od, 0x1800 + k, 0x1A00 + k, 0x180 + 0x100 * k + node, cia402.TPDO_TRANSMISSION_TYPE)
     return od
 
 
@@ -105,7 +120,7 @@ class PdoLayout:
     fields: tuple[tuple[int, int, int, int], ...]
 
     @classmethod
-    def from_map(cls, pdo_map) -> "PdoLayout":
+    def from_map(cls, pdo_map) -> PdoLayout:
         """From a canopen ``PdoMap`` after ``read()``."""
         return cls(int(pdo_map.cob_id), pdo_map.trans_type,
                    tuple((v.index, v.subindex, v.offset, v.length) for v in pdo_map.map if v.length))
@@ -153,9 +168,12 @@ def _u(fmt: str, v: int) -> bytes:
     return struct.pack(fmt, v)
 
 
-def _sdo_steps(s: DriveSettings, node: int) -> list[tuple[str, int, int, bytes]]:
+def _sdo_steps(s: DriveSettings, node: int | None = None,
+               od: ObjectDictionary | None = None) -> list[tuple[str, int, int, bytes]]:
+    """The SDO writes of :func:`configure_drive` as (text, index, subindex, data), without the optional
+    objects ``od`` lacks (``node`` is not used; kept for callers that pass it)."""
     ip_val, ip_idx = interpolation_period(s.cycle_us)
-    return [
+    steps = [
         ("mode of operation = 8 (CSP)", 0x6060, 0, _u("<b", cia402.MODE_CSP)),
         (f"interpolation period = {ip_val} x 10^{ip_idx} s", 0x60C2, 1, _u("<B", ip_val)),
         ("interpolation period index", 0x60C2, 2, _u("<b", ip_idx)),
@@ -169,27 +187,38 @@ def _sdo_steps(s: DriveSettings, node: int) -> list[tuple[str, int, int, bytes]]
          _u("<H", s.following_error_timeout_ms)),
         (f"quick stop option code = {s.quick_stop_option}", 0x605A, 0, _u("<h", s.quick_stop_option)),
     ]
+    skip = set(skipped_objects(od)) if od is not None else set()
+    return [step for step in steps if step[1] not in skip]
 
 
-def describe(nodes: Sequence[int], settings: Sequence[DriveSettings]) -> list[str]:
-    """The bring-up sequence as text lines (for ``--dry-run``); per-node values listed where they differ."""
+def describe(nodes: Sequence[int], settings: Sequence[DriveSettings],
+             ods: Sequence[ObjectDictionary] | None = None) -> list[str]:
+    """The bring-up sequence as text lines (for ``--dry-run``); per-node values listed where they differ.
+
+    ``ods`` (one object dictionary per node, from the EDS) names the optional objects that are skipped.
+    """
     lines = ["NMT reset communication (each node); wait for the boot-up of nodes "
              + ", ".join(str(n) for n in nodes)]
     lines.append(f"per node ({', '.join(str(n) for n in nodes)}), by SDO:")
-    steps = [_sdo_steps(s, n) for n, s in zip(nodes, settings)]
+    steps = [_sdo_steps(s) for s in settings]
+    skipped = {i for od in ods or () for i in skipped_objects(od)}
     for j, (text, index, sub, data) in enumerate(steps[0]):
+        if index in skipped:
+            lines.append(f"  skip 0x{index:04X}:{sub} {OPTIONAL_OBJECTS[index]}: the EDS has no such object")
+            continue
         values = {st[j][3] for st in steps}
         if len(values) == 1:
             lines.append(f"  write 0x{index:04X}:{sub} {text} ({data.hex()})")
         else:
             name = text.split(" = ")[0]
-            per = ", ".join(f"node {n}: {st[j][0].split(' = ')[-1]}" for n, st in zip(nodes, steps))
+            per = ", ".join(f"node {n}: {st[j][0].split(' = ')[-1]}" for n, st in zip(nodes, steps, strict=True))
             lines.append(f"  write 0x{index:04X}:{sub} {name} = {per}")
     lines.append("  read 0x6061 (mode of operation display), expect 8")
     lines.append("  RPDO1 0x1400/0x1600 (COB-ID 0x200+n): 0x6040 controlword u16 + 0x607A target position i32")
     lines.append("  TPDO1 0x1800/0x1A00 (COB-ID 0x180+n, transmission type 1 = every SYNC): 0x6041 statusword u16 "
                  "+ 0x6064 position actual i32")
     lines.append("  (PDO maps read back, written if different, read back again)")
+    lines.append("  every other RPDO and TPDO the drive has: disabled (COB-ID bit 31 set), read back")
     lines.append(f"cyclic loop: SYNC 0x080, one RPDO per drive each cycle, executor heartbeat "
                  f"0x{cia402.EXECUTOR_HEARTBEAT_COB_ID:03X}; NMT start; actual positions from the first TPDOs "
                  f"(refuse beyond the start tolerance); first target = actual position; CiA 402 enable "
@@ -222,21 +251,79 @@ def _write_map(pdo_map, expected, cob_id: int, trans: int) -> None:
     pdo_map.save()
 
 
+def _configure_pdo1(node: canopen.RemoteNode, label: str) -> PdoLayout:
+    """Read PDO1 of one direction, write it when it is not the CiA 402 layout, read it back."""
+    n = node.id
+    if label == "RPDO1":
+        pdo_map, expected, cob, trans = node.rpdo[1], cia402.RPDO1_MAP, cia402.rpdo1_cob_id(n), None
+    else:
+        pdo_map, expected, cob, trans = (node.tpdo[1], cia402.TPDO1_MAP, cia402.tpdo1_cob_id(n),
+                                         cia402.TPDO_TRANSMISSION_TYPE)
+    pdo_map.read()
+    if _check_map(pdo_map, expected, cob, trans) is not None:
+        _write_map(pdo_map, expected, cob, trans if trans is not None else cia402.RPDO_TRANSMISSION_TYPE)
+        pdo_map.read()
+        bad = _check_map(pdo_map, expected, cob, trans)
+        if bad is not None:
+            raise BusError(f"node {n}: {label} map reads back as {bad}, expected "
+                           + ", ".join(f"0x{i:04X}:{s_}/{b}" for i, s_, b in expected))
+    # the cyclic loop decodes TPDOs itself: no canopen PDO callback on the receive thread
+    if pdo_map.cob_id in node.network.subscribers:
+        try:
+            node.network.unsubscribe(pdo_map.cob_id, pdo_map.on_message)
+        except (KeyError, ValueError):
+            pass
+    return PdoLayout.from_map(pdo_map)
+
+
+def _u32(data: bytes) -> int:
+    return int.from_bytes(data[:4], "little")
+
+
+def disable_unused_pdos(node: canopen.RemoteNode, check_abort: Callable[[], None] = lambda: None) -> list[str]:
+    """Disable (COB-ID bit 31) every RPDO and TPDO but the first that the drive has; returns their names.
+
+    The PDOs are those of the node's object dictionary (its EDS; without one, the predefined
+    connection set of :func:`executor_od`).  A PDO the drive answers "no such object" for is
+    skipped.  Raises ``BusError`` when a PDO reads back enabled.
+    """
+    disabled = []
+    for label, base in (("RPDO", 0x1400), ("TPDO", 0x1800)):
+        for comm in sorted(i for i in range(base + 1, base + 0x200) if i in node.object_dictionary):
+            name = f"{label}{comm - base + 1}"
+            try:
+                cob = _u32(node.sdo.upload(comm, 1))
+            except canopen.SdoAbortedError as exc:
+                if exc.code in _NO_OBJECT_ABORTS:
+                    continue
+                raise
+            if not cob & PDO_INVALID:
+                node.sdo.download(comm, 1, (cob | PDO_INVALID).to_bytes(4, "little"))
+                back = _u32(node.sdo.upload(comm, 1))
+                if not back & PDO_INVALID:
+                    raise BusError(f"node {node.id}: {name} (0x{comm:04X}) stays enabled: its COB-ID reads "
+                                   f"0x{back:08X} after writing bit 31")
+                disabled.append(name)
+            check_abort()
+    return disabled
+
+
 def configure_drive(node: canopen.RemoteNode, s: DriveSettings,
                     check_abort: Callable[[], None] = lambda: None) -> tuple[PdoLayout, PdoLayout]:
-    """Write and check one drive's settings; return its RPDO1 and TPDO1 layouts.
+    """Write and check one drive's settings and PDOs; return its RPDO1 and TPDO1 layouts.
 
     Raises
     ------
     BusError
-        On an SDO timeout or abort, a mode that does not read back as 8, or a
-        PDO map that cannot be set to the CiA 402 layout of :mod:`cia402`.
+        On an SDO timeout or abort, a mode that does not read back as 8, a
+        PDO map that cannot be set to the CiA 402 layout of :mod:`cia402`, or
+        another PDO that cannot be disabled.
     """
     n = node.id
     node.sdo.RESPONSE_TIMEOUT = SDO_TIMEOUT_S
     step = "?"
     try:
-        for text, index, sub, data in _sdo_steps(s, n):
+        for text, index, sub, data in _sdo_steps(s, od=node.object_dictionary):
             step = f"0x{index:04X}:{sub} ({text})"
             node.sdo.download(index, sub, data)
             check_abort()
@@ -249,30 +336,12 @@ def configure_drive(node: canopen.RemoteNode, s: DriveSettings,
         if mode != cia402.MODE_CSP:
             raise BusError(f"node {n}: mode of operation display 0x6061 reads {mode}, expected {cia402.MODE_CSP} (CSP)")
         layouts = []
-        for label, maps, expected, cob, trans in (
-                ("RPDO1", node.rpdo, cia402.RPDO1_MAP, cia402.rpdo1_cob_id(n), cia402.RPDO_TRANSMISSION_TYPE),
-                ("TPDO1", node.tpdo, cia402.TPDO1_MAP, cia402.tpdo1_cob_id(n), cia402.TPDO_TRANSMISSION_TYPE)):
-            step = f"{label} map read"
-            pdo_map = maps[1]
-            pdo_map.read()
-            bad = _check_map(pdo_map, expected, cob, trans if label == "TPDO1" else None)
-            if bad is not None:
-                step = f"{label} map write"
-                _write_map(pdo_map, expected, cob, trans)
-                step = f"{label} map read back"
-                pdo_map.read()
-                bad = _check_map(pdo_map, expected, cob, trans if label == "TPDO1" else None)
-                if bad is not None:
-                    raise BusError(f"node {n}: {label} map reads back as {bad}, expected "
-                                   + ", ".join(f"0x{i:04X}:{s_}/{b}" for i, s_, b in expected))
-            # the cyclic loop decodes TPDOs itself: no canopen PDO callback on the receive thread
-            if pdo_map.cob_id in node.network.subscribers:
-                try:
-                    node.network.unsubscribe(pdo_map.cob_id, pdo_map.on_message)
-                except (KeyError, ValueError):
-                    pass
-            layouts.append(PdoLayout.from_map(pdo_map))
+        for label in ("RPDO1", "TPDO1"):
+            step = f"{label} map"
+            layouts.append(_configure_pdo1(node, label))
             check_abort()
+        step = "disabling the other PDOs"
+        disable_unused_pdos(node, check_abort)
         return layouts[0], layouts[1]
     except canopen.SdoAbortedError as exc:
         raise BusError(f"node {n}: SDO {step} aborted: {exc}") from None

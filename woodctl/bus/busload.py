@@ -1,37 +1,10 @@
-"""Bus-load estimate of the cyclic traffic (DESIGN 3.5, issue item 8).
+"""Bus-load estimate of the cyclic traffic: the frames the drives and the executor send per cycle.
 
-Frame length
-------------
-A classic CAN frame with an 11-bit identifier and ``n`` data bytes is
-
-    SOF 1 + identifier 11 + RTR 1 + IDE 1 + r0 1 + DLC 4 + data 8n + CRC 15
-    + CRC delimiter 1 + ACK slot 1 + ACK delimiter 1 + EOF 7 + intermission 3
-    = 47 + 8n bits
-
-before bit stuffing.  Stuffing applies from SOF to the end of the CRC
-sequence, ``34 + 8n`` bits; in the worst case the first stuff bit comes after
-5 equal bits and every further one after 4 more (the stuff bit itself starts
-the next run), which gives ``floor((34 + 8n - 1) / 4)`` stuff bits.  So
-
-    frame_bits(n) = 47 + 8n + floor((34 + 8n - 1) / 4)
-
-e.g. 55 bits for SYNC (n = 0), 65 for a heartbeat (n = 1), 115 for a 6-byte
-PDO.
-
-Traffic per cycle
------------------
-One SYNC (0 bytes), one RPDO per drive (6 bytes: controlword + target), one
-TPDO per drive (6 bytes: statusword + position actual, transmission type 1,
-i.e. on every SYNC) when feedback is on, and the heartbeats of every drive
-plus the executor's own (1 byte each, one per ``heartbeat_s``) averaged over
-the cycle: ``(drives + 1) * 65 * cycle_s / heartbeat_s`` bits.  SDO, NMT and
-EMCY frames are not cyclic and are left out.
-
-Four axes with feedback at 1 Mbit/s: 55 + 4*115 + 4*115 = 975 bits plus
-5*65/50 ms of heartbeats, i.e. 0.9815 ms of bus time per 1 ms cycle (98 %:
-refused) and 0.988 ms per 2 ms cycle (49 %: accepted); without stuffing the
-same traffic is 47 + 8*95 = 807 bits (0.81 ms).  The shortest cycle that
-stays under 70 % is 975 / (0.7 * 1e6 - 5 * 65 / 0.05) = 1.406 ms.
+Per cycle: one SYNC, one RPDO per drive, the TPDOs each drive sends (after bring-up exactly
+TPDO1 on every SYNC: :mod:`woodctl.bus.bringup` disables every other PDO), and the
+heartbeats of every drive and of the executor averaged over the cycle.  A frame's length is
+counted with worst-case bit stuffing (:func:`frame_bits`).  SDO, NMT and EMCY frames are not
+cyclic and are left out.  The derivation and worked figures: ``docs/busload.md``.
 
 Only the standard library is imported here.
 """
@@ -39,17 +12,25 @@ Only the standard library is imported here.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 from ..errors import UsageError
+from . import cia402
 
-__all__ = ["frame_bits", "BusLoad", "estimate", "check", "MAX_LOAD", "SYNC_BYTES", "PDO_BYTES", "HEARTBEAT_BYTES"]
+__all__ = ["frame_bits", "BusLoad", "estimate", "check", "MAX_LOAD", "SYNC_BYTES", "PDO_BYTES", "HEARTBEAT_BYTES",
+           "RPDO_BYTES", "TPDO_BYTES", "BRINGUP_TPDOS"]
 
 #: Largest accepted bus load (fraction of the bit time).
 MAX_LOAD = 0.70
 SYNC_BYTES = 0
-PDO_BYTES = 6
+#: data bytes of the RPDO the executor sends and of the TPDO bring-up leaves on, from their maps
+RPDO_BYTES = sum(bits for _i, _s, bits in cia402.RPDO1_MAP) // 8
+TPDO_BYTES = sum(bits for _i, _s, bits in cia402.TPDO1_MAP) // 8
+PDO_BYTES = RPDO_BYTES
 HEARTBEAT_BYTES = 1
+#: the TPDOs of one drive after bring-up: (data bytes, sent on every n-th SYNC)
+BRINGUP_TPDOS: tuple[tuple[int, int], ...] = ((TPDO_BYTES, cia402.TPDO_TRANSMISSION_TYPE),)
 
 
 def frame_bits(n_bytes: int, stuffing: bool = True) -> int:
@@ -106,24 +87,28 @@ class BusLoad:
 
 
 def estimate(drives: int, cycle_s: float, bitrate: int, heartbeat_s: float, feedback: bool = True,
-             max_load: float = MAX_LOAD) -> BusLoad:
+             max_load: float = MAX_LOAD, tpdos: Sequence[tuple[int, int]] = BRINGUP_TPDOS) -> BusLoad:
     """Bus load of the cyclic traffic (see the module docstring).
 
     Parameters
     ----------
     drives : int
-        Number of drives (one RPDO, and one TPDO with ``feedback``, each).
+        Number of drives (one RPDO each, and their TPDOs with ``feedback``).
     cycle_s : float
         Cycle period, s.
     bitrate : int
         Bit/s (> 0).
     heartbeat_s : float
         Heartbeat producer time of each drive and of the executor, s.
+    tpdos : sequence of (int, int)
+        The TPDOs one drive sends: (data bytes, on every n-th SYNC).  Default:
+        what bring-up leaves on (TPDO1, 6 bytes, every SYNC); pass
+        ``woodctl.bus.eds.default_tpdos(od)`` for a drive left at its EDS defaults.
     """
     if bitrate <= 0:
         raise ValueError("bitrate must be > 0 for a bus-load estimate")
-    pdo = frame_bits(PDO_BYTES)
-    fixed = frame_bits(SYNC_BYTES) + drives * pdo * (2 if feedback else 1)
+    tpdo_bits = sum(frame_bits(n) / every for n, every in tpdos) if feedback else 0.0
+    fixed = frame_bits(SYNC_BYTES) + drives * (frame_bits(RPDO_BYTES) + tpdo_bits)
     hb_rate = (drives + 1) * frame_bits(HEARTBEAT_BYTES) / heartbeat_s      # bit/s
     bits = fixed + hb_rate * cycle_s
     busy = bits / bitrate

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import logging
 import os
+import warnings
 from typing import Any
 
 from ..errors import TaskError
@@ -80,7 +81,9 @@ def load_eds(path: str | os.PathLike, node_id: int, field: str = "can.eds") -> A
     handler = logging.NullHandler()                  # canopen's parse warnings must not reach stderr
     quiet.addHandler(handler)
     try:
-        od = _eds.import_eds(p, node_id)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")            # canopen 2.4.1 calls the deprecated logger.warn
+            od = _eds.import_eds(p, node_id)
     except Exception as exc:
         reason = " ".join(str(exc).split())[:200] or type(exc).__name__
         raise TaskError(f"{field}: {p}: not a valid EDS ({type(exc).__name__}: {reason})") from None
