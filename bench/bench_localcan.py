@@ -28,8 +28,9 @@ STAMP = struct.Struct("<q")
 
 
 def _bus(kind: str, channel: str) -> can.BusABC:
-    if kind == "fastvirtual":                   # the executor's virtual bus (cheap copy per receiver)
+    if kind == "fastvirtual":  # the executor's virtual bus (cheap copy per receiver)
         from woodctl.bus.vbus import FastVirtualBus
+
         return FastVirtualBus(channel=channel)
     return can.Bus(interface=kind, channel=channel)
 
@@ -95,14 +96,16 @@ def latency_threads(kind: str, n: int) -> list[int]:
 def latency_processes(n: int) -> list[int]:
     """Latencies (ns) from this process to a receiver in another process (localcan only)."""
     chan = f"bench-proc-{os.getpid()}"
-    code = ("import sys, struct, time, can\n"
-            "bus = can.Bus(interface='localcan', channel=sys.argv[1]); S = struct.Struct('<q'); out = []\n"
-            "print('ready', flush=True)\n"
-            "while len(out) < int(sys.argv[2]):\n"
-            "    m = bus.recv(5.0)\n"
-            "    if m is None: break\n"
-            "    out.append(time.perf_counter_ns() - S.unpack_from(m.data)[0])\n"
-            "print(' '.join(map(str, out)), flush=True); bus.shutdown()\n")
+    code = (
+        "import sys, struct, time, can\n"
+        "bus = can.Bus(interface='localcan', channel=sys.argv[1]); S = struct.Struct('<q'); out = []\n"
+        "print('ready', flush=True)\n"
+        "while len(out) < int(sys.argv[2]):\n"
+        "    m = bus.recv(5.0)\n"
+        "    if m is None: break\n"
+        "    out.append(time.perf_counter_ns() - S.unpack_from(m.data)[0])\n"
+        "print(' '.join(map(str, out)), flush=True); bus.shutdown()\n"
+    )
     tx = _bus("localcan", chan)
     p = subprocess.Popen([sys.executable, "-c", code, chan, str(n)], stdout=subprocess.PIPE, text=True)
     try:
@@ -121,7 +124,7 @@ def _pct(values: list[int]) -> str:
     v = sorted(values)
     if not v:
         return "- | - | -"
-    q = lambda f: v[min(len(v) - 1, int(f * (len(v) - 1)))] / 1e3   # noqa: E731
+    q = lambda f: v[min(len(v) - 1, int(f * (len(v) - 1)))] / 1e3  # noqa: E731
     return f"{q(0.5):.1f} | {q(0.99):.1f} | {v[-1] / 1e3:.1f}"
 
 
@@ -133,8 +136,11 @@ def main() -> None:
     os.environ.setdefault("WOODCTL_LOCALCAN_DIR", tempfile.mkdtemp(prefix="lcb"))
     print("| bus | send, µs/frame | recv, µs/frame | latency p50 | p99 | max (µs) |")
     print("|---|---|---|---|---|---|")
-    for kind, label in (("virtual", "python-can virtual (threads)"),
-                        ("fastvirtual", "woodctl FastVirtualBus (threads)"), ("localcan", "localcan (threads)")):
+    for kind, label in (
+        ("virtual", "python-can virtual (threads)"),
+        ("fastvirtual", "woodctl FastVirtualBus (threads)"),
+        ("localcan", "localcan (threads)"),
+    ):
         s, r = cost(kind, ns.frames)
         print(f"| {label} | {s:.2f} | {r:.2f} | {_pct(latency_threads(kind, ns.latency))} |")
     print(f"| localcan (two processes) | | | {_pct(latency_processes(ns.latency))} |")

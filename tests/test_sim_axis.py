@@ -33,9 +33,15 @@ def make_axis(injections=(), decel=4e6):
     clock = Clock()
     sent: list[tuple[int, int]] = []
     hb_off: list[bool] = []
-    axis = Axis(ServoParams(), T, 1000.0, clock=clock, injections=injections,
-                on_emcy=lambda code, reg: sent.append((code, reg)) or True,
-                on_heartbeat_lost=lambda: hb_off.append(True))
+    axis = Axis(
+        ServoParams(),
+        T,
+        1000.0,
+        clock=clock,
+        injections=injections,
+        on_emcy=lambda code, reg: sent.append((code, reg)) or True,
+        on_heartbeat_lost=lambda: hb_off.append(True),
+    )
     axis.settings.mode = c4.MODE_CSP
     axis.settings.cycle_us = 2000
     axis.settings.decel = decel
@@ -92,11 +98,22 @@ def test_sync_watchdog_on_the_injected_clock():
     assert sent == [(0x8700, 0x11)]
 
 
-@pytest.mark.parametrize("code, register", [(0x2310, 0x03), (0x3210, 0x05), (0x4310, 0x09), (0x8611, 0x21),
-                                            (0x8130, 0x11), (0x1000, 0x01), (0x5530, 0x01), (0xFF00, 0x81)])
+@pytest.mark.parametrize(
+    "code, register",
+    [
+        (0x2310, 0x03),
+        (0x3210, 0x05),
+        (0x4310, 0x09),
+        (0x8611, 0x21),
+        (0x8130, 0x11),
+        (0x1000, 0x01),
+        (0x5530, 0x01),
+        (0xFF00, 0x81),
+    ],
+)
 def test_emcy_injection_sends_its_code_and_register(code, register):
     assert error_register_bits(code) | 0x01 == register
-    v = 2e5                                            # counts/s
+    v = 2e5  # counts/s
     axis, clock, sent, _ = make_axis([parse_inject(f"emcy:node=1:at=0.1:code=0x{code:04X}")])
     enable(axis, clock)
     p = axis.model.position
@@ -111,7 +128,7 @@ def test_emcy_injection_sends_its_code_and_register(code, register):
         clock.t += T
         axis.poll(clock.t)
     assert axis.state is S.FAULT and axis.model.velocity == 0.0
-    assert axis.model.position == pytest.approx(p0 + v0 * abs(v0) / (2 * 4e6))   # v0^2 / (2 d)
+    assert axis.model.position == pytest.approx(p0 + v0 * abs(v0) / (2 * 4e6))  # v0^2 / (2 d)
 
 
 def test_heartbeat_loss_injection_stops_the_producer_only():
@@ -129,10 +146,11 @@ def test_tpdo_drop_consumes_k_syncs():
     for _ in range(8):
         cycle(axis, clock, 0x0F)
         sent.append(axis.take_tpdo())
-    assert sent.count(False) == 3 and sent[sent.index(False):sent.index(False) + 3] == [False] * 3
+    assert sent.count(False) == 3 and sent[sent.index(False) : sent.index(False) + 3] == [False] * 3
 
 
 # --------------------------------------------------------------------------- compat
+
 
 def test_compat_notifier_threads_and_objects():
     import can
@@ -151,8 +169,8 @@ def test_compat_notifier_threads_and_objects():
     finally:
         bus.shutdown()
     od = canopen.import_od(EDS_PATH, 3)
-    assert od_object(od, 0x1018, 2).default == 0x402          # record member
-    assert od_object(od, 0x6041).name == "Statusword"          # variable
+    assert od_object(od, 0x1018, 2).default == 0x402  # record member
+    assert od_object(od, 0x6041).name == "Statusword"  # variable
     assert od_object(od, 0x6041, 1) is None and od_object(od, 0x2000) is None and od_object(od, 0x1018, 9) is None
     node = canopen.LocalNode(3, od)
     node.nmt.send_command(0x80)

@@ -48,18 +48,20 @@ def drain(bus: can.BusABC, wait: float) -> list[can.Message]:
     return out
 
 
-SETTINGS = DriveSettings(cycle_us=2000, heartbeat_ms=0, heartbeat_timeout_ms=0, following_error_counts=10_000,
-                         following_error_timeout_ms=20)
+SETTINGS = DriveSettings(
+    cycle_us=2000, heartbeat_ms=0, heartbeat_timeout_ms=0, following_error_counts=10_000, following_error_timeout_ms=20
+)
 
 
 # --------------------------------------------------------------------------- the EDS checks
+
 
 def test_foreign_eds_has_what_bring_up_needs_but_two_optional_objects():
     check_eds(FOREIGN, 3)
     od = load_eds(FOREIGN, 3)
     assert missing_objects(od) == []
     assert skipped_objects(od) == [0x1006, 0x6066]
-    assert od[0x1800][1].default == 0x40000183          # $NODEID resolved
+    assert od[0x1800][1].default == 0x40000183  # $NODEID resolved
     assert default_tpdos(od) == [(2, 1), (3, 1), (6, 1)]
     assert skipped_objects(executor_od(3)) == [] and skipped_objects(load_eds(EDS_PATH, 3)) == []
 
@@ -72,12 +74,13 @@ def _write(tmp_path, name, text):
 
 @pytest.mark.parametrize("kind", ["garbage", "empty", "directory", "missing", "binary"])
 def test_unparsable_eds_is_one_line_exit_2(tmp_path, kind):
-    path = {"garbage": lambda: _write(tmp_path, "g.eds", "this is [not an\nEDS = file\n[[["),
-            "empty": lambda: _write(tmp_path, "e.eds", ""),
-            "directory": lambda: str(tmp_path),
-            "missing": lambda: str(tmp_path / "nope.eds"),
-            "binary": lambda: str(tmp_path / "b.eds") if (tmp_path / "b.eds").write_bytes(bytes(range(256)) * 9)
-            else ""}[kind]()
+    path = {
+        "garbage": lambda: _write(tmp_path, "g.eds", "this is [not an\nEDS = file\n[[["),
+        "empty": lambda: _write(tmp_path, "e.eds", ""),
+        "directory": lambda: str(tmp_path),
+        "missing": lambda: str(tmp_path / "nope.eds"),
+        "binary": lambda: str(tmp_path / "b.eds") if (tmp_path / "b.eds").write_bytes(bytes(range(256)) * 9) else "",
+    }[kind]()
     with pytest.raises(TaskError) as info:
         check_eds(path, 1)
     msg = str(info.value)
@@ -87,7 +90,7 @@ def test_unparsable_eds_is_one_line_exit_2(tmp_path, kind):
 
 def test_eds_missing_objects_named(tmp_path):
     text = pathlib.Path(EDS_PATH).read_text()
-    for section in ("[605A]", "[6065]"):                # drop two objects bring-up writes
+    for section in ("[605A]", "[6065]"):  # drop two objects bring-up writes
         text = text.replace(section, "[2" + section[2:])
     path = _write(tmp_path, "lacking.eds", text)
     with pytest.raises(TaskError) as info:
@@ -110,21 +113,27 @@ def test_simulated_drive_refuses_a_bad_eds_with_one_line(tmp_path, channel):
 
 # --------------------------------------------------------------------------- the drive follows its EDS
 
+
 def test_defaults_send_three_tpdos_per_sync_which_is_894_percent(channel):
     """The drive as the EDS leaves it: the issue's 89.4 % at 2 ms and 1 Mbit/s, observed frame by frame."""
     ex = can.Bus(interface="virtual", channel=channel)
     try:
-        with start_drives({"interface": "virtual", "channel": channel}, NODES, 0.002, eds=FOREIGN,
-                          heartbeat_ms=0, threaded=False) as drives:
-            drives.feed(frame(0x000, bytes([0x01, 0x00])))                  # NMT start
+        with start_drives(
+            {"interface": "virtual", "channel": channel}, NODES, 0.002, eds=FOREIGN, heartbeat_ms=0, threaded=False
+        ) as drives:
+            drives.feed(frame(0x000, bytes([0x01, 0x00])))  # NMT start
             drain(ex, 0.0)
             drives.sync()
             got = drain(ex, 0.0)
         assert sorted(m.arbitration_id for m in got) == sorted(
-            base + n for base in (0x180, 0x280, 0x380) for n in NODES)
+            base + n for base in (0x180, 0x280, 0x380) for n in NODES
+        )
         # TPDO1 as bring-up maps it (6 bytes) plus TPDO2 and TPDO3 left on
-        observed = busload.frame_bits(0) + 4 * busload.frame_bits(6) + sum(
-            busload.frame_bits(6 if 0x181 <= m.arbitration_id <= 0x184 else len(m.data)) for m in got)
+        observed = (
+            busload.frame_bits(0)
+            + 4 * busload.frame_bits(6)
+            + sum(busload.frame_bits(6 if 0x181 <= m.arbitration_id <= 0x184 else len(m.data)) for m in got)
+        )
         left_on = [(6, 1)] + default_tpdos(load_eds(FOREIGN, 1))[1:]
         est = busload.estimate(4, 0.002, 1_000_000, 0.05, tpdos=left_on)
         assert est.bits_per_cycle == pytest.approx(observed + 5 * 65 * 0.002 / 0.05)
@@ -139,8 +148,9 @@ def test_bring_up_maps_pdo1_and_disables_the_rest(channel):
     net = canopen.Network(ex)
     net.connect()
     try:
-        with start_drives({"interface": "virtual", "channel": channel}, [2], 0.002, eds=FOREIGN,
-                          heartbeat_ms=0) as drives:
+        with start_drives(
+            {"interface": "virtual", "channel": channel}, [2], 0.002, eds=FOREIGN, heartbeat_ms=0
+        ) as drives:
             node = canopen.RemoteNode(2, load_eds(FOREIGN, 2))
             net.add_node(node)
             rl, tl = configure_drive(node, SETTINGS)
@@ -151,16 +161,17 @@ def test_bring_up_maps_pdo1_and_disables_the_rest(channel):
             assert not d.od_read(0x1400, 1) & (1 << 31) and not d.od_read(0x1800, 1) & (1 << 31)
             assert [p.cob_id for p in d.store.tpdos] == [0x182] and list(d.store.rpdos) == [0x202]
             assert d.od_read(0x6065) == 10_000 and d.od_read(0x605A) == 6
-            assert disable_unused_pdos(node) == []                           # nothing left to disable
+            assert disable_unused_pdos(node) == []  # nothing left to disable
             lines = describe([2], [SETTINGS], [node.object_dictionary])
             assert "  skip 0x1006:0 communication cycle period: the EDS has no such object" in lines
             assert any("every other RPDO and TPDO" in line for line in lines)
             # a drive that refuses to disable a PDO stops bring-up with one line
-            d.od_write(0x1802, 1, 0x40000382)                                # TPDO3 valid again ...
+            d.od_write(0x1802, 1, 0x40000382)  # TPDO3 valid again ...
 
             def refuse(sub, value):
                 raise canopen.SdoAbortedError(0x08000020)
-            d.store._check[0x1802] = refuse                                  # ... and the drive refuses to let go
+
+            d.store._check[0x1802] = refuse  # ... and the drive refuses to let go
             with pytest.raises(BusError, match="node 2: SDO disabling the other PDOs aborted"):
                 configure_drive(node, SETTINGS)
     finally:
@@ -173,7 +184,7 @@ def test_own_drive_has_no_other_pdos_to_disable(channel):
     net.connect()
     try:
         with start_drives({"interface": "virtual", "channel": channel}, [4], 0.002, heartbeat_ms=0):
-            node = canopen.RemoteNode(4, executor_od(4))                    # no EDS: predefined set probed
+            node = canopen.RemoteNode(4, executor_od(4))  # no EDS: predefined set probed
             net.add_node(node)
             configure_drive(node, SETTINGS)
             assert disable_unused_pdos(node) == []
@@ -182,6 +193,7 @@ def test_own_drive_has_no_other_pdos_to_disable(channel):
 
 
 # --------------------------------------------------------------------------- end to end
+
 
 def _per_cycle(frames: list[can.Message]) -> list[list[can.Message]]:
     """The frames between consecutive SYNCs (SYNC first), for cycles with a full set of RPDOs."""
@@ -203,19 +215,28 @@ def test_foreign_drives_end_to_end_load_estimate_equals_the_frame_log(channel, t
 
     task = load_task(SHORT_TASK)
     plan = plan_from_times(task, (0.69, 0.9, 0.78))
-    cyc = 0.020                 # timing is not what this test is about: a slow cycle rides through host stalls
+    cyc = 0.020  # timing is not what this test is about: a slow cycle rides through host stalls
     log = tmp_path / "frames.blf"
-    opts = options_from_task(task, interface="virtual", channel=channel, bitrate=0, cycle_s=cyc, eds=FOREIGN,
-                             log_path=str(log))
+    opts = options_from_task(
+        task, interface="virtual", channel=channel, bitrate=0, cycle_s=cyc, eds=FOREIGN, log_path=str(log)
+    )
     check_eds(FOREIGN, 1)
     prep = prepare(plan, opts, task_bitrate=task.can.bitrate)
     factor = max(10.0, sim_sync_timeout_factor(cyc))
-    with start_drives({"interface": "virtual", "channel": channel}, list(opts.nodes), cyc,
-                      list(opts.counts_per_unit), [float(x) for x in task.waypoints[0]], eds=FOREIGN,
-                      heartbeat_ms=task.can.heartbeat_ms, sync_timeout_factor=factor) as d:
+    with start_drives(
+        {"interface": "virtual", "channel": channel},
+        list(opts.nodes),
+        cyc,
+        list(opts.counts_per_unit),
+        [float(x) for x in task.waypoints[0]],
+        eds=FOREIGN,
+        heartbeat_ms=task.can.heartbeat_ms,
+        sync_timeout_factor=factor,
+    ) as d:
         out = execute(prep)
-        disabled = {n: [hex(c) for c in (0x1401, 0x1402, 0x1801, 0x1802) if d[n].od_read(c, 1) & (1 << 31)]
-                    for n in NODES}
+        disabled = {
+            n: [hex(c) for c in (0x1401, 0x1402, 0x1801, 0x1802) if d[n].od_read(c, 1) & (1 << 31)] for n in NODES
+        }
     assert out.exit_code == 0, out.report["faults"]
     assert all(j["final_state"] == "SWITCH_ON_DISABLED" for j in out.report["joints"])
     assert disabled == {n: ["0x1401", "0x1402", "0x1801", "0x1802"] for n in NODES}
@@ -226,7 +247,7 @@ def test_foreign_drives_end_to_end_load_estimate_equals_the_frame_log(channel, t
     est = prep.load_at_task_bitrate
     hb_bits = (len(NODES) + 1) * busload.frame_bits(1) * cyc / (task.can.heartbeat_ms * 1e-3)
     cyclic = {0x80} | {base + n for base in (0x180, 0x200, 0x280, 0x380, 0x300, 0x400) for n in NODES}
-    for c in streaming[5:-5]:                          # the first and last cycles of the phase may straddle
+    for c in streaming[5:-5]:  # the first and last cycles of the phase may straddle
         ids = sorted(f.arbitration_id for f in c if f.arbitration_id in cyclic)
         assert ids == sorted([0x80] + [0x180 + n for n in NODES] + [0x200 + n for n in NODES]), ids
         bits = sum(busload.frame_bits(len(f.data)) for f in c if f.arbitration_id in cyclic)

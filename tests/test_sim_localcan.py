@@ -51,8 +51,14 @@ def child(code: str, channel: str) -> subprocess.Popen:
         SEQ = struct.Struct("<I")
         print("ready", flush=True)
     """) + textwrap.dedent(code)
-    p = subprocess.Popen([PY, "-c", prog, channel], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
-                         stderr=subprocess.PIPE, text=True, env=dict(os.environ))
+    p = subprocess.Popen(
+        [PY, "-c", prog, channel],
+        stdin=subprocess.PIPE,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=dict(os.environ),
+    )
     line = p.stdout.readline()
     assert line == "ready\n", (line, p.stderr.read() if p.poll() is not None else "")
     return p
@@ -77,19 +83,22 @@ def test_registered_as_a_python_can_interface(base):
         a.send(frame(0x123, b"\x01\x02"))
         m = b.recv(2.0)
         assert (m.arbitration_id, bytes(m.data), m.is_rx, m.channel) == (0x123, b"\x01\x02", True, "reg")
-        assert b.recv(0.05) is None and a.recv(0.05) is None     # one copy; the sender does not hear itself
+        assert b.recv(0.05) is None and a.recv(0.05) is None  # one copy; the sender does not hear itself
     finally:
         a.shutdown()
         b.shutdown()
 
 
 def test_two_processes_exchange_frames_in_order(base):
-    p = child("""
+    p = child(
+        """
         for _ in range(500):
             m = bus.recv(10)
             bus.send(can.Message(arbitration_id=m.arbitration_id + 1, data=m.data, is_extended_id=False))
         bus.shutdown()
-    """, "two")
+    """,
+        "two",
+    )
     bus = LocalCanBus("two")
     try:
         got = []
@@ -107,18 +116,21 @@ def test_many_frames_none_lost_while_the_reader_is_slow(base):
     """50000 frames in a burst from another process; this side starts reading 0.5 s late."""
     n = 50_000
     bus = LocalCanBus("many")
-    p = child(f"""
+    p = child(
+        f"""
         sys.stdin.readline()
         for i in range({n}):
             bus.send(can.Message(arbitration_id=0x200 + i % 8, data=SEQ.pack(i), is_extended_id=False))
         print("sent", flush=True)
         sys.stdin.readline()
         bus.shutdown()
-    """, "many")
+    """,
+        "many",
+    )
     try:
         p.stdin.write("go\n")
         p.stdin.flush()
-        time.sleep(0.5)                                  # the sender blocks on the full queue, it does not drop
+        time.sleep(0.5)  # the sender blocks on the full queue, it does not drop
         seqs = []
         while len(seqs) < n:
             m = bus.recv(10)
@@ -138,16 +150,19 @@ def test_broadcast_and_a_participant_joining_late(base):
     try:
         a.send(frame(0x10))
         assert b.recv(2).arbitration_id == 0x10
-        p = child("""
+        p = child(
+            """
             m = bus.recv(10)
             print(hex(m.arbitration_id), flush=True)
             bus.send(can.Message(arbitration_id=0x30, is_extended_id=False))
             sys.stdin.readline()
             bus.shutdown()
-        """, "late")
-        a.send(frame(0x20))                              # after the join: all three hear it
+        """,
+            "late",
+        )
+        a.send(frame(0x20))  # after the join: all three hear it
         assert b.recv(2).arbitration_id == 0x20
-        assert p.stdout.readline() == "0x20\n"           # the late joiner did not get 0x10
+        assert p.stdout.readline() == "0x20\n"  # the late joiner did not get 0x10
         assert a.recv(2).arbitration_id == 0x30 and b.recv(2).arbitration_id == 0x30
         assert len(a.peers) == 2 and len(b.peers) == 2
         p.stdin.write("bye\n")
@@ -167,12 +182,12 @@ def test_a_killed_peer_is_dropped_and_its_socket_file_cleaned(base):
         os.kill(p.pid, signal.SIGKILL)
         p.wait()
         d = channel_directory("dead")
-        assert len([f for f in os.listdir(d) if f.endswith(".sock")]) == 2     # the dead one's file stays
+        assert len([f for f in os.listdir(d) if f.endswith(".sock")]) == 2  # the dead one's file stays
         for _ in range(3):
-            bus.send(frame(0x2), timeout=1)               # no error: the peer is gone, as on a CAN bus
+            bus.send(frame(0x2), timeout=1)  # no error: the peer is gone, as on a CAN bus
         assert bus.recv(0.05) is None
         assert bus.peers == []
-        late = LocalCanBus("dead")                        # a joiner finds the stale file and removes it
+        late = LocalCanBus("dead")  # a joiner finds the stale file and removes it
         try:
             assert sorted(os.listdir(d)) == sorted([".join.lock", bus.name + ".sock", late.name + ".sock"])
             bus.send(frame(0x3))
@@ -195,12 +210,12 @@ def test_send_times_out_when_a_peer_does_not_read(base):
                 sender.send(frame(0x5, SEQ.pack(sent)), timeout=0.05)
                 sent += 1
         assert isinstance(info.value, can.CanError)
-        assert sent > 100                                 # a deep queue, not SocketCAN's 10 frames
+        assert sent > 100  # a deep queue, not SocketCAN's 10 frames
         seqs = []
         while (m := deaf.recv(0.2)) is not None:
             seqs.append(SEQ.unpack(m.data)[0])
-        assert seqs == list(range(sent))                  # everything accepted before the time-out arrived
-        sender.send(frame(0x6, SEQ.pack(sent)), timeout=0.5)    # the reader caught up: sending works again
+        assert seqs == list(range(sent))  # everything accepted before the time-out arrived
+        sender.send(frame(0x6, SEQ.pack(sent)), timeout=0.5)  # the reader caught up: sending works again
         assert deaf.recv(1).arbitration_id == 0x6
     finally:
         sender.shutdown()
@@ -225,11 +240,14 @@ def test_receive_own_messages(base):
 def test_frame_fields_survive(base):
     a, b = LocalCanBus("fields"), LocalCanBus("fields")
     try:
-        msgs = [can.Message(arbitration_id=0x1ABCDEF0, is_extended_id=True, data=b"\xff" * 8),
-                can.Message(arbitration_id=0x7FF, is_remote_frame=True, dlc=4, is_extended_id=False),
-                can.Message(arbitration_id=0x100, is_fd=True, bitrate_switch=True, data=bytes(range(64)),
-                            is_extended_id=False),
-                can.Message(is_error_frame=True, arbitration_id=0, is_extended_id=False)]
+        msgs = [
+            can.Message(arbitration_id=0x1ABCDEF0, is_extended_id=True, data=b"\xff" * 8),
+            can.Message(arbitration_id=0x7FF, is_remote_frame=True, dlc=4, is_extended_id=False),
+            can.Message(
+                arbitration_id=0x100, is_fd=True, bitrate_switch=True, data=bytes(range(64)), is_extended_id=False
+            ),
+            can.Message(is_error_frame=True, arbitration_id=0, is_extended_id=False),
+        ]
         t0 = time.time()
         for m in msgs:
             a.send(m)
@@ -257,13 +275,14 @@ def test_notifier_thread_and_event_loop(base):
     async def on_loop():
         loop = asyncio.get_running_loop()
         areader = can.AsyncBufferedReader()
-        n = can.Notifier(b, [areader], loop=loop)        # uses fileno(): no thread
+        n = can.Notifier(b, [areader], loop=loop)  # uses fileno(): no thread
         try:
             for i in range(10):
                 a.send(frame(0x301, SEQ.pack(i)))
             return [SEQ.unpack((await asyncio.wait_for(areader.get_message(), 2)).data)[0] for _ in range(10)]
         finally:
             n.stop()
+
     try:
         assert asyncio.run(on_loop()) == list(range(10))
     finally:
@@ -277,7 +296,7 @@ def test_shutdown_removes_the_socket_and_peers_notice(base):
     assert b.recv(1) is not None and len(b.peers) == 1
     path = a.path
     a.shutdown()
-    a.shutdown()                                         # idempotent
+    a.shutdown()  # idempotent
     assert not os.path.exists(path)
     assert b.recv(0.1) is None and b.peers == []
     with pytest.raises(can.CanOperationError):
@@ -320,7 +339,10 @@ def test_unsafe_directories_refused(base, problem):
     msg = str(info.value)
     assert "unsafe" in msg and "\n" not in msg
     assert os.listdir(path if problem not in ("symlink", "file") else base) in (
-        [], ["unsafe", "unsafe-real"], ["unsafe"])                 # nothing was created inside
+        [],
+        ["unsafe", "unsafe-real"],
+        ["unsafe"],
+    )  # nothing was created inside
 
 
 def test_unsafe_base_directory_refused(base):

@@ -29,6 +29,7 @@ def lc(monkeypatch):
     monkeypatch.setenv("WOODCTL_LOCALCAN_DIR", d)
     yield d
     import shutil
+
     shutil.rmtree(d, ignore_errors=True)
 
 
@@ -48,16 +49,16 @@ def collect(bus: can.BusABC, seconds: float) -> list[can.Message]:
 def test_ready_bootup_sdo_and_clean_stop(lc):
     ex = can.Bus(interface="localcan", channel="proc")
     try:
-        with start_drives_process("localcan", "proc", [3, 5], 0.004, [1e5, 2e5], [0.5, -0.25],
-                                  heartbeat_ms=0) as drives:
+        with start_drives_process(
+            "localcan", "proc", [3, 5], 0.004, [1e5, 2e5], [0.5, -0.25], heartbeat_ms=0
+        ) as drives:
             assert drives.ready_line == "ready nodes=3,5 interface=localcan channel=proc cycle_ms=4"
             assert drives.returncode is None
-            ex.send(frame(c4.NMT_COB_ID, bytes([0x82, 0])))               # reset communication: boot-up again
-            boot = [(m.arbitration_id, bytes(m.data)) for m in collect(ex, 0.5)
-                    if m.arbitration_id in (0x703, 0x705)]
+            ex.send(frame(c4.NMT_COB_ID, bytes([0x82, 0])))  # reset communication: boot-up again
+            boot = [(m.arbitration_id, bytes(m.data)) for m in collect(ex, 0.5) if m.arbitration_id in (0x703, 0x705)]
             assert sorted(boot[-2:]) == [(0x703, b"\x00"), (0x705, b"\x00")]
             net = canopen.Network(ex)
-            net.connect()                                                  # notifier on the same bus
+            net.connect()  # notifier on the same bus
             try:
                 node = net.add_node(5, canopen.objectdictionary.ObjectDictionary())
                 node.sdo.RESPONSE_TIMEOUT = 2.0
@@ -67,7 +68,7 @@ def test_ready_bootup_sdo_and_clean_stop(lc):
                 net.disconnect()
         assert drives.returncode == 0
         assert drives.stderr.strip() == "python -m woodctl.sim: stopped; 3:SWITCH_ON_DISABLED 5:SWITCH_ON_DISABLED"
-        assert drives.stop() == 0                                          # idempotent
+        assert drives.stop() == 0  # idempotent
     finally:
         ex.shutdown()
 
@@ -79,13 +80,13 @@ def test_sync_timeout_factor_reaches_the_drives(lc, factor):
     ex = can.Bus(interface="localcan", channel=f"stf{factor:g}")
     try:
         with DrivesProcess("localcan", f"stf{factor:g}", [1], cyc, heartbeat_ms=0, sync_timeout_factor=factor):
-            ex.send(frame(0x000, bytes([0x01, 0x01])))                     # NMT start
+            ex.send(frame(0x000, bytes([0x01, 0x01])))  # NMT start
             net = canopen.Network(ex)
             net.connect()
             node = net.add_node(1, canopen.objectdictionary.ObjectDictionary())
             node.sdo.RESPONSE_TIMEOUT = 2.0
             node.sdo.download(0x6060, 0, bytes([8]))
-            net.notifier.stop()                                            # the test reads the bus itself now
+            net.notifier.stop()  # the test reads the bus itself now
             for cw in (0x06, 0x07, 0x0F, 0x0F, 0x0F):
                 ex.send(frame(c4.SYNC_COB_ID))
                 ex.send(frame(c4.rpdo1_cob_id(1), c4.pack_rpdo(cw, 0)))
@@ -105,15 +106,14 @@ def test_sync_timeout_factor_reaches_the_drives(lc, factor):
                     assert bytes(m.data[:3]) == b"\x00\x87\x11"
             assert c4.State.OPERATION_ENABLED in states
             assert emcy_at is not None, "no EMCY after SYNC stopped"
-            assert emcy_at - t_last >= factor * cyc                        # the watchdog cannot trip earlier
+            assert emcy_at - t_last >= factor * cyc  # the watchdog cannot trip earlier
     finally:
         ex.shutdown()
 
 
 def test_injections_and_rt_priority_are_passed_on(lc):
     injections = [parse_inject("stall:node=2:at=1"), parse_inject("sigint:at=1")]
-    with DrivesProcess("localcan", "flags", [1, 2], 0.002, injections=injections, rt_priority=5,
-                       heartbeat_ms=0) as d:
+    with DrivesProcess("localcan", "flags", [1, 2], 0.002, injections=injections, rt_priority=5, heartbeat_ms=0) as d:
         assert "--inject" in d.argv and "stall:node=2:at=1" in d.argv and "sigint:at=1" not in d.argv
         expected = " realtime=fifo:5" if os.geteuid() == 0 else " realtime=refused"
         assert d.ready_line.endswith(expected)
@@ -133,9 +133,11 @@ def test_not_ready_in_time_is_a_bus_error(lc):
 
 
 def test_the_drives_exit_with_their_parent(lc):
-    code = ("import sys, time\nfrom woodctl.sim.rig import DrivesProcess\n"
-            "d = DrivesProcess('localcan', 'orphan', [1], 0.002, heartbeat_ms=0)\n"
-            "print(d.pid, flush=True)\ntime.sleep(60)\n")
+    code = (
+        "import sys, time\nfrom woodctl.sim.rig import DrivesProcess\n"
+        "d = DrivesProcess('localcan', 'orphan', [1], 0.002, heartbeat_ms=0)\n"
+        "print(d.pid, flush=True)\ntime.sleep(60)\n"
+    )
     parent = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True, env=dict(os.environ))
     try:
         pid = int(parent.stdout.readline())
@@ -146,7 +148,7 @@ def test_the_drives_exit_with_their_parent(lc):
             try:
                 with open(f"/proc/{pid}/stat") as f:
                     if f.read().split(") ", 1)[1][0] in "ZX":
-                        break                                 # exited (a zombie until someone reaps it)
+                        break  # exited (a zombie until someone reaps it)
             except FileNotFoundError:
                 break
             time.sleep(0.05)
@@ -159,14 +161,18 @@ def test_the_drives_exit_with_their_parent(lc):
         parent.communicate()
 
 
-@pytest.mark.parametrize("argv, flag", [
-    (["--sync-timeout-factor", "0.5"], "--sync-timeout-factor"),
-    (["--sync-timeout-factor", "nan"], "--sync-timeout-factor"),
-    (["--rt-priority", "100"], "--rt-priority"),
-    (["--eds", "/nonexistent/drive.eds"], "--eds"),
-])
+@pytest.mark.parametrize(
+    "argv, flag",
+    [
+        (["--sync-timeout-factor", "0.5"], "--sync-timeout-factor"),
+        (["--sync-timeout-factor", "nan"], "--sync-timeout-factor"),
+        (["--rt-priority", "100"], "--rt-priority"),
+        (["--eds", "/nonexistent/drive.eds"], "--eds"),
+    ],
+)
 def test_cli_new_flags_bad_values(argv, flag, capsys, lc):
     from woodctl.sim.__main__ import main
+
     assert main(["--interface", "localcan", "--channel", "cli-bad"] + argv) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and flag in err and "Traceback" not in err

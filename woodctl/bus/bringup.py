@@ -32,8 +32,17 @@ from ..errors import BusError
 from . import cia402
 from .eds import OPTIONAL_OBJECTS, skipped_objects
 
-__all__ = ["executor_od", "PdoLayout", "DriveSettings", "configure_drive", "interpolation_period", "describe",
-           "disable_unused_pdos", "SDO_TIMEOUT_S", "PDO_INVALID"]
+__all__ = [
+    "executor_od",
+    "PdoLayout",
+    "DriveSettings",
+    "configure_drive",
+    "interpolation_period",
+    "describe",
+    "disable_unused_pdos",
+    "SDO_TIMEOUT_S",
+    "PDO_INVALID",
+]
 
 #: SDO response timeout (canopen's default is 0.3 s; virtual machines are slow).
 SDO_TIMEOUT_S = 1.0
@@ -81,20 +90,27 @@ def executor_od(node: int) -> ObjectDictionary:
     """
     od = ObjectDictionary()
     od.node_id = node
-    for index, name, typ in ((0x6040, "Controlword", dt.UNSIGNED16), (0x6041, "Statusword", dt.UNSIGNED16),
-                             (0x607A, "Target position", dt.INTEGER32), (0x6064, "Position actual value",
-                                                                          dt.INTEGER32),
-                             (0x6060, "Modes of operation", dt.INTEGER8),
-                             (0x6061, "Modes of operation display", dt.INTEGER8)):
+    for index, name, typ in (
+        (0x6040, "Controlword", dt.UNSIGNED16),
+        (0x6041, "Statusword", dt.UNSIGNED16),
+        (0x607A, "Target position", dt.INTEGER32),
+        (0x6064, "Position actual value", dt.INTEGER32),
+        (0x6060, "Modes of operation", dt.INTEGER8),
+        (0x6061, "Modes of operation display", dt.INTEGER8),
+    ):
         od.add_object(_var(name, index, 0, typ))
-    for index, name, typ in ((0x1006, "Communication cycle period", dt.UNSIGNED32),
-                             (0x1017, "Producer heartbeat time", dt.UNSIGNED16),
-                             (0x6065, "Following error window", dt.UNSIGNED32),
-                             (0x6066, "Following error time out", dt.UNSIGNED16),
-                             (0x605A, "Quick stop option code", dt.INTEGER16)):
+    for index, name, typ in (
+        (0x1006, "Communication cycle period", dt.UNSIGNED32),
+        (0x1017, "Producer heartbeat time", dt.UNSIGNED16),
+        (0x6065, "Following error window", dt.UNSIGNED32),
+        (0x6066, "Following error time out", dt.UNSIGNED16),
+        (0x605A, "Quick stop option code", dt.INTEGER16),
+    ):
         od.add_object(_var(name, index, 0, typ))
-    for index, name, subs in ((0x1016, "Consumer heartbeat time", ((1, dt.UNSIGNED32),)),
-                              (0x60C2, "Interpolation time period", ((1, dt.UNSIGNED8), (2, dt.INTEGER8)))):
+    for index, name, subs in (
+        (0x1016, "Consumer heartbeat time", ((1, dt.UNSIGNED32),)),
+        (0x60C2, "Interpolation time period", ((1, dt.UNSIGNED8), (2, dt.INTEGER8))),
+    ):
         rec = ODRecord(name, index)
         rec.add_member(_var("Highest sub-index supported", index, 0, dt.UNSIGNED8, "const", len(subs)))
         for sub, typ in subs:
@@ -122,8 +138,11 @@ class PdoLayout:
     @classmethod
     def from_map(cls, pdo_map) -> PdoLayout:
         """From a canopen ``PdoMap`` after ``read()``."""
-        return cls(int(pdo_map.cob_id), pdo_map.trans_type,
-                   tuple((v.index, v.subindex, v.offset, v.length) for v in pdo_map.map if v.length))
+        return cls(
+            int(pdo_map.cob_id),
+            pdo_map.trans_type,
+            tuple((v.index, v.subindex, v.offset, v.length) for v in pdo_map.map if v.length),
+        )
 
     def entries(self) -> tuple[tuple[int, int, int], ...]:
         """``(index, subindex, bits)`` in frame order, comparable to ``cia402.RPDO1_MAP``."""
@@ -168,8 +187,9 @@ def _u(fmt: str, v: int) -> bytes:
     return struct.pack(fmt, v)
 
 
-def _sdo_steps(s: DriveSettings, node: int | None = None,
-               od: ObjectDictionary | None = None) -> list[tuple[str, int, int, bytes]]:
+def _sdo_steps(
+    s: DriveSettings, node: int | None = None, od: ObjectDictionary | None = None
+) -> list[tuple[str, int, int, bytes]]:
     """The SDO writes of :func:`configure_drive` as (text, index, subindex, data), without the optional
     objects ``od`` lacks (``node`` is not used; kept for callers that pass it)."""
     ip_val, ip_idx = interpolation_period(s.cycle_us)
@@ -179,26 +199,33 @@ def _sdo_steps(s: DriveSettings, node: int | None = None,
         ("interpolation period index", 0x60C2, 2, _u("<b", ip_idx)),
         (f"communication cycle period = {s.cycle_us} us", 0x1006, 0, _u("<I", s.cycle_us)),
         (f"heartbeat producer = {s.heartbeat_ms} ms", 0x1017, 0, _u("<H", s.heartbeat_ms)),
-        (f"heartbeat consumer: node 0x{cia402.EXECUTOR_NODE_ID:02X}, {s.heartbeat_timeout_ms} ms", 0x1016, 1,
-         _u("<I", (cia402.EXECUTOR_NODE_ID << 16) | s.heartbeat_timeout_ms)),
-        (f"following error window = {s.following_error_counts} counts", 0x6065, 0,
-         _u("<I", s.following_error_counts)),
-        (f"following error timeout = {s.following_error_timeout_ms} ms", 0x6066, 0,
-         _u("<H", s.following_error_timeout_ms)),
+        (
+            f"heartbeat consumer: node 0x{cia402.EXECUTOR_NODE_ID:02X}, {s.heartbeat_timeout_ms} ms",
+            0x1016,
+            1,
+            _u("<I", (cia402.EXECUTOR_NODE_ID << 16) | s.heartbeat_timeout_ms),
+        ),
+        (f"following error window = {s.following_error_counts} counts", 0x6065, 0, _u("<I", s.following_error_counts)),
+        (
+            f"following error timeout = {s.following_error_timeout_ms} ms",
+            0x6066,
+            0,
+            _u("<H", s.following_error_timeout_ms),
+        ),
         (f"quick stop option code = {s.quick_stop_option}", 0x605A, 0, _u("<h", s.quick_stop_option)),
     ]
     skip = set(skipped_objects(od)) if od is not None else set()
     return [step for step in steps if step[1] not in skip]
 
 
-def describe(nodes: Sequence[int], settings: Sequence[DriveSettings],
-             ods: Sequence[ObjectDictionary] | None = None) -> list[str]:
+def describe(
+    nodes: Sequence[int], settings: Sequence[DriveSettings], ods: Sequence[ObjectDictionary] | None = None
+) -> list[str]:
     """The bring-up sequence as text lines (for ``--dry-run``); per-node values listed where they differ.
 
     ``ods`` (one object dictionary per node, from the EDS) names the optional objects that are skipped.
     """
-    lines = ["NMT reset communication (each node); wait for the boot-up of nodes "
-             + ", ".join(str(n) for n in nodes)]
+    lines = ["NMT reset communication (each node); wait for the boot-up of nodes " + ", ".join(str(n) for n in nodes)]
     lines.append(f"per node ({', '.join(str(n) for n in nodes)}), by SDO:")
     steps = [_sdo_steps(s) for s in settings]
     skipped = {i for od in ods or () for i in skipped_objects(od)}
@@ -215,15 +242,19 @@ def describe(nodes: Sequence[int], settings: Sequence[DriveSettings],
             lines.append(f"  write 0x{index:04X}:{sub} {name} = {per}")
     lines.append("  read 0x6061 (mode of operation display), expect 8")
     lines.append("  RPDO1 0x1400/0x1600 (COB-ID 0x200+n): 0x6040 controlword u16 + 0x607A target position i32")
-    lines.append("  TPDO1 0x1800/0x1A00 (COB-ID 0x180+n, transmission type 1 = every SYNC): 0x6041 statusword u16 "
-                 "+ 0x6064 position actual i32")
+    lines.append(
+        "  TPDO1 0x1800/0x1A00 (COB-ID 0x180+n, transmission type 1 = every SYNC): 0x6041 statusword u16 "
+        "+ 0x6064 position actual i32"
+    )
     lines.append("  (PDO maps read back, written if different, read back again)")
     lines.append("  every other RPDO and TPDO the drive has: disabled (COB-ID bit 31 set), read back")
-    lines.append(f"cyclic loop: SYNC 0x080, one RPDO per drive each cycle, executor heartbeat "
-                 f"0x{cia402.EXECUTOR_HEARTBEAT_COB_ID:03X}; NMT start; actual positions from the first TPDOs "
-                 f"(refuse beyond the start tolerance); first target = actual position; CiA 402 enable "
-                 f"(SHUTDOWN, SWITCH_ON, ENABLE_OPERATION); stream; hold the final setpoint to settle; "
-                 f"DISABLE_VOLTAGE; NMT pre-operational")
+    lines.append(
+        f"cyclic loop: SYNC 0x080, one RPDO per drive each cycle, executor heartbeat "
+        f"0x{cia402.EXECUTOR_HEARTBEAT_COB_ID:03X}; NMT start; actual positions from the first TPDOs "
+        f"(refuse beyond the start tolerance); first target = actual position; CiA 402 enable "
+        f"(SHUTDOWN, SWITCH_ON, ENABLE_OPERATION); stream; hold the final setpoint to settle; "
+        f"DISABLE_VOLTAGE; NMT pre-operational"
+    )
     return lines
 
 
@@ -254,19 +285,26 @@ def _write_map(pdo_map, expected, cob_id: int, trans: int) -> None:
 def _configure_pdo1(node: canopen.RemoteNode, label: str) -> PdoLayout:
     """Read PDO1 of one direction, write it when it is not the CiA 402 layout, read it back."""
     n = node.id
+    assert n is not None
     if label == "RPDO1":
         pdo_map, expected, cob, trans = node.rpdo[1], cia402.RPDO1_MAP, cia402.rpdo1_cob_id(n), None
     else:
-        pdo_map, expected, cob, trans = (node.tpdo[1], cia402.TPDO1_MAP, cia402.tpdo1_cob_id(n),
-                                         cia402.TPDO_TRANSMISSION_TYPE)
+        pdo_map, expected, cob, trans = (
+            node.tpdo[1],
+            cia402.TPDO1_MAP,
+            cia402.tpdo1_cob_id(n),
+            cia402.TPDO_TRANSMISSION_TYPE,
+        )
     pdo_map.read()
     if _check_map(pdo_map, expected, cob, trans) is not None:
         _write_map(pdo_map, expected, cob, trans if trans is not None else cia402.RPDO_TRANSMISSION_TYPE)
         pdo_map.read()
         bad = _check_map(pdo_map, expected, cob, trans)
         if bad is not None:
-            raise BusError(f"node {n}: {label} map reads back as {bad}, expected "
-                           + ", ".join(f"0x{i:04X}:{s_}/{b}" for i, s_, b in expected))
+            raise BusError(
+                f"node {n}: {label} map reads back as {bad}, expected "
+                + ", ".join(f"0x{i:04X}:{s_}/{b}" for i, s_, b in expected)
+            )
     # the cyclic loop decodes TPDOs itself: no canopen PDO callback on the receive thread
     if pdo_map.cob_id in node.network.subscribers:
         try:
@@ -301,15 +339,18 @@ def disable_unused_pdos(node: canopen.RemoteNode, check_abort: Callable[[], None
                 node.sdo.download(comm, 1, (cob | PDO_INVALID).to_bytes(4, "little"))
                 back = _u32(node.sdo.upload(comm, 1))
                 if not back & PDO_INVALID:
-                    raise BusError(f"node {node.id}: {name} (0x{comm:04X}) stays enabled: its COB-ID reads "
-                                   f"0x{back:08X} after writing bit 31")
+                    raise BusError(
+                        f"node {node.id}: {name} (0x{comm:04X}) stays enabled: its COB-ID reads "
+                        f"0x{back:08X} after writing bit 31"
+                    )
                 disabled.append(name)
             check_abort()
     return disabled
 
 
-def configure_drive(node: canopen.RemoteNode, s: DriveSettings,
-                    check_abort: Callable[[], None] = lambda: None) -> tuple[PdoLayout, PdoLayout]:
+def configure_drive(
+    node: canopen.RemoteNode, s: DriveSettings, check_abort: Callable[[], None] = lambda: None
+) -> tuple[PdoLayout, PdoLayout]:
     """Write and check one drive's settings and PDOs; return its RPDO1 and TPDO1 layouts.
 
     Raises

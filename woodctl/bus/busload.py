@@ -18,8 +18,19 @@ from dataclasses import dataclass
 from ..errors import UsageError
 from . import cia402
 
-__all__ = ["frame_bits", "BusLoad", "estimate", "check", "MAX_LOAD", "SYNC_BYTES", "PDO_BYTES", "HEARTBEAT_BYTES",
-           "RPDO_BYTES", "TPDO_BYTES", "BRINGUP_TPDOS"]
+__all__ = [
+    "frame_bits",
+    "BusLoad",
+    "estimate",
+    "check",
+    "MAX_LOAD",
+    "SYNC_BYTES",
+    "PDO_BYTES",
+    "HEARTBEAT_BYTES",
+    "RPDO_BYTES",
+    "TPDO_BYTES",
+    "BRINGUP_TPDOS",
+]
 
 #: Largest accepted bus load (fraction of the bit time).
 MAX_LOAD = 0.70
@@ -81,13 +92,22 @@ class BusLoad:
 
     def describe(self) -> str:
         """One line: bits, bus time and load."""
-        return (f"{self.bits_per_cycle:.1f} bit per {self.cycle_s * 1e3:g} ms cycle = "
-                f"{self.busy_s * 1e3:.4g} ms of bus time at {self.bitrate / 1e3:g} kbit/s, "
-                f"load {100 * self.load:.1f} %")
+        return (
+            f"{self.bits_per_cycle:.1f} bit per {self.cycle_s * 1e3:g} ms cycle = "
+            f"{self.busy_s * 1e3:.4g} ms of bus time at {self.bitrate / 1e3:g} kbit/s, "
+            f"load {100 * self.load:.1f} %"
+        )
 
 
-def estimate(drives: int, cycle_s: float, bitrate: int, heartbeat_s: float, feedback: bool = True,
-             max_load: float = MAX_LOAD, tpdos: Sequence[tuple[int, int]] = BRINGUP_TPDOS) -> BusLoad:
+def estimate(
+    drives: int,
+    cycle_s: float,
+    bitrate: int,
+    heartbeat_s: float,
+    feedback: bool = True,
+    max_load: float = MAX_LOAD,
+    tpdos: Sequence[tuple[int, int]] = BRINGUP_TPDOS,
+) -> BusLoad:
     """Bus load of the cyclic traffic (see the module docstring).
 
     Parameters
@@ -109,7 +129,7 @@ def estimate(drives: int, cycle_s: float, bitrate: int, heartbeat_s: float, feed
         raise ValueError("bitrate must be > 0 for a bus-load estimate")
     tpdo_bits = sum(frame_bits(n) / every for n, every in tpdos) if feedback else 0.0
     fixed = frame_bits(SYNC_BYTES) + drives * (frame_bits(RPDO_BYTES) + tpdo_bits)
-    hb_rate = (drives + 1) * frame_bits(HEARTBEAT_BYTES) / heartbeat_s      # bit/s
+    hb_rate = (drives + 1) * frame_bits(HEARTBEAT_BYTES) / heartbeat_s  # bit/s
     bits = fixed + hb_rate * cycle_s
     busy = bits / bitrate
     room = max_load * bitrate - hb_rate
@@ -133,8 +153,13 @@ def check(drives: int, cycle_s: float, bitrate: int, heartbeat_s: float, feedbac
         return None
     est = estimate(drives, cycle_s, bitrate, heartbeat_s, feedback)
     if not est.ok:
-        fit = (f"the shortest cycle that fits is {math.ceil(est.min_cycle_s * 1e5) / 1e2:g} ms"
-               if math.isfinite(est.min_cycle_s) else "no cycle fits (heartbeats alone exceed the limit)")
-        raise UsageError(f"--cycle-ms: {cycle_s * 1e3:g} ms overloads the bus: {est.describe()} "
-                         f"(limit {100 * MAX_LOAD:.0f} %); {fit}")
+        fit = (
+            f"the shortest cycle that fits is {math.ceil(est.min_cycle_s * 1e5) / 1e2:g} ms"
+            if math.isfinite(est.min_cycle_s)
+            else "no cycle fits (heartbeats alone exceed the limit)"
+        )
+        raise UsageError(
+            f"--cycle-ms: {cycle_s * 1e3:g} ms overloads the bus: {est.describe()} "
+            f"(limit {100 * MAX_LOAD:.0f} %); {fit}"
+        )
     return est

@@ -31,7 +31,7 @@ def od_object(od: Any, index: int, subindex: int = 0) -> Any:
     if index not in od:
         return None
     obj = od[index]
-    if hasattr(obj, "subindices"):          # ODRecord / ODArray
+    if hasattr(obj, "subindices"):  # ODRecord / ODArray
         return obj.get(subindex, None)
     return obj if subindex == 0 else None
 

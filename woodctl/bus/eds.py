@@ -21,23 +21,44 @@ from ..errors import TaskError
 from . import cia402
 from .compat import od_object
 
-__all__ = ["load_eds", "check_eds", "missing_objects", "skipped_objects", "default_tpdos", "REQUIRED_OBJECTS",
-           "OPTIONAL_OBJECTS", "MAX_EDS_BYTES"]
+__all__ = [
+    "load_eds",
+    "check_eds",
+    "missing_objects",
+    "skipped_objects",
+    "default_tpdos",
+    "REQUIRED_OBJECTS",
+    "OPTIONAL_OBJECTS",
+    "MAX_EDS_BYTES",
+]
 
 #: largest EDS file read, bytes (real ones are tens of KiB)
 MAX_EDS_BYTES = 4 * 1024 * 1024
 
 #: objects bring-up or the cyclic loop cannot do without: (index, subindex, what)
 REQUIRED_OBJECTS = (
-    (0x6040, 0, "controlword"), (0x6041, 0, "statusword"), (0x607A, 0, "target position"),
-    (0x6064, 0, "position actual value"), (0x6060, 0, "modes of operation"),
-    (0x6061, 0, "modes of operation display"), (0x60C2, 1, "interpolation period value"),
-    (0x60C2, 2, "interpolation period index"), (0x1017, 0, "producer heartbeat time"),
-    (0x1016, 1, "consumer heartbeat time"), (0x6065, 0, "following error window"),
-    (0x605A, 0, "quick stop option code"), (0x1400, 1, "RPDO1 COB-ID"), (0x1400, 2, "RPDO1 transmission type"),
-    (0x1600, 0, "RPDO1 mapping"), (0x1600, 1, "RPDO1 mapping entry 1"), (0x1600, 2, "RPDO1 mapping entry 2"),
-    (0x1800, 1, "TPDO1 COB-ID"), (0x1800, 2, "TPDO1 transmission type"), (0x1A00, 0, "TPDO1 mapping"),
-    (0x1A00, 1, "TPDO1 mapping entry 1"), (0x1A00, 2, "TPDO1 mapping entry 2"),
+    (0x6040, 0, "controlword"),
+    (0x6041, 0, "statusword"),
+    (0x607A, 0, "target position"),
+    (0x6064, 0, "position actual value"),
+    (0x6060, 0, "modes of operation"),
+    (0x6061, 0, "modes of operation display"),
+    (0x60C2, 1, "interpolation period value"),
+    (0x60C2, 2, "interpolation period index"),
+    (0x1017, 0, "producer heartbeat time"),
+    (0x1016, 1, "consumer heartbeat time"),
+    (0x6065, 0, "following error window"),
+    (0x605A, 0, "quick stop option code"),
+    (0x1400, 1, "RPDO1 COB-ID"),
+    (0x1400, 2, "RPDO1 transmission type"),
+    (0x1600, 0, "RPDO1 mapping"),
+    (0x1600, 1, "RPDO1 mapping entry 1"),
+    (0x1600, 2, "RPDO1 mapping entry 2"),
+    (0x1800, 1, "TPDO1 COB-ID"),
+    (0x1800, 2, "TPDO1 transmission type"),
+    (0x1A00, 0, "TPDO1 mapping"),
+    (0x1A00, 1, "TPDO1 mapping entry 1"),
+    (0x1A00, 2, "TPDO1 mapping entry 2"),
 )
 #: objects bring-up writes when the EDS has them and skips otherwise: index -> what
 OPTIONAL_OBJECTS = {0x1006: "communication cycle period", 0x6066: "following error time out"}
@@ -78,11 +99,11 @@ def load_eds(path: str | os.PathLike, node_id: int, field: str = "can.eds") -> A
     except OSError as exc:
         raise TaskError(f"{field}: {p}: cannot read ({exc.strerror or exc})") from None
     quiet = logging.getLogger("canopen")
-    handler = logging.NullHandler()                  # canopen's parse warnings must not reach stderr
+    handler = logging.NullHandler()  # canopen's parse warnings must not reach stderr
     quiet.addHandler(handler)
     try:
         with warnings.catch_warnings():
-            warnings.simplefilter("ignore")            # canopen 2.4.1 calls the deprecated logger.warn
+            warnings.simplefilter("ignore")  # canopen 2.4.1 calls the deprecated logger.warn
             od = _eds.import_eds(p, node_id)
     except Exception as exc:
         reason = " ".join(str(exc).split())[:200] or type(exc).__name__

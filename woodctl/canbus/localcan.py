@@ -42,7 +42,7 @@ _NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]{0,63}")
 _SUN_PATH_MAX = 107
 _KIND_FRAME, _KIND_HELLO = 1, 2
 _F_EXT, _F_RTR, _F_ERR, _F_FD, _F_BRS, _F_ESI, _F_ECHO = (1 << i for i in range(7))
-_HEADER = struct.Struct("<BBBxId")           # kind, flags, dlc, -, arbitration id, timestamp
+_HEADER = struct.Struct("<BBBxId")  # kind, flags, dlc, -, arbitration id, timestamp
 _HDR_SIZE = _HEADER.size
 _MAX_PACKET = _HDR_SIZE + 64
 _JOIN_TIMEOUT_S = 5.0
@@ -75,11 +75,15 @@ def _private_dir(path: str, channel: str) -> None:
     if not stat.S_ISDIR(st.st_mode):
         raise CanInitializationError(f"localcan channel {channel!r}: {path} is not a directory (a symlink or file)")
     if st.st_uid != os.geteuid():
-        raise CanInitializationError(f"localcan channel {channel!r}: {path} belongs to uid {st.st_uid}, not to "
-                                     f"this user (uid {os.geteuid()}): refused, another user could inject frames")
+        raise CanInitializationError(
+            f"localcan channel {channel!r}: {path} belongs to uid {st.st_uid}, not to "
+            f"this user (uid {os.geteuid()}): refused, another user could inject frames"
+        )
     if st.st_mode & 0o077:
-        raise CanInitializationError(f"localcan channel {channel!r}: {path} has mode {st.st_mode & 0o777:04o}; "
-                                     "it must be 0700 (no group/other access): refused")
+        raise CanInitializationError(
+            f"localcan channel {channel!r}: {path} has mode {st.st_mode & 0o777:04o}; "
+            "it must be 0700 (no group/other access): refused"
+        )
 
 
 def channel_directory(channel: str, create: bool = True) -> str:
@@ -98,8 +102,10 @@ def channel_directory(channel: str, create: bool = True) -> str:
         parents = [base_directory()]
         path = os.path.join(parents[0], channel)
     else:
-        raise CanInitializationError(f"localcan channel {channel!r}: a name is 1-64 characters of A-Z a-z 0-9 . _ - "
-                                     "(or give an absolute directory path)")
+        raise CanInitializationError(
+            f"localcan channel {channel!r}: a name is 1-64 characters of A-Z a-z 0-9 . _ - "
+            "(or give an absolute directory path)"
+        )
     if create:
         for d in [*parents, path]:
             _private_dir(d, channel)
@@ -107,10 +113,15 @@ def channel_directory(channel: str, create: bool = True) -> str:
 
 
 def _encode(msg: Message, echo: bool = False) -> bytes:
-    flags = ((_F_EXT if msg.is_extended_id else 0) | (_F_RTR if msg.is_remote_frame else 0)
-             | (_F_ERR if msg.is_error_frame else 0) | (_F_FD if msg.is_fd else 0)
-             | (_F_BRS if msg.bitrate_switch else 0) | (_F_ESI if msg.error_state_indicator else 0)
-             | (_F_ECHO if echo else 0))
+    flags = (
+        (_F_EXT if msg.is_extended_id else 0)
+        | (_F_RTR if msg.is_remote_frame else 0)
+        | (_F_ERR if msg.is_error_frame else 0)
+        | (_F_FD if msg.is_fd else 0)
+        | (_F_BRS if msg.bitrate_switch else 0)
+        | (_F_ESI if msg.error_state_indicator else 0)
+        | (_F_ECHO if echo else 0)
+    )
     return _HEADER.pack(_KIND_FRAME, flags, msg.dlc, msg.arbitration_id, time.time()) + bytes(msg.data)
 
 
@@ -142,8 +153,10 @@ class LocalCanBus(can.BusABC):
         self.path = os.path.join(self.directory, self.name + ".sock")
         if len(os.fsencode(self.path)) > _SUN_PATH_MAX:
             self._ep.close()
-            raise CanInitializationError(f"localcan channel {self.channel!r}: socket path {self.path} is longer "
-                                         f"than {_SUN_PATH_MAX} bytes; use a shorter directory")
+            raise CanInitializationError(
+                f"localcan channel {self.channel!r}: socket path {self.path} is longer "
+                f"than {_SUN_PATH_MAX} bytes; use a shorter directory"
+            )
         self._own: tuple[socket.socket, socket.socket] | None = None
         try:
             if self.receive_own_messages:
@@ -168,8 +181,9 @@ class LocalCanBus(can.BusABC):
                     break
                 except BlockingIOError:
                     if time.monotonic() > deadline:
-                        raise CanInitializationError(f"localcan channel {self.channel!r}: the join lock stays "
-                                                     f"taken for {_JOIN_TIMEOUT_S:g} s") from None
+                        raise CanInitializationError(
+                            f"localcan channel {self.channel!r}: the join lock stays taken for {_JOIN_TIMEOUT_S:g} s"
+                        ) from None
                     time.sleep(0.001)
             listener = socket.socket(socket.AF_UNIX, socket.SOCK_SEQPACKET)
             listener.bind(self.path)
@@ -182,13 +196,13 @@ class LocalCanBus(can.BusABC):
                     self._connect(os.path.join(self.directory, entry), entry[:-5])
             return listener
         finally:
-            os.close(lock_fd)             # releases the flock
+            os.close(lock_fd)  # releases the flock
 
     def _connect(self, path: str, name: str) -> None:
         sock = socket.socket(socket.AF_UNIX, socket.SOCK_SEQPACKET)
         try:
             sock.connect(path)
-        except ConnectionRefusedError:    # nobody listens: a participant that died; its file is stale
+        except ConnectionRefusedError:  # nobody listens: a participant that died; its file is stale
             sock.close()
             with contextlib.suppress(OSError):
                 os.unlink(path)
@@ -259,7 +273,7 @@ class LocalCanBus(can.BusABC):
             try:
                 events = self._ep.poll(wait)
             except (OSError, ValueError):
-                if self._closed:          # shut down from another thread
+                if self._closed:  # shut down from another thread
                     raise CanOperationError(f"{self.channel_info}: the bus is shut down") from None
                 raise
             if not events:
@@ -279,14 +293,14 @@ class LocalCanBus(can.BusABC):
             self._drop(fd)
             return None
         if not data:
-            self._drop(fd)                # the peer closed or died
+            self._drop(fd)  # the peer closed or died
             return None
-        self._ready.append(fd)            # there may be more; other connections get their turn first
+        self._ready.append(fd)  # there may be more; other connections get their turn first
         kind, flags, dlc, can_id, ts = _HEADER.unpack_from(data)
         if kind == _KIND_HELLO:
-            self._names[fd] = data[_HEADER.size:].decode(errors="replace")
+            self._names[fd] = data[_HEADER.size :].decode(errors="replace")
             return None
-        m = _new_message(Message)         # Message() re-checks every field (2.6 µs); the sender built it valid
+        m = _new_message(Message)  # Message() re-checks every field (2.6 µs); the sender built it valid
         m.timestamp, m.arbitration_id, m.dlc, m.channel = ts, can_id, dlc, self.channel
         m.data = bytearray(data[_HDR_SIZE:])
         m.is_extended_id, m.is_remote_frame = bool(flags & _F_EXT), bool(flags & _F_RTR)
@@ -303,7 +317,7 @@ class LocalCanBus(can.BusABC):
         if self._closed:
             raise CanOperationError(f"{self.channel_info}: the bus is shut down")
         now = time.monotonic()
-        if now >= self._next_accept:      # joiners are accepted by recv at once, by a sender within 5 ms
+        if now >= self._next_accept:  # joiners are accepted by recv at once, by a sender within 5 ms
             self._next_accept = now + _ACCEPT_PERIOD_S
             self._accept_all()
         packet = _encode(msg)
@@ -315,8 +329,9 @@ class LocalCanBus(can.BusABC):
         if self._own is not None:
             self._send_one(-1, self._own[0], _encode(msg, echo=True), deadline, timeout)
 
-    def _send_one(self, fd: int, sock: socket.socket, packet: bytes, deadline: float | None,
-                  timeout: float | None) -> None:
+    def _send_one(
+        self, fd: int, sock: socket.socket, packet: bytes, deadline: float | None, timeout: float | None
+    ) -> None:
         while True:
             try:
                 sock.send(packet)
@@ -325,14 +340,16 @@ class LocalCanBus(can.BusABC):
                 pass
             except OSError as exc:
                 if exc.errno in (errno.EPIPE, errno.ECONNRESET, errno.ENOTCONN, errno.ECONNREFUSED):
-                    self._drop(fd)        # that participant is gone
+                    self._drop(fd)  # that participant is gone
                     return
                 raise CanOperationError(f"{self.channel_info}: send failed: {exc}", exc.errno) from None
             wait = None if deadline is None else deadline - time.monotonic()
             if wait is not None and wait <= 0:
-                raise CanOperationError(f"{self.channel_info}: send timed out after {timeout:g} s: participant "
-                                        f"{self._names.get(fd, 'self')} does not read (its queue is full)",
-                                        errno.ENOBUFS)
+                raise CanOperationError(
+                    f"{self.channel_info}: send timed out after {timeout:g} s: participant "
+                    f"{self._names.get(fd, 'self')} does not read (its queue is full)",
+                    errno.ENOBUFS,
+                )
             poller = select.poll()
             poller.register(sock.fileno(), select.POLLOUT)
             poller.poll(None if wait is None else max(1, int(wait * 1000)))
@@ -365,5 +382,4 @@ class LocalCanBus(can.BusABC):
             names = sorted(os.listdir(base))
         except OSError:
             return []
-        return [{"interface": INTERFACE, "channel": n}    # type: ignore[typeddict-item]
-                for n in names if os.path.isdir(os.path.join(base, n))]
+        return [{"interface": INTERFACE, "channel": n} for n in names if os.path.isdir(os.path.join(base, n))]

@@ -16,13 +16,30 @@ from __future__ import annotations
 import importlib
 from typing import Any
 
-__all__ = ["start_drives", "SimulatedDrives", "SimDrive", "ServoParams", "Injection", "parse_inject",
-           "parse_injects", "EDS_PATH", "DrivesProcess", "sim_sync_timeout_factor"]
+__all__ = [
+    "start_drives",
+    "SimulatedDrives",
+    "SimDrive",
+    "ServoParams",
+    "Injection",
+    "parse_inject",
+    "parse_injects",
+    "EDS_PATH",
+    "DrivesProcess",
+    "sim_sync_timeout_factor",
+]
 
 _WHERE = {
-    "start_drives": "rig", "SimulatedDrives": "rig", "DrivesProcess": "rig", "sim_sync_timeout_factor": "rig",
-    "SimDrive": "node", "EDS_PATH": "node", "ServoParams": "servo",
-    "Injection": "faults", "parse_inject": "faults", "parse_injects": "faults",
+    "start_drives": "rig",
+    "SimulatedDrives": "rig",
+    "DrivesProcess": "rig",
+    "sim_sync_timeout_factor": "rig",
+    "SimDrive": "node",
+    "EDS_PATH": "node",
+    "ServoParams": "servo",
+    "Injection": "faults",
+    "parse_inject": "faults",
+    "parse_injects": "faults",
 }
 
 

@@ -79,8 +79,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--bitrate", type=int, default=None, help="bitrate, bit/s (if the interface needs one)")
     p.add_argument("--nodes", default=None, help="node ids, e.g. 1-4 (default 1-4 or the task's)")
     p.add_argument("--cycle-ms", type=float, default=None, help="cycle, ms (stored 0x1006/0x60C2; default 2)")
-    p.add_argument("--inject", action="append", default=[], metavar="SPEC",
-                   help="fault, e.g. stall:node=1:at=2.0 (repeatable)")
+    p.add_argument(
+        "--inject", action="append", default=[], metavar="SPEC", help="fault, e.g. stall:node=1:at=2.0 (repeatable)"
+    )
     p.add_argument("--initial", default=None, help="initial positions, m or rad, comma separated")
     p.add_argument("--counts-per-unit", default=None, help="encoder counts per m or rad (one or per node)")
     p.add_argument("--task", default=None, help="task file: defaults for nodes, cycle, counts, initial positions")
@@ -89,11 +90,19 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--following-error", default=None, help="stored following-error window 0x6065, units")
     p.add_argument("--wn-hz", type=float, default=40.0, help="servo natural frequency, Hz (default 40)")
     p.add_argument("--zeta", type=float, default=0.9, help="servo damping ratio (default 0.9)")
-    p.add_argument("--sync-timeout-factor", type=float, default=None,
-                   help="drive-side SYNC timeout in cycles of 0x1006 (default 1.5)")
+    p.add_argument(
+        "--sync-timeout-factor",
+        type=float,
+        default=None,
+        help="drive-side SYNC timeout in cycles of 0x1006 (default 1.5)",
+    )
     p.add_argument("--eds", default=None, help="EDS of the drives (default: the simulated drive's own)")
-    p.add_argument("--rt-priority", type=int, default=0,
-                   help="run every thread at SCHED_FIFO with this priority 1..99 (default 0: normal scheduling)")
+    p.add_argument(
+        "--rt-priority",
+        type=int,
+        default=0,
+        help="run every thread at SCHED_FIFO with this priority 1..99 (default 0: normal scheduling)",
+    )
     p.add_argument("--exit-with-parent", action="store_true", help="stop when the starting process is gone")
     return p
 
@@ -104,6 +113,7 @@ def _config(ns: argparse.Namespace) -> dict:
     nodes = cycle_ms = cpu = initial = hb = few = None
     if ns.task is not None:
         from ..task import load_task
+
         task = load_task(ns.task)
         nodes = list(task.can.nodes)
         cycle_ms = task.can.cycle_ms
@@ -138,8 +148,17 @@ def _config(ns: argparse.Namespace) -> dict:
         raise UsageError(f"--sync-timeout-factor: bad value {ns.sync_timeout_factor!r}: must be >= 1 (cycles)")
     if not 0 <= ns.rt_priority <= 99:
         raise UsageError(f"--rt-priority: bad value {ns.rt_priority!r}: must be 0 (off) or 1..99")
-    return {"nodes": nodes, "cycle_s": cycle_ms / 1000.0, "cpu": cpu, "initial": initial, "few": few,
-            "decel": decel, "hb": hb, "faults": faults, "sync_timeout_factor": factor}
+    return {
+        "nodes": nodes,
+        "cycle_s": cycle_ms / 1000.0,
+        "cpu": cpu,
+        "initial": initial,
+        "few": few,
+        "decel": decel,
+        "hb": hb,
+        "faults": faults,
+        "sync_timeout_factor": factor,
+    }
 
 
 def _realtime(priority: int) -> str:
@@ -160,21 +179,32 @@ def _start(ns: argparse.Namespace, cfg: dict):
     from .servo import ServoParams
 
     if ns.eds is not None:
-        load_drive_od(ns.eds, cfg["nodes"][0], flag="--eds")      # bad EDS: named by its flag
+        load_drive_od(ns.eds, cfg["nodes"][0], flag="--eds")  # bad EDS: named by its flag
     servo = ServoParams(wn=2 * math.pi * ns.wn_hz, zeta=ns.zeta)
     bus_cfg = {"interface": ns.interface, "channel": ns.channel}
     if ns.bitrate is not None:
         bus_cfg["bitrate"] = ns.bitrate
     try:
-        return start_drives(bus_cfg, cfg["nodes"], cfg["cycle_s"], cfg["cpu"], cfg["initial"], cfg["faults"],
-                            servo=servo, quick_stop_decel=cfg["decel"], heartbeat_ms=cfg["hb"],
-                            following_error_window=cfg["few"], sync_timeout_factor=cfg["sync_timeout_factor"],
-                            eds=ns.eds)
+        return start_drives(
+            bus_cfg,
+            cfg["nodes"],
+            cfg["cycle_s"],
+            cfg["cpu"],
+            cfg["initial"],
+            cfg["faults"],
+            servo=servo,
+            quick_stop_decel=cfg["decel"],
+            heartbeat_ms=cfg["hb"],
+            following_error_window=cfg["few"],
+            sync_timeout_factor=cfg["sync_timeout_factor"],
+            eds=ns.eds,
+        )
     except WoodctlError:
         raise
-    except Exception as exc:          # OSError, ImportError, can.CanError and friends
-        raise UsageError(f"--interface/--channel: cannot open {ns.interface}:{ns.channel}: "
-                         f"{one_line(str(exc))}") from None
+    except Exception as exc:  # OSError, ImportError, can.CanError and friends
+        raise UsageError(
+            f"--interface/--channel: cannot open {ns.interface}:{ns.channel}: {one_line(str(exc))}"
+        ) from None
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -189,8 +219,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         rt = _realtime(ns.rt_priority)
         drives = _start(ns, cfg)
         with drives:
-            sys.stdout.write(f"ready nodes={','.join(map(str, cfg['nodes']))} interface={ns.interface} "
-                             f"channel={ns.channel} cycle_ms={cfg['cycle_s'] * 1000:g}{rt}\n")
+            sys.stdout.write(
+                f"ready nodes={','.join(map(str, cfg['nodes']))} interface={ns.interface} "
+                f"channel={ns.channel} cycle_ms={cfg['cycle_s'] * 1000:g}{rt}\n"
+            )
             sys.stdout.flush()
             while not stop.wait(0.2):
                 if ns.exit_with_parent and os.getppid() != parent:

@@ -22,16 +22,22 @@ from ..bus.cia402 import Command, State
 from .faults import Injection
 from .servo import ServoModel, ServoParams
 
-__all__ = ["Axis", "AxisSettings", "EmcyRecord", "error_register_bits", "wrap_i32", "FE_OFF",
-           "DEFAULT_FE_TIMEOUT_S"]
+__all__ = ["Axis", "AxisSettings", "EmcyRecord", "error_register_bits", "wrap_i32", "FE_OFF", "DEFAULT_FE_TIMEOUT_S"]
 
 #: 0x6065 value that switches following-error monitoring off (CiA 402)
 FE_OFF = 0xFFFFFFFF
 #: following-error time-out when the object dictionary has no 0x6066, s
 DEFAULT_FE_TIMEOUT_S = 0.010
 
-_VOLTAGE_BITS = frozenset({State.READY_TO_SWITCH_ON, State.SWITCHED_ON, State.OPERATION_ENABLED,
-                           State.QUICK_STOP_ACTIVE, State.FAULT_REACTION_ACTIVE})
+_VOLTAGE_BITS = frozenset(
+    {
+        State.READY_TO_SWITCH_ON,
+        State.SWITCHED_ON,
+        State.OPERATION_ENABLED,
+        State.QUICK_STOP_ACTIVE,
+        State.FAULT_REACTION_ACTIVE,
+    }
+)
 _FAULTY = (State.FAULT, State.FAULT_REACTION_ACTIVE)
 _MOVING = (State.OPERATION_ENABLED, State.QUICK_STOP_ACTIVE)
 _INT32_WRAP = 1 << 32
@@ -46,17 +52,17 @@ def error_register_bits(code: int) -> int:
     """CiA 301 error-register bit (0x1001) for an error code's class, besides the generic bit 0."""
     hi = code >> 8
     if 0x20 <= hi <= 0x23:
-        return 1 << 1                       # current
+        return 1 << 1  # current
     if 0x30 <= hi <= 0x33:
-        return 1 << 2                       # voltage
+        return 1 << 2  # voltage
     if 0x40 <= hi <= 0x43:
-        return 1 << 3                       # temperature
+        return 1 << 3  # temperature
     if hi in (0x81, 0x82, 0x87):
-        return c4.ERR_REG_COMMUNICATION     # communication, protocol, sync controller
+        return c4.ERR_REG_COMMUNICATION  # communication, protocol, sync controller
     if 0x83 <= hi <= 0x8A:
-        return c4.ERR_REG_PROFILE           # CiA 402 control monitoring
+        return c4.ERR_REG_PROFILE  # CiA 402 control monitoring
     if hi == 0xFF:
-        return 1 << 7                       # manufacturer specific
+        return 1 << 7  # manufacturer specific
     return 0
 
 
@@ -72,14 +78,14 @@ class EmcyRecord(NamedTuple):
 class AxisSettings:
     """The object-dictionary values the behaviour reads (the OD store writes them)."""
 
-    cycle_us: int = 0                       #: 0x1006, µs (0: no SYNC watchdog)
-    fe_window: int = FE_OFF                 #: 0x6065, counts
-    fe_timeout_s: float = DEFAULT_FE_TIMEOUT_S   #: 0x6066, s
-    qs_option: int = 6                      #: 0x605A quick-stop option code
-    abort_option: int = 1                   #: 0x6007 abort-connection option code
-    decel: float = 1.0                      #: 0x6085 quick-stop deceleration, counts/s^2
-    mode: int = 0                           #: 0x6060 mode of operation (0 or 8)
-    hb_timeout_s: float = 0.0               #: 0x1016 consumer time, s (0: off)
+    cycle_us: int = 0  #: 0x1006, µs (0: no SYNC watchdog)
+    fe_window: int = FE_OFF  #: 0x6065, counts
+    fe_timeout_s: float = DEFAULT_FE_TIMEOUT_S  #: 0x6066, s
+    qs_option: int = 6  #: 0x605A quick-stop option code
+    abort_option: int = 1  #: 0x6007 abort-connection option code
+    decel: float = 1.0  #: 0x6085 quick-stop deceleration, counts/s^2
+    mode: int = 0  #: 0x6060 mode of operation (0 or 8)
+    hb_timeout_s: float = 0.0  #: 0x1016 consumer time, s (0: off)
 
 
 class Axis:
@@ -104,11 +110,18 @@ class Axis:
         Stops the heartbeat producer (``heartbeat-loss`` injection).
     """
 
-    def __init__(self, servo: ServoParams, dt: float, position_counts: float, *,
-                 clock: Callable[[], float], injections: Iterable[Injection] = (),
-                 sync_timeout_factor: float = c4.SYNC_TIMEOUT_FACTOR,
-                 on_emcy: Callable[[int, int], bool] = lambda code, reg: True,
-                 on_heartbeat_lost: Callable[[], None] = lambda: None) -> None:
+    def __init__(
+        self,
+        servo: ServoParams,
+        dt: float,
+        position_counts: float,
+        *,
+        clock: Callable[[], float],
+        injections: Iterable[Injection] = (),
+        sync_timeout_factor: float = c4.SYNC_TIMEOUT_FACTOR,
+        on_emcy: Callable[[int, int], bool] = lambda code, reg: True,
+        on_heartbeat_lost: Callable[[], None] = lambda: None,
+    ) -> None:
         self.clock = clock
         self.settings = AxisSettings()
         self.model = ServoModel(servo, dt, position_counts)
@@ -131,7 +144,7 @@ class Axis:
         self._pending: tuple[int | None, int | None] | None = None
         self.fe_count = 0
         self.fe_flag = False
-        self.ramp: tuple[float, float, float, float, float] | None = None   # t0, p0, v0, signed decel, duration
+        self.ramp: tuple[float, float, float, float, float] | None = None  # t0, p0, v0, signed decel, duration
         self.halted = False
         self._last_hb: float | None = None
         self._hb_error = False
@@ -180,7 +193,7 @@ class Axis:
 
     def set_dt(self, interp_value: int, interp_index: int, cycle_us: int, default_s: float) -> None:
         """Cycle of the servo model: 0x60C2 (value x 10^index s), else 0x1006, else ``default_s``."""
-        dt = interp_value * 10.0 ** interp_index if interp_value > 0 else 0.0
+        dt = interp_value * 10.0**interp_index if interp_value > 0 else 0.0
         if not dt > 0:
             dt = cycle_us * 1e-6 if cycle_us > 0 else default_s
         self.model.set_dt(dt)
@@ -255,7 +268,7 @@ class Axis:
             return
         if abs(self.model.target - self.model.position) > window:
             self.fe_flag = True
-            self.fe_count += 1              # cycles outside the window
+            self.fe_count += 1  # cycles outside the window
             if self.fe_count * self.model.dt > self.settings.fe_timeout_s + 1e-9:
                 self.fault(c4.EMCY_FOLLOWING_ERROR, c4.ERR_REG_PROFILE)
         else:
@@ -272,15 +285,18 @@ class Axis:
         if cmd is Command.FAULT_RESET:
             if state is State.FAULT:
                 self.clear_errors(send=True)
-                self._enter(State.SWITCH_ON_DISABLED)      # transition 15
+                self._enter(State.SWITCH_ON_DISABLED)  # transition 15
                 return
             cmd = c4.controlword_command(cw & ~c4.CW_FAULT_RESET, None, state)
         new = c4.TRANSITIONS.get((state, cmd)) if cmd is not None else None
         if new is None or new is state:
             return
-        if state is State.QUICK_STOP_ACTIVE and cmd is Command.ENABLE_OPERATION \
-                and not c4.quick_stop_stays_active(self.settings.qs_option):
-            return                                          # transition 16 only with option 5..8
+        if (
+            state is State.QUICK_STOP_ACTIVE
+            and cmd is Command.ENABLE_OPERATION
+            and not c4.quick_stop_stays_active(self.settings.qs_option)
+        ):
+            return  # transition 16 only with option 5..8
         self._enter(new)
 
     def _enter(self, new: State) -> None:
@@ -289,20 +305,20 @@ class Axis:
         if new is State.OPERATION_ENABLED:
             self.ramp = None
             self.halted = False
-            self.model.reset(self.model.position)           # hold the actual position
+            self.model.reset(self.model.position)  # hold the actual position
             self.fe_count, self.fe_flag = 0, False
             self._oe_at = now
             if self.oe_since is None:
                 self.oe_since = now
         elif new is State.QUICK_STOP_ACTIVE:
-            if self.settings.qs_option == 0:                # disable drive function: stop at once
+            if self.settings.qs_option == 0:  # disable drive function: stop at once
                 self.model.reset(self.model.position)
                 new = State.SWITCH_ON_DISABLED
             else:
                 self._start_ramp(now)
         elif old in _MOVING:
             self.ramp = None
-            self.model.reset(self.model.position)           # other exits stop the axis at once
+            self.model.reset(self.model.position)  # other exits stop the axis at once
         self.state = new
 
     def _start_ramp(self, now: float) -> None:
@@ -319,13 +335,13 @@ class Axis:
             self.model.position = p0 + v0 * tau - 0.5 * decel * tau * tau
             self.model.velocity = v0 - decel * tau
             return
-        self.model.reset(p0 + 0.5 * v0 * duration)         # standstill, holding
+        self.model.reset(p0 + 0.5 * v0 * duration)  # standstill, holding
         self.ramp = None
         self.halted = True
         if self.state is State.FAULT_REACTION_ACTIVE:
-            self.state = State.FAULT                        # transition 14
+            self.state = State.FAULT  # transition 14
         elif self.state is State.QUICK_STOP_ACTIVE and not c4.quick_stop_stays_active(self.settings.qs_option):
-            self.state = State.SWITCH_ON_DISABLED           # transition 12 (option 1..4)
+            self.state = State.SWITCH_ON_DISABLED  # transition 12 (option 1..4)
 
     # ------------------------------------------------------------------ errors
 
@@ -339,7 +355,7 @@ class Axis:
             return
         moving = self.state in _MOVING
         if moving and self.ramp is not None:
-            self._ramp_update(now)                          # continue from the ramp's current point
+            self._ramp_update(now)  # continue from the ramp's current point
         if moving:
             self._start_ramp(now)
         else:
@@ -386,7 +402,7 @@ class Axis:
             if now - last > self.sync_timeout_factor * s.cycle_us * 1e-6:
                 self.fault(c4.EMCY_SYNC, c4.ERR_REG_COMMUNICATION)
         if self._last_hb is not None and s.hb_timeout_s and now - self._last_hb > s.hb_timeout_s:
-            self._last_hb = None                 # one event per loss; re-armed by the next heartbeat
+            self._last_hb = None  # one event per loss; re-armed by the next heartbeat
             self._heartbeat_lost(now)
         if self.ramp is not None:
             self._ramp_update(now)

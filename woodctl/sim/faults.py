@@ -23,9 +23,20 @@ from dataclasses import dataclass
 
 from ..errors import UsageError
 
-__all__ = ["Injection", "KINDS", "DRIVE_KINDS", "EXECUTOR_KINDS", "REFERENCE", "EMCY_DEFAULT_CODE",
-           "OVERRIDE_MAX", "MASTER_STALL_MAX_MS", "parse_inject", "parse_injects", "check_times",
-           "emcy_code_problem"]
+__all__ = [
+    "Injection",
+    "KINDS",
+    "DRIVE_KINDS",
+    "EXECUTOR_KINDS",
+    "REFERENCE",
+    "EMCY_DEFAULT_CODE",
+    "OVERRIDE_MAX",
+    "MASTER_STALL_MAX_MS",
+    "parse_inject",
+    "parse_injects",
+    "check_times",
+    "emcy_code_problem",
+]
 
 #: kinds the simulated drives implement
 DRIVE_KINDS = ("heartbeat-loss", "emcy", "stall", "tpdo-drop", "sync-loss")
@@ -62,10 +73,15 @@ _KEYS: dict[str, tuple[frozenset[str], frozenset[str]]] = {
 
 #: CiA 301 / CiA 402 error-code classes: high nibble -> (first, last) allowed high byte
 _EMCY_CLASSES = {
-    0x1: (0x10, 0x10, "generic"), 0x2: (0x20, 0x23, "current"), 0x3: (0x30, 0x33, "voltage"),
-    0x4: (0x40, 0x43, "temperature"), 0x5: (0x50, 0x55, "device hardware"),
-    0x6: (0x60, 0x63, "device software"), 0x7: (0x70, 0x7F, "additional modules"),
-    0x8: (0x80, 0x8A, "monitoring"), 0x9: (0x90, 0x90, "external error"),
+    0x1: (0x10, 0x10, "generic"),
+    0x2: (0x20, 0x23, "current"),
+    0x3: (0x30, 0x33, "voltage"),
+    0x4: (0x40, 0x43, "temperature"),
+    0x5: (0x50, 0x55, "device hardware"),
+    0x6: (0x60, 0x63, "device software"),
+    0x7: (0x70, 0x7F, "additional modules"),
+    0x8: (0x80, 0x8A, "monitoring"),
+    0x9: (0x90, 0x90, "external error"),
     0xF: (0xF0, 0xFF, "additional functions / device specific"),
 }
 
@@ -142,8 +158,10 @@ def emcy_code_problem(code: int) -> str | None:
         return "code=0x0000 means 'no error' (error reset), not an error"
     cls = _EMCY_CLASSES.get(code >> 12)
     if cls is None or not cls[0] <= code >> 8 <= cls[1]:
-        classes = ", ".join(f"{lo:02X}xx-{hi:02X}xx {name}" if lo != hi else f"{lo:02X}xx {name}"
-                            for lo, hi, name in _EMCY_CLASSES.values())
+        classes = ", ".join(
+            f"{lo:02X}xx-{hi:02X}xx {name}" if lo != hi else f"{lo:02X}xx {name}"
+            for lo, hi, name in _EMCY_CLASSES.values()
+        )
         return f"code=0x{code:04X} is not a CiA 301/402 error code (classes: {classes})"
     return None
 
@@ -261,5 +279,6 @@ def check_times(injections: Iterable[Injection], plan_end_s: float) -> None:
     """
     for inj in injections:
         if inj.at > plan_end_s:
-            raise _bad(inj.spec(), f"at={inj.at:g} s is after the plan's end ({plan_end_s:g} s), "
-                                   "so it would never happen")
+            raise _bad(
+                inj.spec(), f"at={inj.at:g} s is after the plan's end ({plan_end_s:g} s), so it would never happen"
+            )

@@ -38,9 +38,21 @@ __all__ = ["SimDrive", "EDS_PATH", "EmcyRecord", "SIM_REQUIRED_OBJECTS", "load_d
 EDS_PATH = str(resources.files("woodctl.sim").joinpath("drive.eds"))
 
 #: objects a simulated drive cannot do without: (index, subindex)
-SIM_REQUIRED_OBJECTS = ((0x6040, 0), (0x6041, 0), (0x6060, 0), (0x6061, 0), (0x6064, 0), (0x607A, 0),
-                        (0x1017, 0), (0x60C2, 1), (0x60C2, 2), (0x1400, 1), (0x1600, 0), (0x1800, 1),
-                        (0x1A00, 0))
+SIM_REQUIRED_OBJECTS = (
+    (0x6040, 0),
+    (0x6041, 0),
+    (0x6060, 0),
+    (0x6061, 0),
+    (0x6064, 0),
+    (0x607A, 0),
+    (0x1017, 0),
+    (0x60C2, 1),
+    (0x60C2, 2),
+    (0x1400, 1),
+    (0x1600, 0),
+    (0x1800, 1),
+    (0x1A00, 0),
+)
 
 
 def load_drive_od(od: Any, node_id: int, flag: str = "eds") -> Any:
@@ -61,22 +73,25 @@ def load_drive_od(od: Any, node_id: int, flag: str = "eds") -> Any:
     missing = [f"0x{i:04X}:{s}" for i, s in SIM_REQUIRED_OBJECTS if od_object(od, i, s) is None]
     if missing:
         from ..errors import TaskError
-        raise TaskError(f"{flag}: {path or 'object dictionary'} lacks objects a simulated drive needs: "
-                        + ", ".join(missing))
+
+        raise TaskError(
+            f"{flag}: {path or 'object dictionary'} lacks objects a simulated drive needs: " + ", ".join(missing)
+        )
     return od
 
 
 def _interp_period(cycle_s: float) -> tuple[int, int]:
     """0x60C2 (value, index) with value * 10**index == cycle_s (µs resolution)."""
     for index in (-3, -4, -5, -6):
-        value = cycle_s / 10.0 ** index
+        value = cycle_s / 10.0**index
         if abs(value - round(value)) < 1e-6 and 1 <= round(value) <= 255:
             return round(value), index
     raise UsageError(f"drive cycle: {cycle_s!r} s is not representable in 0x60C2 (value 1..255 x 10^-3..-6 s)")
 
 
-def _check_args(node_id: int, cycle_s: float, counts_per_unit: float, quick_stop_decel: float,
-                heartbeat_ms: int) -> None:
+def _check_args(
+    node_id: int, cycle_s: float, counts_per_unit: float, quick_stop_decel: float, heartbeat_ms: int
+) -> None:
     if not (isinstance(node_id, int) and 1 <= node_id <= 127):
         raise UsageError(f"drive node: must be a node id 1..127, got {node_id!r}")
     if not (math.isfinite(cycle_s) and cycle_s > 0):
@@ -130,12 +145,23 @@ class SimDrive:
         TPDO frames sent; frames (TPDO, EMCY) whose send failed.
     """
 
-    def __init__(self, node_id: int, network: canopen.Network, *, cycle_s: float, counts_per_unit: float,
-                 initial_position: float = 0.0, servo: ServoParams | None = None,
-                 quick_stop_decel: float = 5.0, heartbeat_ms: int = 100,
-                 following_error_window: float | None = None, injections: Iterable[Injection] = (),
-                 clock: Callable[[], float] = time.monotonic, od: Any = None,
-                 sync_timeout_factor: float = c4.SYNC_TIMEOUT_FACTOR) -> None:
+    def __init__(
+        self,
+        node_id: int,
+        network: canopen.Network,
+        *,
+        cycle_s: float,
+        counts_per_unit: float,
+        initial_position: float = 0.0,
+        servo: ServoParams | None = None,
+        quick_stop_decel: float = 5.0,
+        heartbeat_ms: int = 100,
+        following_error_window: float | None = None,
+        injections: Iterable[Injection] = (),
+        clock: Callable[[], float] = time.monotonic,
+        od: Any = None,
+        sync_timeout_factor: float = c4.SYNC_TIMEOUT_FACTOR,
+    ) -> None:
         _check_args(node_id, cycle_s, counts_per_unit, quick_stop_decel, heartbeat_ms)
         self.id = node_id
         self.cpu = float(counts_per_unit)
@@ -150,28 +176,40 @@ class SimDrive:
         self._rpdo_cobs: list[int] = []
         self._tpdo_msgs: dict[int, can.Message] = {}
         mine = [i for i in injections if i.on_drive and i.node == node_id]
-        self.axis = Axis(servo or ServoParams(), cycle_s, initial_position * self.cpu, clock=clock,
-                         injections=mine, sync_timeout_factor=sync_timeout_factor,
-                         on_emcy=self._send_emcy, on_heartbeat_lost=self.node.nmt.stop_heartbeat)
+        self.axis = Axis(
+            servo or ServoParams(),
+            cycle_s,
+            initial_position * self.cpu,
+            clock=clock,
+            injections=mine,
+            sync_timeout_factor=sync_timeout_factor,
+            on_emcy=self._send_emcy,
+            on_heartbeat_lost=self.node.nmt.stop_heartbeat,
+        )
         interp_value, interp_index = _interp_period(cycle_s)
-        stored = {(0x1006, 0): round(cycle_s * 1e6), (0x1017, 0): int(heartbeat_ms),
-                  (0x60C2, 1): interp_value, (0x60C2, 2): interp_index,
-                  (0x6085, 0): max(1, round(quick_stop_decel * self.cpu))}
+        stored = {
+            (0x1006, 0): round(cycle_s * 1e6),
+            (0x1017, 0): int(heartbeat_ms),
+            (0x60C2, 1): interp_value,
+            (0x60C2, 2): interp_index,
+            (0x6085, 0): max(1, round(quick_stop_decel * self.cpu)),
+        }
         if following_error_window is not None:
             stored[(0x6065, 0)] = max(0, min(0xFFFFFFFE, round(following_error_window * self.cpu)))
         self.store = ObjectStore(od, self.node.data_store, self.axis, stored, float(cycle_s), self)
-        network[node_id] = self.node          # associates SDO server + canopen NMT handler
+        network[node_id] = self.node  # associates SDO server + canopen NMT handler
         self._send_lock = network.send_lock
         self.node.add_read_callback(self._on_read)
         self.node.add_write_callback(self._on_write)
         network.subscribe(c4.SYNC_COB_ID, self.on_sync)
-        network.subscribe(c4.NMT_COB_ID, self.on_nmt)   # after canopen's own NMT handler
+        network.subscribe(c4.NMT_COB_ID, self.on_nmt)  # after canopen's own NMT handler
         try:
             self.store.restore(comm_only=False)
         except SdoAbortedError as exc:
             self.close()
-            raise UsageError(f"eds: the PDO defaults of node {node_id}'s object dictionary cannot be simulated "
-                             f"({exc})") from None
+            raise UsageError(
+                f"eds: the PDO defaults of node {node_id}'s object dictionary cannot be simulated ({exc})"
+            ) from None
 
     # ------------------------------------------------------------------ views of the axis
 
@@ -272,11 +310,21 @@ class SimDrive:
         with self._lock:
             a = self.axis
             return {
-                "node": self.id, "state": a.state.name, "nmt": self.nmt_state, "statusword": a.statusword(),
-                "position_counts": a.position_counts, "position": self.position, "velocity": self.velocity,
-                "target_counts": a.target_counts, "error_code": a.error_code, "error_register": a.error_register,
-                "emcy": [tuple(e) for e in a.emcy], "tpdo_sent": self.tpdo_sent, "syncs": a.syncs,
-                "fault_clock_s": a.fault_clock_s, "injected": [(t, i.spec()) for t, i in a.injected],
+                "node": self.id,
+                "state": a.state.name,
+                "nmt": self.nmt_state,
+                "statusword": a.statusword(),
+                "position_counts": a.position_counts,
+                "position": self.position,
+                "velocity": self.velocity,
+                "target_counts": a.target_counts,
+                "error_code": a.error_code,
+                "error_register": a.error_register,
+                "emcy": [tuple(e) for e in a.emcy],
+                "tpdo_sent": self.tpdo_sent,
+                "syncs": a.syncs,
+                "fault_clock_s": a.fault_clock_s,
+                "injected": [(t, i.spec()) for t, i in a.injected],
             }
 
     # ------------------------------------------------------------------ store hooks
@@ -303,8 +351,10 @@ class SimDrive:
         self._rpdo_cobs = sorted(self.store.rpdos)
         for cob in self._rpdo_cobs:
             self._network.subscribe(cob, self.on_rpdo)
-        self._tpdo_msgs = {p.cob_id: can.Message(arbitration_id=p.cob_id, data=bytearray(p.codec.size),
-                                                 is_extended_id=False) for p in self.store.tpdos}
+        self._tpdo_msgs = {
+            p.cob_id: can.Message(arbitration_id=p.cob_id, data=bytearray(p.codec.size), is_extended_id=False)
+            for p in self.store.tpdos
+        }
 
     def _on_read(self, index: int, subindex: int, od: Any) -> Any:
         with self._lock:
@@ -322,8 +372,8 @@ class SimDrive:
         nmt.stop_heartbeat()
         with self._lock:
             self.axis.boot()
-        nmt.send_command(0x81)     # state INITIALISING: sends the boot-up frame 0x700+n [0x00]
-        nmt.send_command(0x80)     # INITIALISING -> PRE-OPERATIONAL: starts the heartbeat from 0x1017
+        nmt.send_command(0x81)  # state INITIALISING: sends the boot-up frame 0x700+n [0x00]
+        nmt.send_command(0x80)  # INITIALISING -> PRE-OPERATIONAL: starts the heartbeat from 0x1017
         if self.axis.hb_lost:
             nmt.stop_heartbeat()
 
@@ -335,10 +385,10 @@ class SimDrive:
         if target not in (0, self.id) or cmd not in (0x81, 0x82):
             return
         with self._lock:
-            if cmd == 0x81:          # reset node: application + communication
+            if cmd == 0x81:  # reset node: application + communication
                 self.store.restore(comm_only=False)
                 self.axis.reset_application()
-            else:                    # reset communication
+            else:  # reset communication
                 self.store.restore(comm_only=True)
         self.boot()
 

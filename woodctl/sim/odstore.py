@@ -26,8 +26,15 @@ from ..bus import cia402 as c4
 from ..bus.compat import od_object
 from .axis import DEFAULT_FE_TIMEOUT_S, FE_OFF, Axis, wrap_i32
 
-__all__ = ["ObjectStore", "Pdo", "StoreHooks", "ABORT_VALUE_RANGE", "ABORT_CANNOT_MAP", "ABORT_PDO_LENGTH",
-           "ABORT_STATE"]
+__all__ = [
+    "ObjectStore",
+    "Pdo",
+    "StoreHooks",
+    "ABORT_VALUE_RANGE",
+    "ABORT_CANNOT_MAP",
+    "ABORT_PDO_LENGTH",
+    "ABORT_STATE",
+]
 
 # SDO abort codes (CiA 301)
 ABORT_VALUE_RANGE = 0x06090030
@@ -38,11 +45,20 @@ ABORT_STATE = 0x08000022
 _PDO_INVALID = 1 << 31
 _PDO_EXTENDED = 1 << 29
 #: CAN-IDs a PDO must not use (CiA 301 restricted CAN-IDs), as (first, last)
-_RESTRICTED_IDS = ((0x000, 0x07F), (0x101, 0x180), (0x581, 0x5FF), (0x601, 0x67F), (0x6E0, 0x6FF),
-                   (0x701, 0x7FF))
-_STRUCT_CODES = {dt.INTEGER8: "b", dt.INTEGER16: "h", dt.INTEGER32: "i", dt.INTEGER64: "q",
-                 dt.UNSIGNED8: "B", dt.UNSIGNED16: "H", dt.UNSIGNED32: "I", dt.UNSIGNED64: "Q",
-                 dt.REAL32: "f", dt.REAL64: "d", dt.BOOLEAN: "?"}
+_RESTRICTED_IDS = ((0x000, 0x07F), (0x101, 0x180), (0x581, 0x5FF), (0x601, 0x67F), (0x6E0, 0x6FF), (0x701, 0x7FF))
+_STRUCT_CODES = {
+    dt.INTEGER8: "b",
+    dt.INTEGER16: "h",
+    dt.INTEGER32: "i",
+    dt.INTEGER64: "q",
+    dt.UNSIGNED8: "B",
+    dt.UNSIGNED16: "H",
+    dt.UNSIGNED32: "I",
+    dt.UNSIGNED64: "Q",
+    dt.REAL32: "f",
+    dt.REAL64: "d",
+    dt.BOOLEAN: "?",
+}
 
 
 def _abort(code: int) -> SdoAbortedError:
@@ -116,8 +132,15 @@ class ObjectStore:
     hooks : StoreHooks
     """
 
-    def __init__(self, od: Any, data: dict[int, dict[int, bytes]], axis: Axis,
-                 stored: dict[tuple[int, int], int], default_cycle_s: float, hooks: StoreHooks) -> None:
+    def __init__(
+        self,
+        od: Any,
+        data: dict[int, dict[int, bytes]],
+        axis: Axis,
+        stored: dict[tuple[int, int], int],
+        default_cycle_s: float,
+        hooks: StoreHooks,
+    ) -> None:
         self.od = od
         self.data = data
         self.axis = axis
@@ -128,12 +151,19 @@ class ObjectStore:
         self.rpdos: dict[int, Pdo] = {}
         self.decel_fallback = float(stored.get((0x6085, 0), 1))
         self._check: dict[int, Callable[[int, int], None]] = {
-            0x6060: self._check_mode, 0x1005: self._check_sync_cob, 0x605A: self._range(0, 8),
-            0x6007: self._range(0, 3), 0x6085: self._range(1, None), 0x1003: self._check_history}
+            0x6060: self._check_mode,
+            0x1005: self._check_sync_cob,
+            0x605A: self._range(0, 8),
+            0x6007: self._range(0, 3),
+            0x6085: self._range(1, None),
+            0x1003: self._check_history,
+        }
         self._apply: dict[int, Callable[[int, int], None]] = {
-            0x6040: lambda sub, v: axis.controlword(v), 0x1016: self._apply_hb_consumer,
+            0x6040: lambda sub, v: axis.controlword(v),
+            0x1016: self._apply_hb_consumer,
             0x1017: lambda sub, v: hooks.heartbeat_producer_written(),
-            0x1003: lambda sub, v: axis.error_history.clear()}
+            0x1003: lambda sub, v: axis.error_history.clear(),
+        }
         for index in (0x6060, 0x1006, 0x60C2, 0x6065, 0x6066, 0x605A, 0x6007, 0x6085):
             self._apply[index] = lambda sub, v: self.load_settings()
         for index in self.pdo_indices():
@@ -141,11 +171,16 @@ class ObjectStore:
             self._check[index] = functools.partial(self._check_pdo_map if is_map else self._check_pdo_comm, index)
             self._apply[index] = lambda sub, v: self.build_pdos()
         self._live: dict[int, Callable[[int], Any]] = {
-            0x6041: lambda sub: axis.statusword(), 0x6064: lambda sub: axis.position_counts,
-            0x606C: lambda sub: axis.velocity_counts, 0x6061: lambda sub: axis.settings.mode,
-            0x6040: lambda sub: axis.cw, 0x607A: lambda sub: wrap_i32(axis.target_counts),
-            0x1001: lambda sub: axis.error_register, 0x603F: lambda sub: axis.error_code,
-            0x1003: self._error_history}
+            0x6041: lambda sub: axis.statusword(),
+            0x6064: lambda sub: axis.position_counts,
+            0x606C: lambda sub: axis.velocity_counts,
+            0x6061: lambda sub: axis.settings.mode,
+            0x6040: lambda sub: axis.cw,
+            0x607A: lambda sub: wrap_i32(axis.target_counts),
+            0x1001: lambda sub: axis.error_register,
+            0x603F: lambda sub: axis.error_code,
+            0x1003: self._error_history,
+        }
 
     # ------------------------------------------------------------------ values
 
@@ -195,7 +230,7 @@ class ObjectStore:
         check = self._check.get(index)
         if check is not None:
             check(subindex, value)
-        self.data.setdefault(index, {})[subindex] = bytes(data)   # canopen stores it again afterwards
+        self.data.setdefault(index, {})[subindex] = bytes(data)  # canopen stores it again afterwards
         apply = self._apply.get(index)
         if apply is not None:
             apply(subindex, value)
@@ -219,7 +254,7 @@ class ObjectStore:
         s, v = self.axis.settings, self.value
         ip_value, ip_index = int(v(0x60C2, 1, 0)), int(v(0x60C2, 2, 0))
         interp_us = round(ip_value * 10.0 ** (ip_index + 6)) if ip_value > 0 else 0
-        s.cycle_us = int(v(0x1006, 0, interp_us))        # without 0x1006 the SYNC watchdog uses 0x60C2
+        s.cycle_us = int(v(0x1006, 0, interp_us))  # without 0x1006 the SYNC watchdog uses 0x60C2
         s.fe_window = int(v(0x6065, 0, FE_OFF))
         s.fe_timeout_s = int(v(0x6066, 0, DEFAULT_FE_TIMEOUT_S * 1000)) / 1000.0
         s.qs_option = int(v(0x605A, 0, 2))
@@ -236,22 +271,23 @@ class ObjectStore:
         def check(sub: int, value: int) -> None:
             if value < lo or (hi is not None and value > hi):
                 raise _abort(ABORT_VALUE_RANGE)
+
         return check
 
     @staticmethod
     def _check_mode(sub: int, value: int) -> None:
         if value not in (0, c4.MODE_CSP):
-            raise _abort(ABORT_VALUE_RANGE)                 # CSP only
+            raise _abort(ABORT_VALUE_RANGE)  # CSP only
 
     @staticmethod
     def _check_sync_cob(sub: int, value: int) -> None:
         if value & 0x7FF != c4.SYNC_COB_ID or value & 0x40000000:
-            raise _abort(ABORT_VALUE_RANGE)                 # fixed SYNC COB-ID, consumer only
+            raise _abort(ABORT_VALUE_RANGE)  # fixed SYNC COB-ID, consumer only
 
     @staticmethod
     def _check_history(sub: int, value: int) -> None:
         if sub != 0 or value != 0:
-            raise _abort(ABORT_VALUE_RANGE)                 # only "clear the history" is writable
+            raise _abort(ABORT_VALUE_RANGE)  # only "clear the history" is writable
 
     def _apply_hb_consumer(self, sub: int, raw: int) -> None:
         if sub != 1:
@@ -266,34 +302,34 @@ class ObjectStore:
         if sub == 1:
             current = int(self.value(index, 1, _PDO_INVALID))
             if value & _PDO_EXTENDED:
-                raise _abort(ABORT_VALUE_RANGE)             # 11-bit identifiers only
+                raise _abort(ABORT_VALUE_RANGE)  # 11-bit identifiers only
             valid_now, valid_new = not current & _PDO_INVALID, not value & _PDO_INVALID
             if valid_now and valid_new and (current & 0x7FF) != (value & 0x7FF):
-                raise _abort(ABORT_VALUE_RANGE)             # a valid PDO's id changes only while invalid
+                raise _abort(ABORT_VALUE_RANGE)  # a valid PDO's id changes only while invalid
             if valid_new and _restricted(value & 0x7FF):
                 raise _abort(ABORT_VALUE_RANGE)
             n = int(self.value(index + 0x200, 0, 0))
-            if valid_new and not valid_now and n:           # the mapping must hold before the PDO is created
+            if valid_new and not valid_now and n:  # the mapping must hold before the PDO is created
                 self._compile(index + 0x200, [int(self.value(index + 0x200, k, 0)) for k in range(1, n + 1)])
                 if not rx and not 1 <= int(self.value(index, 2, 0)) <= 240:
                     raise _abort(ABORT_VALUE_RANGE)
         elif sub == 2:
             ok = value <= 240 or value >= 254 if rx else 1 <= value <= 240
             if not ok:
-                raise _abort(ABORT_VALUE_RANGE)             # TPDOs on SYNC only; RPDO any but 241..253
+                raise _abort(ABORT_VALUE_RANGE)  # TPDOs on SYNC only; RPDO any but 241..253
 
     def _check_pdo_map(self, index: int, sub: int, value: int) -> None:
         comm = index - 0x200
         if value == self.value(index, sub):
-            return                                          # rewriting the same value is harmless
+            return  # rewriting the same value is harmless
         if not int(self.value(comm, 1, _PDO_INVALID)) & _PDO_INVALID:
-            raise _abort(ABORT_STATE)                       # CiA 301: invalidate the PDO first
+            raise _abort(ABORT_STATE)  # CiA 301: invalidate the PDO first
         if sub == 0:
             if value:
                 entries = [int(self.value(index, k, 0)) for k in range(1, value + 1)]
                 self._compile(index, entries)
         elif int(self.value(index, 0, 0)) != 0:
-            raise _abort(ABORT_STATE)                       # entries change only while sub 0 is 0
+            raise _abort(ABORT_STATE)  # entries change only while sub 0 is 0
         elif value and not self._mappable(value, rx=index < 0x1A00):
             raise _abort(ABORT_CANNOT_MAP)
 

@@ -31,8 +31,14 @@ from .servo import ServoParams
 
 _log = logging.getLogger(__name__)
 
-__all__ = ["SimulatedDrives", "start_drives", "sim_sync_timeout_factor", "SIM_SYNC_TIMEOUT_S", "DrivesProcess",
-           "start_drives_process"]
+__all__ = [
+    "SimulatedDrives",
+    "start_drives",
+    "sim_sync_timeout_factor",
+    "SIM_SYNC_TIMEOUT_S",
+    "DrivesProcess",
+    "start_drives_process",
+]
 
 #: bounds of the watchdog thread's poll period (default: half a cycle), s
 WATCHDOG_MIN_PERIOD_S = 1e-3
@@ -56,6 +62,7 @@ def _open_bus(cfg: dict[str, Any]) -> can.BusABC:
     """``can.Bus(**cfg)``; on ``virtual``, the executor's cheap-copy virtual bus (same channel registry)."""
     if cfg.get("interface") == "virtual":
         from ..bus.vbus import FastVirtualBus
+
         return FastVirtualBus(**{k: v for k, v in cfg.items() if k != "interface"})
     return can.Bus(**cfg)
 
@@ -85,14 +92,25 @@ def _network(bus: can.BusABC | canopen.Network | Mapping[str, Any]) -> tuple[can
 class SimulatedDrives:
     """A set of simulated drives sharing one bus connection.  See :func:`start_drives`."""
 
-    def __init__(self, bus: can.BusABC | canopen.Network | Mapping[str, Any], nodes: Sequence[int],
-                 cycle_s: float, counts_per_unit: float | Sequence[float] = 1e6,
-                 initial_positions: float | Sequence[float] | None = None, faults: Iterable[Injection] = (), *,
-                 servo: ServoParams | None = None, quick_stop_decel: float | Sequence[float] = 5.0,
-                 heartbeat_ms: int = 100, following_error_window: float | Sequence[float] | None = None,
-                 threaded: bool = True, clock: Callable[[], float] = time.monotonic,
-                 watchdog_period_s: float | None = None, eds: str | None = None,
-                 sync_timeout_factor: float = c4.SYNC_TIMEOUT_FACTOR) -> None:
+    def __init__(
+        self,
+        bus: can.BusABC | canopen.Network | Mapping[str, Any],
+        nodes: Sequence[int],
+        cycle_s: float,
+        counts_per_unit: float | Sequence[float] = 1e6,
+        initial_positions: float | Sequence[float] | None = None,
+        faults: Iterable[Injection] = (),
+        *,
+        servo: ServoParams | None = None,
+        quick_stop_decel: float | Sequence[float] = 5.0,
+        heartbeat_ms: int = 100,
+        following_error_window: float | Sequence[float] | None = None,
+        threaded: bool = True,
+        clock: Callable[[], float] = time.monotonic,
+        watchdog_period_s: float | None = None,
+        eds: str | None = None,
+        sync_timeout_factor: float = c4.SYNC_TIMEOUT_FACTOR,
+    ) -> None:
         self._stopped = False
         self._stop_event = threading.Event()
         self._watchdog: threading.Thread | None = None
@@ -105,24 +123,34 @@ class SimulatedDrives:
         cpu = _per_node("counts_per_unit", counts_per_unit, n)
         q0 = _per_node("initial_positions", initial_positions, n, 0.0)
         dec = _per_node("quick_stop_decel", quick_stop_decel, n)
-        few = None if following_error_window is None else _per_node("following_error_window",
-                                                                     following_error_window, n)
+        few = None if following_error_window is None else _per_node("following_error_window", following_error_window, n)
         injections = list(faults)
         for inj in injections:
             if inj.on_drive and inj.node not in nodes:
-                raise UsageError(f"--inject: bad value {inj.spec()!r}: node {inj.node} is not one of the drives "
-                                 f"{nodes}")
-        ods = {node: load_drive_od(eds, node) for node in nodes}     # bad EDS: one line before any bus work
+                raise UsageError(
+                    f"--inject: bad value {inj.spec()!r}: node {inj.node} is not one of the drives {nodes}"
+                )
+        ods = {node: load_drive_od(eds, node) for node in nodes}  # bad EDS: one line before any bus work
         self.threaded = threaded
         self.cycle_s = float(cycle_s)
         self.network, self._owns_bus = _network(bus)
         try:
             for i, node in enumerate(nodes):
                 self.drives[node] = SimDrive(
-                    node, self.network, cycle_s=cycle_s, counts_per_unit=cpu[i], initial_position=q0[i],
-                    servo=servo, quick_stop_decel=dec[i], heartbeat_ms=heartbeat_ms,
-                    following_error_window=None if few is None else few[i], injections=injections, clock=clock,
-                    od=ods[node], sync_timeout_factor=sync_timeout_factor)
+                    node,
+                    self.network,
+                    cycle_s=cycle_s,
+                    counts_per_unit=cpu[i],
+                    initial_position=q0[i],
+                    servo=servo,
+                    quick_stop_decel=dec[i],
+                    heartbeat_ms=heartbeat_ms,
+                    following_error_window=None if few is None else few[i],
+                    injections=injections,
+                    clock=clock,
+                    od=ods[node],
+                    sync_timeout_factor=sync_timeout_factor,
+                )
             if threaded and self.network.notifier is None:
                 # what Network.connect() does for an existing bus, with a short receive timeout (quick stop())
                 assert self.network.bus is not None
@@ -135,8 +163,9 @@ class SimulatedDrives:
             raise
         if threaded:
             period = watchdog_period_s or min(max(self.cycle_s / 2, WATCHDOG_MIN_PERIOD_S), WATCHDOG_MAX_PERIOD_S)
-            self._watchdog = threading.Thread(target=self._watch, args=(period,), name="woodctl-sim-watchdog",
-                                              daemon=True)
+            self._watchdog = threading.Thread(
+                target=self._watch, args=(period,), name="woodctl-sim-watchdog", daemon=True
+            )
             self._watchdog.start()
 
     def _watch(self, period: float) -> None:
@@ -145,7 +174,7 @@ class SimulatedDrives:
             for d in drives:
                 try:
                     d.poll()
-                except Exception:      # a broken drive must not kill the others' watchdogs
+                except Exception:  # a broken drive must not kill the others' watchdogs
                     _log.exception("watchdog of drive %d", d.id)
 
     # -------------------------------------------------------------- access
@@ -222,10 +251,15 @@ class SimulatedDrives:
         self.stop()
 
 
-def start_drives(bus: can.BusABC | canopen.Network | Mapping[str, Any], nodes: Sequence[int], cycle_s: float,
-                 counts_per_unit: float | Sequence[float] = 1e6,
-                 initial_positions: float | Sequence[float] | None = None,
-                 faults: Iterable[Injection] = (), **options: Any) -> SimulatedDrives:
+def start_drives(
+    bus: can.BusABC | canopen.Network | Mapping[str, Any],
+    nodes: Sequence[int],
+    cycle_s: float,
+    counts_per_unit: float | Sequence[float] = 1e6,
+    initial_positions: float | Sequence[float] | None = None,
+    faults: Iterable[Injection] = (),
+    **options: Any,
+) -> SimulatedDrives:
     """Start simulated CiA 402 CSP drives on a bus in this process; returns when all have booted.
 
     Parameters
@@ -327,27 +361,56 @@ class DrivesProcess:
         (exit 4) the process died or was not ready within ``ready_timeout_s``.
     """
 
-    def __init__(self, interface: str, channel: str, nodes: Sequence[int], cycle_s: float,
-                 counts_per_unit: float | Sequence[float] | None = None,
-                 initial_positions: float | Sequence[float] | None = None, injections: Iterable[Injection] = (),
-                 *, heartbeat_ms: int | None = None, sync_timeout_factor: float | None = None,
-                 eds: str | None = None, rt_priority: int = 0,
-                 following_error_window: float | Sequence[float] | None = None,
-                 quick_stop_decel: float | Sequence[float] | None = None, ready_timeout_s: float = 60.0,
-                 extra_args: Sequence[str] = ()) -> None:
+    def __init__(
+        self,
+        interface: str,
+        channel: str,
+        nodes: Sequence[int],
+        cycle_s: float,
+        counts_per_unit: float | Sequence[float] | None = None,
+        initial_positions: float | Sequence[float] | None = None,
+        injections: Iterable[Injection] = (),
+        *,
+        heartbeat_ms: int | None = None,
+        sync_timeout_factor: float | None = None,
+        eds: str | None = None,
+        rt_priority: int = 0,
+        following_error_window: float | Sequence[float] | None = None,
+        quick_stop_decel: float | Sequence[float] | None = None,
+        ready_timeout_s: float = 60.0,
+        extra_args: Sequence[str] = (),
+    ) -> None:
         import subprocess
         import sys
         import tempfile
 
-        argv = [sys.executable, "-m", "woodctl.sim", "--interface", interface, "--channel", channel,
-                "--nodes", ",".join(str(int(n)) for n in nodes), "--cycle-ms", f"{cycle_s * 1e3!r}",
-                "--exit-with-parent"]
-        for flag, value in (("--counts-per-unit", counts_per_unit), ("--initial", initial_positions),
-                            ("--following-error", following_error_window), ("--quick-stop-decel", quick_stop_decel)):
+        argv = [
+            sys.executable,
+            "-m",
+            "woodctl.sim",
+            "--interface",
+            interface,
+            "--channel",
+            channel,
+            "--nodes",
+            ",".join(str(int(n)) for n in nodes),
+            "--cycle-ms",
+            f"{cycle_s * 1e3!r}",
+            "--exit-with-parent",
+        ]
+        for flag, value in (
+            ("--counts-per-unit", counts_per_unit),
+            ("--initial", initial_positions),
+            ("--following-error", following_error_window),
+            ("--quick-stop-decel", quick_stop_decel),
+        ):
             if value is not None:
                 argv += [flag, _csv(value)]
-        for flag, setting in (("--heartbeat-ms", heartbeat_ms), ("--sync-timeout-factor", sync_timeout_factor),
-                              ("--eds", eds)):
+        for flag, setting in (
+            ("--heartbeat-ms", heartbeat_ms),
+            ("--sync-timeout-factor", sync_timeout_factor),
+            ("--eds", eds),
+        ):
             if setting is not None:
                 argv += [flag, str(setting)]
         if rt_priority:
@@ -356,10 +419,11 @@ class DrivesProcess:
             if inj.on_drive:
                 argv += ["--inject", inj.spec()]
         self.argv = argv + list(extra_args)
-        self._stderr = tempfile.TemporaryFile(mode="w+", prefix="woodctl-sim-")   # noqa: SIM115 - closed by stop()
+        self._stderr = tempfile.TemporaryFile(mode="w+", prefix="woodctl-sim-")  # noqa: SIM115 - closed by stop()
         self._stderr_text: str | None = None
-        self.proc = subprocess.Popen(self.argv, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
-                                     stderr=self._stderr, text=True)
+        self.proc = subprocess.Popen(
+            self.argv, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=self._stderr, text=True
+        )
         self.pid = self.proc.pid
         self.ready_line = self._wait_ready(ready_timeout_s)
 
@@ -429,10 +493,15 @@ class DrivesProcess:
         self.stop()
 
 
-def start_drives_process(interface: str, channel: str, nodes: Sequence[int], cycle_s: float,
-                         counts_per_unit: float | Sequence[float] | None = None,
-                         initial_positions: float | Sequence[float] | None = None,
-                         injections: Iterable[Injection] = (), **options: Any) -> DrivesProcess:
+def start_drives_process(
+    interface: str,
+    channel: str,
+    nodes: Sequence[int],
+    cycle_s: float,
+    counts_per_unit: float | Sequence[float] | None = None,
+    initial_positions: float | Sequence[float] | None = None,
+    injections: Iterable[Injection] = (),
+    **options: Any,
+) -> DrivesProcess:
     """Start simulated drives in their own process and return when they are up (see :class:`DrivesProcess`)."""
-    return DrivesProcess(interface, channel, nodes, cycle_s, counts_per_unit, initial_positions, injections,
-                         **options)
+    return DrivesProcess(interface, channel, nodes, cycle_s, counts_per_unit, initial_positions, injections, **options)

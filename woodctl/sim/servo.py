@@ -46,6 +46,7 @@ class ServoParams:
 
     def __post_init__(self) -> None:
         from ..errors import UsageError
+
         if not (math.isfinite(self.wn) and self.wn > 0):
             raise UsageError(f"servo wn: must be > 0 rad/s, got {self.wn!r}")
         if not (math.isfinite(self.zeta) and self.zeta > 0):
@@ -61,7 +62,7 @@ def _discretise(params: ServoParams, dt: float) -> tuple[float, ...]:
 
     wn, z = params.wn, params.zeta
     a = [[0.0, 1.0], [-wn * wn, -2.0 * z * wn]]
-    b = [[0.0, 0.0], [wn * wn, 2.0 * z * wn * params.k_ff]]   # inputs: r, v_ff
+    b = [[0.0, 0.0], [wn * wn, 2.0 * z * wn * params.k_ff]]  # inputs: r, v_ff
     c = [[1.0, 0.0], [0.0, 1.0]]
     d = [[0.0, 0.0], [0.0, 0.0]]
     sysd = control.c2d(control.ss(a, b, c, d), dt, method="zoh")
@@ -102,6 +103,7 @@ class ServoModel:
         """Re-discretise for a new cycle ``dt`` (s); a no-op when unchanged."""
         if not (math.isfinite(dt) and dt > 0):
             from ..errors import UsageError
+
             raise UsageError(f"servo cycle: must be > 0 s, got {dt!r}")
         if dt != self.dt:
             self._m = _discretise(self.params, dt)
@@ -126,4 +128,3 @@ class ServoModel:
         self.position = a00 * x + a01 * v + b00 * r + b01 * f
         self.velocity = a10 * x + a11 * v + b10 * r + b11 * f
         return self.position
-
