@@ -143,53 +143,48 @@ def test_defaults_send_three_tpdos_per_sync_which_is_894_percent(channel):
         ex.shutdown()
 
 
-def test_bring_up_maps_pdo1_and_disables_the_rest(channel):
-    ex = can.Bus(interface="virtual", channel=channel)
-    net = canopen.Network(ex)
-    net.connect()
-    try:
-        with start_drives(
-            {"interface": "virtual", "channel": channel}, [2], 0.002, eds=FOREIGN, heartbeat_ms=0
-        ) as drives:
-            node = canopen.RemoteNode(2, load_eds(FOREIGN, 2))
-            net.add_node(node)
-            rl, tl = configure_drive(node, SETTINGS)
-            assert rl.entries() == c4.RPDO1_MAP and tl.entries() == c4.TPDO1_MAP
-            d = drives[2]
-            for comm in (0x1401, 0x1402, 0x1403, 0x1801, 0x1802, 0x1803):
-                assert d.od_read(comm, 1) & (1 << 31), hex(comm)
-            assert not d.od_read(0x1400, 1) & (1 << 31) and not d.od_read(0x1800, 1) & (1 << 31)
-            assert [p.cob_id for p in d.store.tpdos] == [0x182] and list(d.store.rpdos) == [0x202]
-            assert d.od_read(0x6065) == 10_000 and d.od_read(0x605A) == 6
-            assert disable_unused_pdos(node) == []  # nothing left to disable
-            lines = describe([2], [SETTINGS], [node.object_dictionary])
-            assert "  skip 0x1006:0 communication cycle period: the EDS has no such object" in lines
-            assert any("every other RPDO and TPDO" in line for line in lines)
-            # a drive that refuses to disable a PDO stops bring-up with one line
-            d.od_write(0x1802, 1, 0x40000382)  # TPDO3 valid again ...
-
-            def refuse(sub, value):
-                raise canopen.SdoAbortedError(0x08000020)
-
-            d.store._check[0x1802] = refuse  # ... and the drive refuses to let go
-            with pytest.raises(BusError, match="node 2: SDO disabling the other PDOs aborted"):
-                configure_drive(node, SETTINGS)
-    finally:
-        net.disconnect()
+@pytest.fixture
+def net(channel):
+    """The executor's side: a canopen network on its own virtual bus (for SDO)."""
+    network = canopen.Network(can.Bus(interface="virtual", channel=channel))
+    network.connect()
+    yield network
+    network.disconnect()
 
 
-def test_own_drive_has_no_other_pdos_to_disable(channel):
-    ex = can.Bus(interface="virtual", channel=channel)
-    net = canopen.Network(ex)
-    net.connect()
-    try:
-        with start_drives({"interface": "virtual", "channel": channel}, [4], 0.002, heartbeat_ms=0):
-            node = canopen.RemoteNode(4, executor_od(4))  # no EDS: predefined set probed
-            net.add_node(node)
+def test_bring_up_maps_pdo1_and_disables_the_rest(channel, net):
+    with start_drives({"interface": "virtual", "channel": channel}, [2], 0.002, eds=FOREIGN, heartbeat_ms=0) as drives:
+        node = canopen.RemoteNode(2, load_eds(FOREIGN, 2))
+        net.add_node(node)
+        rl, tl = configure_drive(node, SETTINGS)
+        assert rl.entries() == c4.RPDO1_MAP and tl.entries() == c4.TPDO1_MAP
+        d = drives[2]
+        for comm in (0x1401, 0x1402, 0x1403, 0x1801, 0x1802, 0x1803):
+            assert d.od_read(comm, 1) & (1 << 31), hex(comm)
+        assert not d.od_read(0x1400, 1) & (1 << 31) and not d.od_read(0x1800, 1) & (1 << 31)
+        assert [p.cob_id for p in d.store.tpdos] == [0x182] and list(d.store.rpdos) == [0x202]
+        assert d.od_read(0x6065) == 10_000 and d.od_read(0x605A) == 6
+        assert disable_unused_pdos(node) == []  # nothing left to disable
+        lines = describe([2], [SETTINGS], [node.object_dictionary])
+        assert "  skip 0x1006:0 communication cycle period: the EDS has no such object" in lines
+        assert any("every other RPDO and TPDO" in line for line in lines)
+        # a drive that refuses to disable a PDO stops bring-up with one line
+        d.od_write(0x1802, 1, 0x40000382)  # TPDO3 valid again ...
+
+        def refuse(sub, value):
+            raise canopen.SdoAbortedError(0x08000020)
+
+        d.store._check[0x1802] = refuse  # ... and the drive refuses to let go
+        with pytest.raises(BusError, match="node 2: SDO disabling the other PDOs aborted"):
             configure_drive(node, SETTINGS)
-            assert disable_unused_pdos(node) == []
-    finally:
-        net.disconnect()
+
+
+def test_own_drive_has_no_other_pdos_to_disable(channel, net):
+    with start_drives({"interface": "virtual", "channel": channel}, [4], 0.002, heartbeat_ms=0):
+        node = canopen.RemoteNode(4, executor_od(4))  # no EDS: predefined set probed
+        net.add_node(node)
+        configure_drive(node, SETTINGS)
+        assert disable_unused_pdos(node) == []
 
 
 # --------------------------------------------------------------------------- end to end

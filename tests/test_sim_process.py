@@ -176,3 +176,24 @@ def test_cli_new_flags_bad_values(argv, flag, capsys, lc):
     assert main(["--interface", "localcan", "--channel", "cli-bad"] + argv) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and flag in err and "Traceback" not in err
+
+
+def test_foreign_eds_in_the_drives_process(lc):
+    """``--eds``: the process builds its drives from ros2_canopen's EDS (TPDO1-3 on by default)."""
+    import pathlib
+
+    eds = str(pathlib.Path(__file__).resolve().parent / "data" / "cia402_slave.eds")
+    ex = can.Bus(interface="localcan", channel="foreign")
+    try:
+        with DrivesProcess("localcan", "foreign", [7], 0.002, heartbeat_ms=0, eds=eds) as d:
+            assert "--eds" in d.argv
+            ex.send(frame(0x000, bytes([0x01, 0x07])))  # NMT start
+            time.sleep(0.2)
+            ex.send(frame(c4.SYNC_COB_ID))
+            got = sorted(
+                (m.arbitration_id, bytes(m.data)[:1]) for m in collect(ex, 0.5) if m.arbitration_id & 0x7F == 7
+            )
+        # the boot-up frame (no heartbeat: 0x1017 = 0), then one SYNC: TPDO1, TPDO2, TPDO3 as the EDS enables them
+        assert [i for i, _ in got] == [0x187, 0x287, 0x387, 0x707] and got[-1] == (0x707, b"\x00")
+    finally:
+        ex.shutdown()

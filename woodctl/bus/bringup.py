@@ -97,9 +97,6 @@ def executor_od(node: int) -> ObjectDictionary:
         (0x6064, "Position actual value", dt.INTEGER32),
         (0x6060, "Modes of operation", dt.INTEGER8),
         (0x6061, "Modes of operation display", dt.INTEGER8),
-    ):
-        od.add_object(_var(name, index, 0, typ))
-    for index, name, typ in (
         (0x1006, "Communication cycle period", dt.UNSIGNED32),
         (0x1017, "Producer heartbeat time", dt.UNSIGNED16),
         (0x6065, "Following error window", dt.UNSIGNED32),

@@ -493,15 +493,6 @@ class DrivesProcess:
         self.stop()
 
 
-def start_drives_process(
-    interface: str,
-    channel: str,
-    nodes: Sequence[int],
-    cycle_s: float,
-    counts_per_unit: float | Sequence[float] | None = None,
-    initial_positions: float | Sequence[float] | None = None,
-    injections: Iterable[Injection] = (),
-    **options: Any,
-) -> DrivesProcess:
-    """Start simulated drives in their own process and return when they are up (see :class:`DrivesProcess`)."""
-    return DrivesProcess(interface, channel, nodes, cycle_s, counts_per_unit, initial_positions, injections, **options)
+def start_drives_process(*args: Any, **kwargs: Any) -> DrivesProcess:
+    """Start simulated drives in their own process; returns when they are up (arguments: :class:`DrivesProcess`)."""
+    return DrivesProcess(*args, **kwargs)
