@@ -367,3 +367,64 @@ def test_golden_section_one_run_path_is_bit_identical_to_the_batched_path():
             two.narrow(np.stack([flags, np.zeros(N, bool)]))
             assert (one.a[0], one.L[0], one.left[0]) == (two.a[0], two.L[0], two.left[0])
             assert one.coefficients_one() == (one.coefficients()[0][0], one.coefficients()[1][0])
+
+
+# --------------------------------------------------------------------------- stopping rule and lazy objectives
+def _stop_iteration(hist: np.ndarray, patience: int, tol: float) -> int | None:
+    """First iteration at which every run went ``patience`` iterations without a > tol improvement (by hand)."""
+    hist = np.atleast_2d(hist)
+    ref, last = hist[:, 0].copy(), np.zeros(hist.shape[0], dtype=int)
+    for it in range(1, hist.shape[1]):
+        for r in range(hist.shape[0]):
+            if hist[r, it] < ref[r] - tol:
+                ref[r], last[r] = hist[r, it], it
+        if np.all(it - last >= patience):
+            return it
+    return None
+
+
+@pytest.mark.parametrize("method", METHODS)
+@pytest.mark.parametrize("runs", [None, 3])
+def test_stall_rule_stops_where_the_fixed_run_stalls(method, runs):
+    f = quadratic([0.3, -0.2, 0.1])
+    kw = dict(method=method, particles=20, iterations=400, seed=4, runs=runs, dim=3)
+    full = minimize(f, -1.0, 1.0, **kw)
+    for patience, tol in ((5, 1e-9), (15, 1e-6), (40, 0.0)):
+        early = minimize(f, -1.0, 1.0, patience=patience, stall_tol=tol, **kw)
+        k = _stop_iteration(full.history, patience, tol)
+        k = 400 if k is None else k
+        h = np.atleast_2d(early.history)
+        assert h.shape[1] == k + 1
+        np.testing.assert_array_equal(h, np.atleast_2d(full.history)[:, :k + 1])   # same run up to the stop
+        assert early.evaluations == 20 * (k + 1)
+        np.testing.assert_array_equal(np.atleast_1d(early.f), h[:, -1])
+
+
+def test_patience_is_checked():
+    with pytest.raises(UsageError, match="patience"):
+        minimize(quadratic([0.0]), -1.0, 1.0, patience=0)
+
+
+@pytest.mark.parametrize("method", ["goldspso", "goldsa", "cfpso"])
+def test_lazy_range_refinement_gives_the_exact_objective_result(paper_task, method):
+    """The swarm with bound + refine is bit for bit the swarm with the exact (range-including) objective."""
+    from woodctl import load_task
+    from woodctl.planner import timing_problem
+
+    task = load_task(paper_task.source.replace("paper.toml", "range_b.toml"))
+    prob = timing_problem(task)
+    lazy = prob.objective()
+    calls = []
+    refine = lazy.refine
+    lazy.refine = lambda X, F, need: (calls.append(None if need is None else int(need.sum())), refine(X, F, need))
+    kw = dict(method=method, particles=30, iterations=120, seed=7)
+    a = minimize(lazy, 1.0, 5.0, dim=3, **kw)
+    b = minimize(lambda X: prob.evaluate(X[0])[None], 1.0, 5.0, dim=3, **kw)
+    np.testing.assert_array_equal(a.history, b.history)
+    np.testing.assert_array_equal(a.x, b.x)
+    assert calls[0] is None and sum(c for c in calls[1:]) < 30 * 120          # not every candidate is refined
+    pj = prob.per_joint_batch()
+    a = minimize(pj, 1.0, 5.0, dim=3, runs=4, **kw)
+    b = minimize(lambda X: np.stack([s.evaluate(X[i]) for i, s in enumerate(prob.per_joint())]), 1.0, 5.0, dim=3,
+                 runs=4, **kw)
+    np.testing.assert_array_equal(a.history, b.history)

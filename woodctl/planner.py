@@ -27,6 +27,8 @@ __all__ = ["plan", "plan_from_times", "plan_ipopt", "plan_jerk", "timing_problem
 
 #: Largest estimated memory a swarm plan may allocate (``--particles`` x ``--iterations``), bytes.
 MEMORY_LIMIT = 2 << 30
+#: Smallest improvement of the swarm's best (total time, s) that resets the stopping rule's count.
+STALL_TOL = 1e-9
 
 
 def timing_problem(task: Task, constraints: str = "scale") -> TimingProblem:
@@ -101,12 +103,15 @@ def swarm_memory_bytes(particles: int, iterations: int, joints: int) -> int:
     return 8 * (runs * particles * 3 * 12 + particles * joints * 64 * 2 + runs * (iterations + 1)) + (4 << 20)
 
 
-def _swarm(problem_f, D: int, lo: float, hi: float, method: str, particles: int, iterations: int,
-           seed: int, runs: int | None, coords: str):
+def _swarm(objective: Any, prob: TimingProblem, method: str, info: dict[str, Any], runs: int | None) -> Any:
+    """The swarm run of a planning call (its settings in ``info``); records the iterations run."""
     from .swarm import minimize  # numpy-only package
 
-    return minimize(problem_f, np.full(D, lo), np.full(D, hi), method=method, particles=particles,
-                    iterations=iterations, seed=seed, runs=runs, coords=coords)
+    res = minimize(objective, np.full(3, prob.lo), np.full(3, prob.hi), method=method, particles=info["particles"],
+                   iterations=info["iterations"], seed=info["seed"], runs=runs, coords=info["coords"],
+                   patience=info["patience"] or None, stall_tol=STALL_TOL)
+    info["iterations_run"] = int(np.shape(res.history)[-1] - 1)
+    return res
 
 
 def plan(
@@ -122,6 +127,7 @@ def plan(
     iterations: int | None = None,
     jerk_scale: float | None = None,
     jerk_intervals: int | None = None,
+    patience: int | None = None,
 ) -> Plan:
     """Plan a trajectory for ``task``.
 
@@ -146,6 +152,10 @@ def plan(
         Coordinates the swarm update runs in (``docs/swarm.md``).
     particles, iterations : int, optional
         Override the task's ``[optimizer]`` settings.
+    patience : int, optional
+        Stop the swarm once its best has not improved by more than 1e-9 s for
+        this many iterations (then the polish); 0 runs every iteration (the
+        paper's fixed count).  Default: the task's ``[optimizer] patience``.
     jerk_scale : float, optional
         For ``jerk``: ``j_max = jerk_scale * a_max`` for every joint (overrides the task's j_max; for studies).
     jerk_intervals : int, optional
@@ -189,8 +199,11 @@ def plan(
     if coords not in COORDS:
         raise UsageError(f"--coords: must be one of {', '.join(COORDS)}, got {coords!r}")
     seed, particles, iterations = _swarm_settings(task, seed, particles, iterations)
+    patience = task.optimizer.patience if patience is None else patience
+    if isinstance(patience, bool) or not isinstance(patience, (int, np.integer)) or patience < 0:
+        raise UsageError(f"--patience: must be an integer >= 0, got {patience!r}")
     info: dict[str, Any] = {"constraints": constraints, "polish": polish, "coords": coords, "seed": seed,
-                            "particles": particles, "iterations": iterations}
+                            "particles": particles, "iterations": iterations, "patience": int(patience)}
     run = _plan_sync if mode == "sync" else _plan_per_joint
     return run(task, timing_problem(task, constraints), method, info)
 
@@ -199,8 +212,7 @@ def _plan_sync(task: Task, prob: TimingProblem, method: str, info: dict[str, Any
     """One swarm over the synchronized problem, then the polish and the exact check."""
     t0 = time.perf_counter()
     seed = info["seed"]
-    res = _swarm(prob.objective(), 3, prob.lo, prob.hi, method, info["particles"], info["iterations"], seed, None,
-                 info["coords"])
+    res = _swarm(prob.objective(), prob, method, info, None)
     x, fx, evals = np.asarray(res.x, dtype=float), float(res.f), int(res.evaluations)
     info["swarm_best"] = fx
     info["history"] = np.asarray(res.history, dtype=float).tolist()
@@ -219,8 +231,7 @@ def _plan_per_joint(task: Task, prob: TimingProblem, method: str, info: dict[str
     t0 = time.perf_counter()
     seed = info["seed"]
     subs = prob.per_joint()
-    res = _swarm(prob.per_joint_batch(), 3, prob.lo, prob.hi, method, info["particles"], info["iterations"], seed,
-                 len(subs), info["coords"])
+    res = _swarm(prob.per_joint_batch(), prob, method, info, len(subs))
     xs = np.atleast_2d(np.asarray(res.x, dtype=float))
     hist = np.atleast_2d(np.asarray(res.history, dtype=float))
     evals = int(res.evaluations)

@@ -32,6 +32,8 @@ JOINT_TYPES = ("prismatic", "revolute")
 MAX_PARTICLES = 100_000
 #: Largest swarm iteration count (``[optimizer] iterations``, ``--iterations``).
 MAX_ITERATIONS = 10_000_000
+#: Default patience of the swarm's stopping rule (``[optimizer] patience``; docs/timing.md).
+DEFAULT_PATIENCE = 30
 
 
 @dataclass(frozen=True)
@@ -66,11 +68,12 @@ class Joint:
 
 @dataclass(frozen=True)
 class OptimizerConfig:
-    """Swarm settings: population size, iterations, seed."""
+    """Swarm settings: population size, iterations, seed, and the stopping rule's patience (0: off)."""
 
     particles: int = 50
     iterations: int = 300
     seed: int = 1
+    patience: int = DEFAULT_PATIENCE
 
 
 @dataclass(frozen=True)
@@ -404,11 +407,12 @@ def task_from_dict(data: Mapping[str, Any], source: str = "<task>") -> Task:
     opt_raw = data.get("optimizer", {})
     if not isinstance(opt_raw, dict):
         raise ctx.fail("optimizer", f"must be a table, got {_short(opt_raw)}")
-    _check_keys(ctx, opt_raw, {"particles", "iterations", "seed"}, "optimizer")
+    _check_keys(ctx, opt_raw, {"particles", "iterations", "seed", "patience"}, "optimizer")
     opt = OptimizerConfig(
         particles=ctx.integer(opt_raw, "particles", "optimizer", 50, lo=2, hi=MAX_PARTICLES),
         iterations=ctx.integer(opt_raw, "iterations", "optimizer", 300, lo=1, hi=MAX_ITERATIONS),
-        seed=ctx.integer(opt_raw, "seed", "optimizer", 1, lo=0),
+        seed=ctx.integer(opt_raw, "seed", "optimizer", 1, lo=0, hi=2**63 - 1),
+        patience=ctx.integer(opt_raw, "patience", "optimizer", DEFAULT_PATIENCE, lo=0, hi=MAX_ITERATIONS),
     )
     can = _parse_can(ctx, data.get("can", {}), joints)
     return Task(

@@ -252,7 +252,9 @@ class LazyObjective:
         self.problems = problems
 
     def __call__(self, X: np.ndarray) -> np.ndarray:
-        # one call per run: R is 1 or the (small, fixed) joint count; no loop over particles
+        if len(self.problems) == 1:
+            return self.problems[0].bound(X[0])[None]
+        # one call per run: R is the (small, fixed) joint count; no loop over particles
         return np.stack([p.bound(X[i]) for i, p in enumerate(self.problems)])
 
     def refine(self, X: np.ndarray, F: np.ndarray, need: np.ndarray | None) -> None:
@@ -285,7 +287,7 @@ def polish(
     step: float | None = None,
     tol: float = 1e-8,
     max_steps: int = 400,
-    n_random: int = 8,
+    n_random: int = 24,
 ) -> tuple[np.ndarray, float, int]:
     """Batched random-direction pattern search from ``x0`` inside ``[lower, upper]^D``.
 

@@ -18,6 +18,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
+from ._io import write_text
 from .errors import LimitExcess, TaskError
 from .methods import METHODS, PLAN_MODES
 from .spline import PiecewisePolynomial
@@ -253,9 +254,15 @@ class Plan:
             d["info"] = self.info
         return d
 
-    def to_json(self, path: str | Path) -> None:
-        """Write the plan file."""
-        Path(path).write_text(json.dumps(self.to_dict(), indent=1, default=_json_default) + "\n")
+    def to_json(self, path: str | Path, flag: str = "plan file") -> None:
+        """Write the plan file atomically (a failure leaves the old file or none, never a partial one).
+
+        Raises
+        ------
+        UsageError
+            (exit 2) the file cannot be written; ``flag`` names it in the message.
+        """
+        write_text(path, json.dumps(self.to_dict(), indent=1, default=_json_default) + "\n", flag)
 
     @classmethod
     def from_dict(cls, d: Any, source: str = "<plan>") -> "Plan":

@@ -22,19 +22,33 @@ def parse_floats(text: str, flag: str, n: int | None = None) -> list[float]:
     return vals
 
 
-def positive_int(flag: str):
-    """argparse type: an integer >= 1 (argparse turns the error into one line, exit 2)."""
+def bounded_int(flag: str, lo: int, hi: int | None = None):
+    """argparse type: an integer in ``[lo, hi]`` (argparse turns the error into one line naming the flag, exit 2)."""
 
     def conv(text: str) -> int:
+        t = text.strip()
+        if len(t) > 30:
+            raise argparse.ArgumentTypeError(f"{flag} must be an integer in [{lo}, {hi if hi is not None else 'inf'}], "
+                                             f"got {t[:20]!r}... ({len(t)} characters)")
         try:
-            v = int(text)
+            v = int(t)
         except ValueError:
             raise argparse.ArgumentTypeError(f"{flag} must be an integer, got {text!r}") from None
-        if v < 1:
-            raise argparse.ArgumentTypeError(f"{flag} must be >= 1, got {v}")
+        if v < lo or (hi is not None and v > hi):
+            raise argparse.ArgumentTypeError(f"{flag} must be in [{lo}, {hi if hi is not None else 'inf'}], got {v}")
         return v
 
     return conv
+
+
+def positive_int(flag: str, hi: int | None = None):
+    """argparse type: an integer >= 1 (and <= ``hi``)."""
+    return bounded_int(flag, 1, hi)
+
+
+def nonneg_int(flag: str, hi: int | None = None):
+    """argparse type: an integer >= 0 (and <= ``hi``)."""
+    return bounded_int(flag, 0, hi)
 
 
 def table(rows: Sequence[Sequence[object]], header: Sequence[str]) -> str:

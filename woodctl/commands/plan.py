@@ -6,7 +6,11 @@ import argparse
 import sys
 
 from ..methods import CONSTRAINTS, COORDS, METHODS, MODES
-from ._common import parse_floats, positive_int, table
+from ..task import DEFAULT_PATIENCE, MAX_ITERATIONS, MAX_PARTICLES
+from ._common import bounded_int, nonneg_int, parse_floats, positive_int, table
+
+#: Largest ``--jerk-intervals`` (the motion time changes by 0.1-0.3 % from K = 20 to 400: docs/results.md).
+MAX_JERK_INTERVALS = 1000
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -18,32 +22,40 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--constraints", default="scale", choices=CONSTRAINTS,
                    help="swarm constraint handling (default scale: exact time scaling)")
     p.add_argument("--times", metavar="T1,T2,T3", help="segment times for --method fixed, s")
-    p.add_argument("--seed", type=int, default=None, help="swarm seed (default: the task's)")
-    p.add_argument("--particles", type=positive_int("--particles"), default=None)
-    p.add_argument("--iterations", type=positive_int("--iterations"), default=None)
+    p.add_argument("--seed", type=nonneg_int("--seed"), default=None, help="swarm seed (default: the task's)")
+    p.add_argument("--particles", type=bounded_int("--particles", 2, MAX_PARTICLES), default=None,
+                   help=f"swarm population (default: the task's; at most {MAX_PARTICLES})")
+    p.add_argument("--iterations", type=positive_int("--iterations", MAX_ITERATIONS), default=None,
+                   help=f"most swarm iterations (default: the task's; at most {MAX_ITERATIONS})")
+    p.add_argument("--patience", type=nonneg_int("--patience"), default=None, metavar="N",
+                   help="stop the swarm after N iterations without improvement (default: the task's, "
+                        f"{DEFAULT_PATIENCE}); 0 runs every iteration (the paper's fixed count)")
     p.add_argument("--no-polish", action="store_true", help="do not refine the swarm's best (faithful runs)")
     p.add_argument("--coords", default="centered", choices=COORDS,
                    help="coordinates of the swarm update (native = the paper's literal form)")
     p.add_argument("--jerk-scale", type=float, default=None, metavar="S",
                    help="--method jerk: j_max = S * a_max for every joint (overrides the task's j_max)")
-    p.add_argument("--jerk-intervals", type=positive_int("--jerk-intervals"), default=None, metavar="K",
+    p.add_argument("--jerk-intervals", type=positive_int("--jerk-intervals", MAX_JERK_INTERVALS), default=None, metavar="K",
                    help="--method jerk: constant-jerk intervals per segment")
     p.add_argument("--out", metavar="PLAN", help="write the plan file (woodctl.plan/1 JSON)")
 
 
 def run(ns: argparse.Namespace) -> int:
     """Plan; exit 0 when the plan is exactly feasible, 1 when it violates a limit."""
+    from .._io import check_writable
     from ..errors import UsageError
     from ..planner import plan
     from ..task import load_task
 
+    if ns.out:
+        check_writable(ns.out, "--out")
     task = load_task(ns.task)
     times = parse_floats(ns.times, "--times", 3) if ns.times is not None else None
     if ns.jerk_scale is not None and not ns.jerk_scale > 0:
         raise UsageError(f"--jerk-scale: must be > 0, got {ns.jerk_scale}")
     p = plan(task, method=ns.method, mode=ns.mode, seed=ns.seed, times=times, constraints=ns.constraints,
              polish=not ns.no_polish, coords=ns.coords, particles=ns.particles, iterations=ns.iterations,
-             jerk_scale=ns.jerk_scale, jerk_intervals=ns.jerk_intervals)
+             jerk_scale=ns.jerk_scale, jerk_intervals=ns.jerk_intervals, patience=ns.patience)
     rep = p.verify()
     print(f"task {task.source}: method {p.method}, mode {p.mode}")
     if p.per_joint:
@@ -59,7 +71,7 @@ def run(ns: argparse.Namespace) -> int:
     for v in rep.violations:
         print(f"  violation: {v}")
     if ns.out:
-        p.to_json(ns.out)
+        p.to_json(ns.out, flag="--out")
         print(f"wrote {ns.out}")
     if not rep.feasible:
         sys.stderr.write(f"woodctl plan: plan violates limits: {rep.violations[0]}\n")

@@ -18,7 +18,7 @@ import numpy as np
 
 from ..errors import UsageError
 
-__all__ = ["SwarmResult", "Method", "SwarmState", "run", "make_seed_sequence"]
+__all__ = ["SwarmResult", "Method", "SwarmState", "StallRule", "run", "make_seed_sequence"]
 
 
 #: Target size (bytes) of one block of pre-drawn uniform numbers.
@@ -38,7 +38,7 @@ class SwarmResult:
     history : ndarray, shape (iterations + 1,) or (R, iterations + 1)
         Best-so-far value after initialisation (index 0) and after each iteration.
     evaluations : int
-        Objective evaluations per run, ``particles * (iterations + 1)``.
+        Objective evaluations per run, ``particles * (iterations + 1)`` (iterations actually run).
     method : str
         One of :data:`woodctl.swarm.METHODS`.
     params : dict
@@ -317,6 +317,40 @@ class GoldenSection:
         return max(int(n), 1)
 
 
+# --------------------------------------------------------------------------- stopping
+class StallRule:
+    """Stop when no run's best improved by more than ``tol`` for ``patience`` iterations.
+
+    An improvement counts when the best drops more than ``tol`` below the
+    best at the run's last counted improvement; the rule fires at the end of
+    an iteration in which every run has gone ``patience`` iterations without
+    one.  It changes nothing before it fires: the iterations run are those of
+    the fixed-count run.
+    """
+
+    def __init__(self, patience: int, tol: float):
+        self.patience, self.tol = int(patience), float(tol)
+        self.ref = np.empty(0)
+        self.last = np.empty(0, dtype=np.int64)
+
+    def start(self, Gf: np.ndarray) -> None:
+        self.ref = Gf.copy()
+        self.last = np.zeros(Gf.size, dtype=np.int64)
+
+    def stalled(self, it: int, Gf: np.ndarray) -> bool:
+        """Update with the bests after iteration ``it``; True when every run has stalled."""
+        if Gf.size == 1:                              # plain floats: cheaper
+            if float(Gf[0]) < float(self.ref[0]) - self.tol:
+                self.ref[0] = Gf[0]
+                self.last[0] = it
+            return it - int(self.last[0]) >= self.patience
+        imp = Gf < self.ref - self.tol
+        if imp.any():
+            self.ref[imp] = Gf[imp]
+            self.last[imp] = it
+        return bool(np.all(it - self.last >= self.patience))
+
+
 # --------------------------------------------------------------------------- seeding
 def make_seed_sequence(seed: Any) -> np.random.SeedSequence:
     """A SeedSequence from an int, a SeedSequence or a Generator (which is advanced)."""
@@ -384,9 +418,12 @@ def _nan_to_inf(F: np.ndarray) -> np.ndarray:
 
 
 def run(method: Method, objective: Callable[[np.ndarray], Any], lower: np.ndarray, upper: np.ndarray,
-        R: int, N: int, T: int, ss: np.random.SeedSequence, coords: str, params: dict[str, Any]
-        ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Run ``R`` batched optimisations; return ``(x (R, D), f (R,), history (R, T+1))``."""
+        R: int, N: int, T: int, ss: np.random.SeedSequence, coords: str, params: dict[str, Any],
+        stop: "StallRule | None" = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Run ``R`` batched optimisations; return ``(x (R, D), f (R,), history (R, T'+1))``.
+
+    ``T' = T`` unless ``stop`` ends the run earlier (every run stalled).
+    """
     D = lower.size
     # children derived without ss.spawn(), which would advance ss: the same
     # SeedSequence passed twice gives the same result
@@ -457,6 +494,8 @@ def run(method: Method, objective: Callable[[np.ndarray], Any], lower: np.ndarra
     hist = np.empty((R, T + 1))
     hist[:, 0] = st.Gf
 
+    if stop is not None:
+        stop.start(st.Gf)
     gold = None
     if method.uses_golden:
         gold = GoldenSection(R, N, np.random.Generator(np.random.PCG64(gold_ss)),
@@ -526,14 +565,17 @@ def run(method: Method, objective: Callable[[np.ndarray], Any], lower: np.ndarra
                 Gf[0] = fmin
                 G[0, 0, :] = Z[0, i0, :]
             hist[0, it] = Gf[0]
-            continue
-        i = F.argmin(axis=1)
-        fmin = F[rows, i]
-        imp = fmin < Gf
-        if imp.any():
-            Gf[imp] = fmin[imp]
-            G[imp, 0, :] = Z[rows[imp], i[imp], :]
-        hist[:, it] = Gf
+        else:
+            i = F.argmin(axis=1)
+            fmin = F[rows, i]
+            imp = fmin < Gf
+            if imp.any():
+                Gf[imp] = fmin[imp]
+                G[imp, 0, :] = Z[rows[imp], i[imp], :]
+            hist[:, it] = Gf
+        if stop is not None and stop.stalled(it, Gf):
+            hist = hist[:, :it + 1]
+            break
 
     gx = st.G[:, 0, :]
     if half is not None:

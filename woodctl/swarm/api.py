@@ -10,7 +10,7 @@ import numpy as np
 
 from ..errors import UsageError
 from ..methods import COORDS, SWARM_METHODS
-from ._core import Method, SwarmResult, make_seed_sequence, run
+from ._core import Method, StallRule, SwarmResult, make_seed_sequence, run
 from .goldsa import GoldSA
 from .goldspso import GoldSPSO
 from .pso import CFPSO, BasicPSO
@@ -104,7 +104,7 @@ def _params(m: Method, params: dict[str, Any] | None) -> dict[str, Any]:
 def minimize(objective: Callable[[np.ndarray], Any], lower: Any, upper: Any, method: str = "goldspso",
              particles: int = 50, iterations: int = 300, seed: Any = 1, runs: int | None = None,
              coords: str = "centered", params: dict[str, Any] | None = None, *,
-             dim: int | None = None) -> SwarmResult:
+             dim: int | None = None, patience: int | None = None, stall_tol: float = 1e-9) -> SwarmResult:
     """Minimise a batch objective over a box with a swarm optimizer.
 
     Parameters
@@ -136,6 +136,21 @@ def minimize(objective: Callable[[np.ndarray], Any], lower: Any, upper: Any, met
         Overrides of the method's parameters (see the package docstring).
     dim : int, optional (keyword)
         Dimension when ``lower`` and ``upper`` are both scalars.
+    patience : int, optional (keyword)
+        Stop early once no run's best has improved by more than ``stall_tol``
+        for this many iterations (:class:`~woodctl.swarm._core.StallRule`);
+        None (default) runs every iteration.  ``history`` then ends at the
+        iteration the rule fired.
+    stall_tol : float (keyword)
+        Smallest improvement that counts, in units of the objective.
+
+    Notes
+    -----
+    An objective may offer ``objective.refine(X, F, need)``: then ``F`` is a
+    lower bound, made exact in place where ``need`` (R, N) is True.  The
+    swarm asks only for candidates whose bound beats their personal best
+    (the global best for Gold-SA); every other decision is the same for bound
+    and exact value, so the result is that of the exact objective.
 
     Returns
     -------
@@ -150,8 +165,11 @@ def minimize(objective: Callable[[np.ndarray], Any], lower: Any, upper: Any, met
     lo, hi = _bounds(lower, upper, dim)
     p = _params(m, params)
     ss = make_seed_sequence(seed)
-    x, f, hist = run(m, objective, lo, hi, R, N, T, ss, coords, p)
-    evals = N * (T + 1)
+    stop = None
+    if patience is not None:
+        stop = StallRule(_positive_int("patience", patience), float(stall_tol))
+    x, f, hist = run(m, objective, lo, hi, R, N, T, ss, coords, p, stop)
+    evals = N * hist.shape[1]
     if runs is None:
         return SwarmResult(x=x[0], f=float(f[0]), history=hist[0], evaluations=evals, method=m.name,
                            params=p, coords=coords)
