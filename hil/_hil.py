@@ -13,12 +13,18 @@ Under ``WOODCTL_VM=1`` (the qemu guest, Python 20-50x slower) the cycle is
 ``WOODCTL_CYCLE_MS`` (default 20 ms) and timing is not asserted; the
 functional checks (exit codes, final states, log completeness) stay.
 
-Simulated drives get a drive-side SYNC timeout of at least 20 ms (see
-``woodctl.commands.demo.sim_sync_timeout_factor``): in-process drives share
-the GIL, and on this host even a lone SCHED_FIFO thread sees 1-2 ms stalls.
-The sim's CLI has no flag for it yet, so the separate process is started
+The simulated drives run on the executor's host, so both sides get the
+demo's ride-through limits (:func:`woodctl.bus.config.ride_through_timeouts`):
+host freezes up to ``FREEZE_S`` (100 ms; 1 s in the emulated VM) stop
+nothing.  They are carried by the stream options; nothing is patched.  The
+sim's CLI has no SYNC-timeout flag yet, so the separate process is started
 through a two-line wrapper that sets ``cia402.SYNC_TIMEOUT_FACTOR`` before
 ``woodctl.sim.drive`` is imported (its default argument).
+
+No test repeats a run.  A timing assertion becomes an expected failure only
+when the control loop (:class:`ControlLoop`: a freeze probe per CPU, run
+during that same test) saw a host stall larger than the limit; the figure
+is in the reason.
 """
 
 from __future__ import annotations
@@ -87,55 +93,58 @@ def full_plan(paper_task):
     return p
 
 
-#: In the VM (TCG emulation, Python 20-50x slower) stalls of tens of ms are normal: the drive-side SYNC
-#: timeout and the executor's stale-TPDO / missed-cycle floors are widened there (functional checks only).
-VM_SYNC_TIMEOUT_CYCLES = 10.0
-VM_WATCHDOG_FLOOR_S = 0.2
-#: heartbeat consumer timeout in the VM, both directions (the sim process stalls for more than 150 ms)
-VM_HEARTBEAT_TIMEOUT_MS = 1000
+#: simulated drives in the executor's process: their threads run SCHED_FIFO this far below the loop (as the demo's)
+from woodctl.commands.demo import IN_PROCESS_DRIVE_THREADS, IN_PROCESS_DRIVES_FIFO_BELOW  # noqa: E402
+#: host freezes the rig rides through (both sides), s: the demo's 100 ms; 1 s under emulation
+FREEZE_S = 1.0 if VM else 0.100
 
 
-def sim_factor(cyc: float) -> float:
-    from woodctl.commands.demo import sim_sync_timeout_factor
-    f = sim_sync_timeout_factor(cyc)
-    return max(f, VM_SYNC_TIMEOUT_CYCLES) if VM else f
+def rig_timeouts(cyc: float, heartbeat_ms: int):
+    from woodctl.bus.config import ride_through_timeouts
+    return ride_through_timeouts(cyc, heartbeat_ms, FREEZE_S)
 
 
-#: module constants widened in the VM: (module, name, value)
-VM_PATCHES = (("woodctl.bus.cyclic", "STALE_TPDO_MIN_S", VM_WATCHDOG_FLOOR_S),
-              ("woodctl.bus.cyclic", "DISABLE_TIMEOUT_S", 10.0),
-              ("woodctl.bus.cia402", "QUICK_STOP_TIMEOUT_S", 10.0),
-              ("woodctl.bus.cia402", "ENABLE_TIMEOUT_S", 20.0),
-              ("woodctl.bus.cyclic", "MISSED_CYCLES_MIN_S", VM_WATCHDOG_FLOOR_S),
-              ("woodctl.bus.cyclic", "FEEDBACK_TIMEOUT_S", 20.0),
-              ("woodctl.bus.bringup", "SDO_TIMEOUT_S", 5.0))
+def sim_factor(cyc: float, heartbeat_ms: int = 50) -> float:
+    """SYNC timeout of the simulated drives in cycles (the ride-through rule)."""
+    return rig_timeouts(cyc, heartbeat_ms).drive_sync_timeout_s / cyc
 
 
-@pytest.fixture(scope="session", autouse=True)
-def vm_relaxed_timeouts():
-    """Under WOODCTL_VM=1 widen the executor's watchdog floors and SDO timeout (restored afterwards)."""
-    if not VM:
-        yield
-        return
-    import importlib
-    saved = []
-    for mod, name, value in VM_PATCHES:
-        m = importlib.import_module(mod)
-        saved.append((m, name, getattr(m, name)))
-        setattr(m, name, value)
-    yield
-    for m, name, value in saved:
-        setattr(m, name, value)
+def rig_heartbeat_timeout_ms(task, cyc: float) -> int:
+    from woodctl.bus.config import ride_through_heartbeat_ms
+    return max(task.can.heartbeat_timeout_ms, ride_through_heartbeat_ms(task.can.heartbeat_ms, cyc, FREEZE_S))
 
 
-def vm_cli_prefix() -> list[str]:
-    """``python -m woodctl.cli`` or, in the VM, the same through a wrapper that applies VM_PATCHES."""
-    if not VM:
-        return [PY, "-m", "woodctl.cli"]
-    code = ("import importlib, sys\n"
-            + "".join(f"importlib.import_module({m!r}).{n} = {v!r}\n" for m, n, v in VM_PATCHES)
-            + "from woodctl.cli import main\nsys.exit(main(sys.argv[1:]))\n")
-    return [PY, "-c", code]
+class ControlLoop:
+    """A freeze probe per CPU (:mod:`woodctl.bus.hostwatch`) for the duration of a test: the host's stalls."""
+
+    def __enter__(self) -> "ControlLoop":
+        from woodctl.bus.hostwatch import FreezeProbe
+        self.t0 = time.perf_counter_ns()
+        self.probes = [p for p in (FreezeProbe.start(c) for c in sorted(os.sched_getaffinity(0))) if p is not None]
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.t1 = time.perf_counter_ns()
+        for p in self.probes:
+            p.poll()
+            p.close()
+
+    def _on(self, cpu):
+        return [p for p in self.probes if cpu is None or p.cpu == cpu]
+
+    def worst_ms(self, cpu: int | None = None) -> float:
+        """Largest late wake-up (ms) of the probe on ``cpu`` (any CPU: None); 0 without probes (no SCHED_FIFO)."""
+        return max((late / 1e6 for p in self._on(cpu) for _t, late in p.stalls), default=0.0)
+
+    def late_fraction(self, cpu: int | None = None) -> float:
+        """Fraction of the probe's 1 ms wake-ups at least 0.5 ms late (the largest over the CPUs for None)."""
+        n = max(1.0, (self.t1 - self.t0) / 1e6)
+        return max((len(p.stalls) / n for p in self._on(cpu)), default=0.0)
+
+    def describe(self, cpu: int | None = None) -> str:
+        where = "all CPUs" if cpu is None else f"CPU {cpu}"
+        return (f"control loop (SCHED_FIFO 99, {where}): largest stall {self.worst_ms(cpu):.1f} ms, "
+                f"{100 * self.late_fraction(cpu):.2f} % of wake-ups >= 0.5 ms late")
 
 
 class SimProcess:
@@ -191,9 +200,11 @@ class Rig:
             iface, chan, bitrate = "virtual", f"hil-{time.time_ns()}", 0
         else:
             iface, chan, bitrate = "socketcan", "vcan0", 0
-        if VM:
-            kw.setdefault("bootup_timeout_s", 60.0)
-            kw.setdefault("heartbeat_timeout_ms", VM_HEARTBEAT_TIMEOUT_MS)
+        kw.setdefault("heartbeat_timeout_ms", rig_heartbeat_timeout_ms(task, cyc))
+        kw.setdefault("ride_through_s", FREEZE_S)
+        if self.bus == "virtual":
+            kw.setdefault("others_fifo_below", IN_PROCESS_DRIVES_FIFO_BELOW)
+            kw.setdefault("others_fifo_named", IN_PROCESS_DRIVE_THREADS)
         return options_from_task(task, interface=iface, channel=chan, bitrate=bitrate, cycle_s=cyc,
                                  log_path=str(self.tmp / "frames.blf") if log else None, **kw)
 
@@ -201,18 +212,19 @@ class Rig:
             initial: Sequence[float] | None = None, log: bool = True, **kw: Any):
         """Stream ``plan``; returns (RunOutcome or exception, drive states after the run (virtual) or None)."""
         from woodctl.bus.executor import execute, prepare
-        from woodctl.sim.faults import parse_injects
-        faults = parse_injects(list(inject))
+        from woodctl.commands.demo import split_injections
+        faults, stalls = split_injections(list(inject))
         sigint = [f.at for f in faults if f.kind == "sigint"]
-        opts = self.options(task, cyc, log=log, sigint_at=min(sigint) if sigint else None, **kw)
+        opts = self.options(task, cyc, log=log, sigint_at=min(sigint) if sigint else None, master_stalls=tuple(stalls),
+                            **kw)
         prep = prepare(plan, opts, task_bitrate=task.can.bitrate)
         init = list(task.waypoints[0]) if initial is None else list(initial)
         if self.bus == "virtual":
             from woodctl.sim.drive import start_drives
             drives = start_drives({"interface": "virtual", "channel": opts.channel}, opts.nodes, cyc,
-                                  opts.counts_per_unit, initial_positions=init,
+                                  [a.counts_per_unit for a in opts.axes], initial_positions=init,
                                   faults=[f for f in faults if f.on_drive], heartbeat_ms=task.can.heartbeat_ms,
-                                  sync_timeout_factor=sim_factor(cyc))
+                                  sync_timeout_factor=prep.timeouts.drive_sync_timeout_s / cyc)
             try:
                 try:
                     out = execute(prep)
@@ -270,53 +282,7 @@ def assert_controlled_stop(report: dict, states: dict | None, exit_reason: str) 
     assert report["stop_latency_s"] is not None and report["stop_latency_s"] >= 0
 
 
-def vm_task_file(task_path: pathlib.Path, tmp_path: pathlib.Path) -> pathlib.Path:
-    """The task file, or in the VM a copy with the VM heartbeat timeout (for command-line runs)."""
-    if not VM:
-        return task_path
-    text = task_path.read_text()
-    import re
-    text = re.sub(r"(?m)^heartbeat_timeout_ms = .*$", f"heartbeat_timeout_ms = {VM_HEARTBEAT_TIMEOUT_MS}", text)
-    out = tmp_path / task_path.name
-    out.write_text(text)
-    return out
-
-
 def steal_ms() -> float:
     """CPU time the hypervisor took from this VM so far (``steal`` in /proc/stat), ms; 0 where unknown."""
-    try:
-        with open("/proc/stat") as f:
-            parts = f.readline().split()
-        return int(parts[8]) * 1000.0 / os.sysconf("SC_CLK_TCK")
-    except (OSError, IndexError, ValueError):
-        return 0.0
-
-
-def stall_symptom(report: dict) -> bool:
-    """The run's first fault looks like a host stall rather than a drive fault: the executor's own
-    missed-cycle watchdog, or every drive's TPDOs going stale in the same cycle."""
-    faults = report.get("faults") or []
-    if not faults:
-        return False
-    if faults[0]["kind"] == "missed-cycles":
-        return True
-    first_t = faults[0]["time_s"]
-    stale = {f["node"] for f in faults if f["kind"] == "tpdo-stale" and abs(f["time_s"] - first_t) < 1e-3}
-    return len(stale) == len(report["joints"]) and len(stale) > 1
-
-
-def run_retrying(run, accept, what: str, attempts: int = 3):
-    """Call ``run()`` until ``accept(result)``; a run spoiled by a host stall (stall_symptom) is repeated,
-    at most ``attempts`` times, and the test xfails (with the hypervisor steal time) if every run was."""
-    notes = []
-    out = None
-    for i in range(attempts):
-        s0 = steal_ms()
-        out = run()
-        stolen = steal_ms() - s0
-        rep = getattr(out[0], "report", None)
-        if accept(out) or rep is None or not stall_symptom(rep):
-            return out
-        notes.append(f"{what} attempt {i + 1}: {rep['faults'][0]['kind']} at {rep['faults'][0]['time_s']:.3f} s, "
-                     f"missed {rep['missed_cycles']} cycles, hypervisor steal {stolen:.0f} ms")
-    pytest.xfail("host stalls: " + "; ".join(notes))
+    from woodctl.bus.hostwatch import read_steal_ms
+    return sum(read_steal_ms())

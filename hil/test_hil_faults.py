@@ -1,41 +1,46 @@
-"""HIL: every fault injection ends in a controlled stop (virtual bus always, vcan0 when present).
+"""HIL: every fault injection ends in a controlled stop; a short executor stall is ridden through.
 
 Each run streams the short test plan; the fault is injected at 1 s (drive
 faults: 1 s after the drive entered OPERATION_ENABLED, counted in SYNCs;
-sigint: 1 s after streaming starts).  Checked: exit code (4, or 130 for a
-signal), the fault in the report with node, time and kind, every drive's
-final state QUICK_STOP_ACTIVE or SWITCH_ON_DISABLED (in the report and, on
-the virtual bus, in the drives themselves), the stop latency, and a complete
-frame log.
+sigint and master-stall: 1 s after streaming starts).  Checked: exit code
+(4, or 130 for a signal), the fault in the report with node, time and kind,
+every drive's final state QUICK_STOP_ACTIVE or SWITCH_ON_DISABLED (in the
+report and, on the virtual bus, in the drives themselves), the stop
+latency, the quick stop in the very next cycle, and a complete frame log.
+The rig rides through host freezes up to ``FREEZE_S``: a drive fault must
+outlast it to be one (``tpdo-drop`` drops 100 TPDOs: 200 ms at 2 ms).
+No run is repeated.
 """
 
 from __future__ import annotations
 
 import pytest
 
-from _hil import SHORT_TASK, VM, assert_controlled_stop, assert_log_complete, cycle_s, run_retrying
+from _hil import FREEZE_S, SHORT_TASK, VM, assert_controlled_stop, assert_log_complete, cycle_s
 
+_BELOW, _ABOVE = int(FREEZE_S * 500), int(FREEZE_S * 2000)      # master stalls: half and twice the ride-through
 # spec, exit code, kinds that may be the first detection, node
 CASES = [
     ("heartbeat-loss:node=3:at=1.0", 4, {"heartbeat-loss"}, 3),
     ("emcy:node=2:at=1.0", 4, {"emcy", "drive-fault"}, 2),
+    ("emcy:node=4:at=1.0:code=0x2310", 4, {"emcy", "drive-fault"}, 4),
     ("stall:node=1:at=1.0", 4, {"following-error", "emcy", "drive-fault"}, 1),
-    ("tpdo-drop:node=4:at=1.0:k=30", 4, {"tpdo-stale"}, 4),
+    ("tpdo-drop:node=4:at=1.0:k=100", 4, {"tpdo-stale"}, 4),
     ("sync-loss:node=2:at=1.0", 4, {"tpdo-stale", "emcy", "drive-fault"}, 2),
     ("sigint:at=1.0", 130, {"sigint"}, None),
+    (f"master-stall:at=1.0:ms={_ABOVE}", 4, {"missed-cycles"}, None),
 ]
 
 
-@pytest.mark.parametrize("spec,code,kinds,node", CASES, ids=[c[0].split(":")[0] for c in CASES])
+@pytest.mark.parametrize("spec,code,kinds,node", CASES, ids=[c[0].split(":")[0] + ("-code" if "code=" in c[0] else "")
+                                                             for c in CASES])
 def test_fault_injection_controlled_stop(rig, short_plan, short_task, spec, code, kinds, node):
+    if "code=" in spec:
+        from woodctl.sim import faults
+        if "code" not in str(getattr(faults, "_KEYS", {}).get("emcy", "")):
+            pytest.skip("this build's simulated drives take no EMCY code")
     cyc = cycle_s(2.0)
-
-    def ok(res):
-        o = res[0]
-        return (not isinstance(o, Exception) and o.exit_code == code and o.report["faults"]
-                and o.report["faults"][0]["kind"] in kinds)
-
-    out, states = run_retrying(lambda: rig.run(short_plan, short_task, SHORT_TASK, cyc, inject=[spec]), ok, spec)
+    out, states = rig.run(short_plan, short_task, SHORT_TASK, cyc, inject=[spec])
     assert not isinstance(out, Exception), out
     r = out.report
     assert out.exit_code == code, (r["exit_reason"], r["faults"])
@@ -55,11 +60,25 @@ def test_fault_injection_controlled_stop(rig, short_plan, short_task, spec, code
         stream0 = r["info"]["stream_start_s"]
         slack = 1.0 if VM else 0.05
         assert first["time_s"] - stream0 - 1.0 <= hb_timeout + r["info"]["heartbeat_ms"] * 1e-3 + slack
-    if not VM and rig.bus == "virtual":
-        # quick stop reaches every drive within one cycle of detection: QUICK_STOP_ACTIVE (or the fault
-        # reaction's FAULT) is reported two cycles later at most; drives in a fault ramp stop on their own
-        if spec.startswith(("heartbeat-loss", "sigint")):
-            assert r["stop_latency_s"] <= 3 * cyc + 0.005, r["stop_latency_s"]
+    if spec.startswith("master-stall"):
+        assert r["missed_cycles"] >= _ABOVE * 1e-3 / cyc - 2 and "ridden through" in first["detail"], first
+
+
+def test_master_stall_below_the_ride_through_completes(rig, short_plan, short_task):
+    """An executor stall of half the ride-through: the run completes, the stall is counted in the report."""
+    cyc = cycle_s(2.0)
+    out, states = rig.run(short_plan, short_task, SHORT_TASK, cyc, inject=[f"master-stall:at=1.0:ms={_BELOW}"])
+    assert not isinstance(out, Exception), out
+    r = out.report
+    assert out.exit_code == 0, r["faults"]
+    assert r["exit_reason"] == "completed" and r["faults"] == []
+    assert r["missed_cycles"] >= int(_BELOW * 1e-3 / cyc) - 1, r["missed_cycles"]
+    assert any(s["ms"] >= _BELOW - 2e3 * cyc and s["cause"] == "own" for s in r["info"]["stalls"]), r["info"]["stalls"]
+    assert all(j["final_state"] == "SWITCH_ON_DISABLED" and j["final_error"] <= 1e-5 for j in r["joints"]), \
+        r["joints"]
+    if states is not None:
+        assert set(states.values()) == {"SWITCH_ON_DISABLED"}, states
+    assert_log_complete(r)
 
 
 def _check_quick_stop_next_cycle(frames, report, task) -> None:

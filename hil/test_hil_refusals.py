@@ -15,12 +15,11 @@ import os
 import signal
 import subprocess
 import time
-import types
 
 import pytest
 
-from _hil import (HAS_VCAN, PAPER_TASK, PY, ROOT, SHORT_TASK, VM, SimProcess, assert_log_complete, cycle_s, socketcan_param,
-                  run_retrying, vm_cli_prefix, vm_task_file)
+from _hil import (FREEZE_S, HAS_VCAN, PAPER_TASK, PY, ROOT, SHORT_TASK, VM, SimProcess, assert_log_complete, cycle_s,
+                  socketcan_param)
 
 
 def test_refuse_plan_far_from_actual_position(rig, short_plan, short_task):
@@ -110,24 +109,15 @@ def _wait_for_streaming(proc, report_probe, timeout: float) -> None:
 def test_sigterm_demo_is_a_controlled_stop(tmp_path):
     """``woodctl demo --out DIR --json FILE``, SIGTERM while streaming: 130, report, log and figure."""
     env = dict(os.environ, MPLBACKEND="Agg")
-    attempt = [0]
-
-    def run():
-        attempt[0] += 1
-        rep = tmp_path / f"report{attempt[0]}.json"
-        out_dir = tmp_path / f"demo{attempt[0]}"
-        proc = subprocess.Popen([PY, "-m", "woodctl.cli", "demo", "--out", str(out_dir), "--json", str(rep)],
-                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT, env=env)
-        # plan.json is written just before the drives start; give the bring-up a moment
-        _wait_for_streaming(proc, lambda: (out_dir / "plan.json").exists(), 600 if VM else 60)
-        time.sleep(10.0 if VM else 4.0)   # bring-up (drive start, SDO, enable) takes 1-3 s here; the plan 7.5 s
-        proc.send_signal(signal.SIGTERM)
-        stdout, stderr = proc.communicate(timeout=600 if VM else 60)
-        report = json.loads(rep.read_text()) if rep.exists() else None
-        return types.SimpleNamespace(report=report), proc, stdout, stderr, rep, out_dir
-
-    # a run the host's stall stopped before the signal (exit 4, stall symptom) is repeated
-    _, proc, stdout, stderr, rep, out_dir = run_retrying(run, lambda o: o[1].returncode == 130, "sigterm demo")
+    rep = tmp_path / "report.json"
+    out_dir = tmp_path / "demo"
+    proc = subprocess.Popen([PY, "-m", "woodctl.cli", "demo", "--out", str(out_dir), "--json", str(rep)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT, env=env)
+    # plan.json is written just before the drives start; give the bring-up a moment
+    _wait_for_streaming(proc, lambda: (out_dir / "plan.json").exists(), 600 if VM else 60)
+    time.sleep(10.0 if VM else 4.0)   # bring-up (drive start, SDO, enable) takes 1-3 s here; the plan 7.5 s
+    proc.send_signal(signal.SIGTERM)
+    stdout, stderr = proc.communicate(timeout=600 if VM else 60)
     assert proc.returncode == 130, (stdout, stderr)
     r = json.loads(rep.read_text())
     assert r["exit_reason"] == "interrupted"
@@ -137,6 +127,8 @@ def test_sigterm_demo_is_a_controlled_stop(tmp_path):
     assert_log_complete(r)
     assert (out_dir / "tracking.png").stat().st_size > 10_000
     assert "Traceback" not in stderr and stderr.strip().count("\n") == 0, stderr
+    # the tracking history goes on through the stop ramp until standstill
+    assert "stream_start_s" in r["info"]
 
 
 @pytest.mark.socketcan
@@ -148,15 +140,17 @@ def test_sigterm_stream_on_vcan0(full_plan, tmp_path):
     full_plan.to_json(plan_path)                       # 7.5 s: long enough to be interrupted while streaming
     rep = tmp_path / "report.json"
     log = tmp_path / "frames.blf"
-    task_file = vm_task_file(PAPER_TASK, tmp_path)
-    sim = SimProcess(task_file, cyc)
+    sim = SimProcess(PAPER_TASK, cyc)
     try:
-        proc = subprocess.Popen([*vm_cli_prefix(), "stream", str(plan_path), "--task", str(task_file),
+        # the drives here are simulated on this host: ride through its freezes as the rig does
+        proc = subprocess.Popen([PY, "-m", "woodctl.cli", "stream", str(plan_path), "--task", str(PAPER_TASK),
                                  "--interface", "socketcan", "--channel", "vcan0", "--bitrate", "0",
-                                 "--cycle-ms", f"{cyc * 1e3:g}", "--log", str(log), "--report", str(rep)],
+                                 "--cycle-ms", f"{cyc * 1e3:g}", "--log", str(log), "--report", str(rep),
+                                 "--ride-through-ms", f"{FREEZE_S * 1e3:g}"],
                                 stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT)
-        # the log file is created when the bus is opened, before the bring-up (< 1 s here, a few s in the VM)
-        _wait_for_streaming(proc, lambda: log.exists(), 600 if VM else 60)
+        # the log's temporary file is created when the bus is opened, before the bring-up (< 1 s here, a few s
+        # in the VM); it is renamed to frames.blf when the run ends
+        _wait_for_streaming(proc, lambda: any(tmp_path.glob(".frames.*.blf")), 600 if VM else 60)
         time.sleep(6.0 if VM else 2.0)
         proc.send_signal(signal.SIGTERM)
         stdout, stderr = proc.communicate(timeout=600 if VM else 60)

@@ -9,7 +9,7 @@ import pytest
 
 from woodctl.bus import cia402
 from woodctl.bus.bringup import PdoLayout, executor_od, interpolation_period, _sdo_steps, DriveSettings
-from woodctl.bus.cyclic import _blend, _cw_toward
+from woodctl.bus.phases import blend as _blend, cw_toward as _cw_toward
 from woodctl.bus.cia402 import State
 from woodctl.bus.log import CountingBus, FrameLog
 from woodctl.bus.vbus import FastVirtualBus
@@ -115,7 +115,7 @@ def test_frame_log_counts_and_reads_back(tmp_path, suffix):
     path = tmp_path / f"f{suffix}"
     bus = FastVirtualBus(channel=ch)
     peer = can.Bus(interface="virtual", channel=ch)
-    log = FrameLog(path, channel=ch)
+    log = FrameLog(path)
     try:
         cb = CountingBus(bus, log)
         for i in range(50):
@@ -137,15 +137,15 @@ def test_frame_log_rejects_other_suffixes(tmp_path):
         FrameLog(tmp_path / "x.txt")
 
 
-def test_feedback_listener_decodes_tpdo_heartbeat_emcy():
-    from woodctl.bus.cyclic import Feedback
+def test_feedback_listener_decodes_tpdo_heartbeat_emcy_sdo():
+    from woodctl.bus.receiver import Feedback
     log = FrameLog(None)
     try:
         fb = Feedback([1, 2], log)
         fb.sync_index = 41
         fb.on_message_received(can.Message(arbitration_id=0x182, data=cia402.pack_tpdo(0x0237, -5),
                                            is_extended_id=False))
-        assert fb.sw == [0, 0x0237] and fb.pos == [0, -5] and fb.tpdo_sync == [-1, 41] and fb.tpdo_count == [0, 1]
+        assert fb.latest == [(0, 0, -1, 0), (0x0237, -5, 41, 1)] and fb.tpdo_count == [0, 1]
         fb.on_message_received(can.Message(arbitration_id=0x701, data=[0x00], is_extended_id=False))
         fb.on_message_received(can.Message(arbitration_id=0x701, data=[0x85], is_extended_id=False))  # toggle bit
         assert fb.hb_state[0] == 0x05 and fb.bootup_ns[0] > 0
@@ -155,24 +155,18 @@ def test_feedback_listener_decodes_tpdo_heartbeat_emcy():
         assert len(fb.emcy) == 1
         _, axis, code, reg, _raw = fb.emcy[0]
         assert (axis, code, reg) == (1, 0x8700, 0x11)
-        assert log.n_received == 5
+        # expedited upload response of 0x6041:0 = 0x0008 (FAULT) from node 2 (CiA 301: 0x4B, index LE, sub, data)
+        fb.on_message_received(can.Message(arbitration_id=0x582, data=bytes([0x4B, 0x41, 0x60, 0, 0x08, 0, 0, 0]),
+                                           is_extended_id=False))
+        assert fb.sdo_status[1][0] == 0x0008
+        assert log.n_received == 6
     finally:
         log.close()
 
 
-def test_send_error_is_counted_not_raised():
-    from woodctl.bus.cyclic import CyclicLoop, Feedback, LoopResult
-
-    class FailingBus:
-        def send(self, msg, timeout=None):
-            raise can.CanOperationError("No buffer space available", 105)
-
-    log = FrameLog(None)
-    try:
-        fb = Feedback([1], log)
-        loop = CyclicLoop(FailingBus(), log, fb, [1], [[0]], [0], [1e6], [1.0], [1.0], [1e-3], [1e-2], 2e-3, 50, 150)
-        res = LoopResult(cycle_s=2e-3)
-        assert loop._send(loop.sync_msg, res) is False
-        assert res.send_errors == 1 and "No buffer space" in loop._send_error and log.n_sent == 0
-    finally:
-        log.close()
+def test_sdo_request_frames():
+    from woodctl.bus.receiver import sdo_read_request, sdo_write_u16_request
+    # CiA 301 initiate upload: ccs 2 (0x40), index 0x6041 LE, sub 0; download 2 bytes expedited: 0x2B
+    assert bytes(sdo_read_request(3, 0x6041).data) == bytes([0x40, 0x41, 0x60, 0, 0, 0, 0, 0])
+    assert sdo_read_request(3, 0x6041).arbitration_id == 0x603
+    assert bytes(sdo_write_u16_request(3, 0x6040, 0, 0x0080).data) == bytes([0x2B, 0x40, 0x60, 0, 0x80, 0, 0, 0])

@@ -61,8 +61,8 @@ import enum
 import struct
 
 __all__ = [
-    "State", "Command", "CONTROLWORD", "STATUSWORD", "TRANSITIONS", "TRANSITION_NUMBERS",
-    "AUTOMATIC_TRANSITIONS", "FINAL_STOP_STATES", "decode_statusword", "encode_statusword",
+    "State", "Command", "CONTROLWORD", "STATUSWORD", "TRANSITION_TABLE", "TRANSITIONS", "TRANSITION_NUMBERS",
+    "AUTOMATIC_TRANSITIONS", "decode_statusword", "encode_statusword",
     "controlword_command", "apply_command", "next_command", "hold_command",
     "quick_stop_stays_active", "pack_rpdo", "unpack_rpdo", "pack_tpdo", "unpack_tpdo",
 ]
@@ -237,47 +237,33 @@ def controlword_command(cw: int, prev_cw: int | None = None, state: State | None
 S = State
 C = Command
 
-#: Transitions triggered by a command: (state, command) -> new state.  Pairs
-#: not listed leave the state unchanged.  (READY_TO_SWITCH_ON,
-#: ENABLE_OPERATION) is the standard's "switch on + enable operation" (3 + 4).
-TRANSITIONS: dict[tuple[State, Command], State] = {
-    (S.SWITCH_ON_DISABLED, C.SHUTDOWN): S.READY_TO_SWITCH_ON,       # 2
-    (S.READY_TO_SWITCH_ON, C.SWITCH_ON): S.SWITCHED_ON,             # 3
-    (S.READY_TO_SWITCH_ON, C.ENABLE_OPERATION): S.OPERATION_ENABLED,  # 3 + 4
-    (S.SWITCHED_ON, C.ENABLE_OPERATION): S.OPERATION_ENABLED,       # 4
-    (S.OPERATION_ENABLED, C.DISABLE_OPERATION): S.SWITCHED_ON,      # 5
-    (S.SWITCHED_ON, C.SHUTDOWN): S.READY_TO_SWITCH_ON,              # 6
-    (S.READY_TO_SWITCH_ON, C.QUICK_STOP): S.SWITCH_ON_DISABLED,     # 7
-    (S.READY_TO_SWITCH_ON, C.DISABLE_VOLTAGE): S.SWITCH_ON_DISABLED,  # 7
-    (S.OPERATION_ENABLED, C.SHUTDOWN): S.READY_TO_SWITCH_ON,        # 8
-    (S.OPERATION_ENABLED, C.DISABLE_VOLTAGE): S.SWITCH_ON_DISABLED,  # 9
-    (S.SWITCHED_ON, C.DISABLE_VOLTAGE): S.SWITCH_ON_DISABLED,       # 10
-    (S.SWITCHED_ON, C.QUICK_STOP): S.SWITCH_ON_DISABLED,            # 10
-    (S.OPERATION_ENABLED, C.QUICK_STOP): S.QUICK_STOP_ACTIVE,       # 11
-    (S.QUICK_STOP_ACTIVE, C.DISABLE_VOLTAGE): S.SWITCH_ON_DISABLED,  # 12
-    (S.FAULT, C.FAULT_RESET): S.SWITCH_ON_DISABLED,                 # 15
-    (S.QUICK_STOP_ACTIVE, C.ENABLE_OPERATION): S.OPERATION_ENABLED,  # 16 (option code 5..8 only)
-}
+#: The standard's transitions triggered by a command: (number, state, command, new state).  Pairs not
+#: listed leave the state unchanged.  (READY_TO_SWITCH_ON, ENABLE_OPERATION) is the standard's
+#: "switch on + enable operation" (3 + 4).  TRANSITIONS and TRANSITION_NUMBERS are derived from it.
+TRANSITION_TABLE: tuple[tuple[str, State, Command, State], ...] = (
+    ("2", S.SWITCH_ON_DISABLED, C.SHUTDOWN, S.READY_TO_SWITCH_ON),
+    ("3", S.READY_TO_SWITCH_ON, C.SWITCH_ON, S.SWITCHED_ON),
+    ("3+4", S.READY_TO_SWITCH_ON, C.ENABLE_OPERATION, S.OPERATION_ENABLED),
+    ("4", S.SWITCHED_ON, C.ENABLE_OPERATION, S.OPERATION_ENABLED),
+    ("5", S.OPERATION_ENABLED, C.DISABLE_OPERATION, S.SWITCHED_ON),
+    ("6", S.SWITCHED_ON, C.SHUTDOWN, S.READY_TO_SWITCH_ON),
+    ("7", S.READY_TO_SWITCH_ON, C.QUICK_STOP, S.SWITCH_ON_DISABLED),
+    ("7", S.READY_TO_SWITCH_ON, C.DISABLE_VOLTAGE, S.SWITCH_ON_DISABLED),
+    ("8", S.OPERATION_ENABLED, C.SHUTDOWN, S.READY_TO_SWITCH_ON),
+    ("9", S.OPERATION_ENABLED, C.DISABLE_VOLTAGE, S.SWITCH_ON_DISABLED),
+    ("10", S.SWITCHED_ON, C.DISABLE_VOLTAGE, S.SWITCH_ON_DISABLED),
+    ("10", S.SWITCHED_ON, C.QUICK_STOP, S.SWITCH_ON_DISABLED),
+    ("11", S.OPERATION_ENABLED, C.QUICK_STOP, S.QUICK_STOP_ACTIVE),
+    ("12", S.QUICK_STOP_ACTIVE, C.DISABLE_VOLTAGE, S.SWITCH_ON_DISABLED),
+    ("15", S.FAULT, C.FAULT_RESET, S.SWITCH_ON_DISABLED),
+    ("16", S.QUICK_STOP_ACTIVE, C.ENABLE_OPERATION, S.OPERATION_ENABLED),   # option code 5..8 only
+)
+
+#: (state, command) -> new state, from TRANSITION_TABLE.
+TRANSITIONS: dict[tuple[State, Command], State] = {(f, c): t for _n, f, c, t in TRANSITION_TABLE}
 
 #: Standard transition number of each entry of TRANSITIONS ("3+4" for the combined one).
-TRANSITION_NUMBERS: dict[tuple[State, Command], str] = {
-    (S.SWITCH_ON_DISABLED, C.SHUTDOWN): "2",
-    (S.READY_TO_SWITCH_ON, C.SWITCH_ON): "3",
-    (S.READY_TO_SWITCH_ON, C.ENABLE_OPERATION): "3+4",
-    (S.SWITCHED_ON, C.ENABLE_OPERATION): "4",
-    (S.OPERATION_ENABLED, C.DISABLE_OPERATION): "5",
-    (S.SWITCHED_ON, C.SHUTDOWN): "6",
-    (S.READY_TO_SWITCH_ON, C.QUICK_STOP): "7",
-    (S.READY_TO_SWITCH_ON, C.DISABLE_VOLTAGE): "7",
-    (S.OPERATION_ENABLED, C.SHUTDOWN): "8",
-    (S.OPERATION_ENABLED, C.DISABLE_VOLTAGE): "9",
-    (S.SWITCHED_ON, C.DISABLE_VOLTAGE): "10",
-    (S.SWITCHED_ON, C.QUICK_STOP): "10",
-    (S.OPERATION_ENABLED, C.QUICK_STOP): "11",
-    (S.QUICK_STOP_ACTIVE, C.DISABLE_VOLTAGE): "12",
-    (S.FAULT, C.FAULT_RESET): "15",
-    (S.QUICK_STOP_ACTIVE, C.ENABLE_OPERATION): "16",
-}
+TRANSITION_NUMBERS: dict[tuple[State, Command], str] = {(f, c): n for n, f, c, _t in TRANSITION_TABLE}
 
 #: Automatic transitions (no command): number -> (from, to, event).  ``None``
 #: as "from" means "any state" (13: a fault is detected).
@@ -288,9 +274,6 @@ AUTOMATIC_TRANSITIONS: dict[str, tuple[State | None, State, str]] = {
     "13": (None, S.FAULT_REACTION_ACTIVE, "fault detected"),
     "14": (S.FAULT_REACTION_ACTIVE, S.FAULT, "fault reaction completed"),
 }
-
-#: States a drive may end in after a controlled stop (what the HIL checks accept).
-FINAL_STOP_STATES = frozenset({S.QUICK_STOP_ACTIVE, S.SWITCH_ON_DISABLED})
 
 del S, C
 
@@ -394,18 +377,9 @@ def hold_command(target: State) -> Command:
     return HOLD[target]
 
 
-# --------------------------------------------------------------------------- timeouts
+# --------------------------------------------------------------------------- drive-side timing
+# (the executor's own time limits are woodctl.bus.config.LoopTimeouts)
 
-#: Executor: a drive must reach the next state within this after a command (s).
-STATE_CHANGE_TIMEOUT_S = 0.5
-#: Executor: time for a drive to leave FAULT after FAULT_RESET (s).
-FAULT_RESET_TIMEOUT_S = 0.5
-#: Executor: time for the whole enable sequence (SWITCH_ON_DISABLED -> OPERATION_ENABLED) (s).
-ENABLE_TIMEOUT_S = 2.0
-#: Executor: time for every drive to reach QUICK_STOP_ACTIVE/SWITCH_ON_DISABLED after quick stop (s).
-QUICK_STOP_TIMEOUT_S = 2.0
-#: Executor: time to wait for a boot-up message after an NMT reset (s).
-BOOTUP_TIMEOUT_S = 3.0
 #: Drive: SYNC timeout as a multiple of the communication cycle period 0x1006.
 SYNC_TIMEOUT_FACTOR = 1.5
 

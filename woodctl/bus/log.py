@@ -1,25 +1,29 @@
-"""Frame log: every frame sent and received, written by a listener thread (issue item 7).
+"""Frame log: every frame sent and received, written off the loop's deadlines.
 
 Sent frames never come back on python-can's ``virtual`` bus (nor, by default,
-on SocketCAN), so the executor logs them from its send path: every
-``send`` goes through :class:`CountingBus` or the cyclic loop, which hands
-``(time, id, data)`` to :meth:`FrameLog.sent`.  Received frames come from a
-:class:`can.Listener` on the receive thread (:meth:`FrameLog.received`).  No
-``receive_own_messages``, hence nothing to de-duplicate.
+on SocketCAN), so the executor logs them from its send path: every ``send``
+goes through :class:`CountingBus` or the cyclic loop, which hands ``(time,
+id, data)`` to :meth:`FrameLog.sent`.  Received frames come from the receive
+thread (:meth:`FrameLog.received`).  No ``receive_own_messages``, hence
+nothing to de-duplicate.
 
-Both only append to a deque; a writer thread turns the entries into
-``can.Message`` objects and writes them with ``can.Logger`` (the format
-follows the file suffix: ``.blf`` or ``.asc``, both readable by
-``can.LogReader``).  The writer can be gated (:attr:`FrameLog.gate`): the
-cyclic loop lets it write only while the loop is idle, so the writer never
-holds the GIL at a deadline.  :meth:`FrameLog.close` drains what is left,
-flushes and closes the file; it is idempotent and is called on every exit
-path of the executor.
+Both only append to a deque.  :meth:`FrameLog.pump` turns queued entries
+into ``can.Message`` objects and writes them with ``can.Logger`` (``.blf``
+uncompressed or ``.asc``, both readable by ``can.LogReader``); the receive
+thread calls it while the loop is idle (:attr:`FrameLog.gate`), so writing
+never holds the GIL at a deadline.  The file is written under a temporary
+name next to the target and renamed at :meth:`close`: a run that ends early
+leaves the complete log or none.  A write error (full disk) is kept in
+:attr:`FrameLog.error` -- the loop turns it into a fault -- and the partial
+file is removed.
 """
 
 from __future__ import annotations
 
 import collections
+import contextlib
+import os
+import tempfile
 import threading
 import time
 from pathlib import Path
@@ -27,50 +31,60 @@ from typing import Any, Callable
 
 import can
 
-__all__ = ["FrameLog", "CountingBus", "LOG_SUFFIXES"]
+from ..errors import UsageError
+
+__all__ = ["FrameLog", "CountingBus", "LOG_SUFFIXES", "check_log_path"]
 
 LOG_SUFFIXES = (".blf", ".asc")
 _CHUNK = 64
 
 
+def check_log_path(path: str | os.PathLike[str], flag: str = "--log") -> Path:
+    """A frame-log path with a known suffix in a writable folder (exit 2 otherwise)."""
+    from .._io import check_writable
+    p = Path(path)
+    suffix = p.suffix.lower()
+    if suffix not in LOG_SUFFIXES:
+        raise UsageError(f"{flag}: {str(p)!r}: use a .blf or .asc file, got suffix {suffix or '(none)'!r}")
+    return check_writable(p, flag)
+
+
 class FrameLog:
-    """Thread-fed python-can log file.
+    """Frame log fed from any thread, written by :meth:`pump` (see the module docstring).
 
     Parameters
     ----------
     path : str or Path or None
         ``.blf`` or ``.asc`` file; None counts frames without writing a file.
-    channel : str or int
-        Channel recorded with sent frames.
+    flag : str
+        Flag naming the path, for messages.
     """
 
-    def __init__(self, path: str | Path | None, channel: Any = None):
+    def __init__(self, path: str | Path | None, flag: str = "--log"):
         self.path = None if path is None else Path(path)
-        self.channel = channel
+        self.flag = flag
         self.n_sent = 0
         self.n_received = 0
         self.n_written = 0
         self.gate: Callable[[], bool] = _always
+        self.error: OSError | None = None
         self._q: collections.deque = collections.deque()
-        self._stop = threading.Event()
-        self._closed = False
         self._lock = threading.Lock()
-        self._writer = None
-        self.error: BaseException | None = None
+        self._closed = False
+        self._writer: Any = None
+        self._tmp: str | None = None
         if self.path is not None:
+            check_log_path(self.path, flag)
             suffix = self.path.suffix.lower()
-            if suffix not in LOG_SUFFIXES:
-                from ..errors import UsageError
-                raise UsageError(f"--log: {self.path}: use a .blf or .asc file, got suffix {suffix or '(none)'!r}")
+            parent = self.path.parent if str(self.path.parent) else Path(".")
             try:
-                self.path.parent.mkdir(parents=True, exist_ok=True)
+                fd, self._tmp = tempfile.mkstemp(prefix=f".{self.path.stem}.", suffix=suffix, dir=parent)
+                os.close(fd)
                 kwargs = {"compression_level": 0} if suffix == ".blf" else {}
-                self._writer = can.Logger(str(self.path), **kwargs)
+                self._writer = can.Logger(self._tmp, **kwargs)
             except OSError as exc:
-                from ..errors import UsageError
-                raise UsageError(f"--log: {self.path}: cannot write ({exc.strerror or exc})") from None
-        self._thread = threading.Thread(target=self._run, name="woodctl-frame-log", daemon=True)
-        self._thread.start()
+                self._discard()
+                raise UsageError(f"{flag}: {self.path}: cannot write ({exc.strerror or exc})") from None
 
     # -- producers (any thread) -------------------------------------------
     def sent(self, arbitration_id: int, data: bytes, timestamp: float | None = None) -> None:
@@ -83,59 +97,89 @@ class FrameLog:
         self.n_received += 1
         self._q.append(msg)
 
-    # -- writer thread -----------------------------------------------------
-    def _to_message(self, item: Any) -> can.Message:
-        # one bus per log: every frame is written as channel 0 (BLF/ASC channel 1); python-can would
-        # otherwise turn the digits of a channel name ("vcan0", "demo-1746...") into the channel number
-        if isinstance(item, can.Message):
-            item.channel = 0
-            return item
-        ts, arb, data = item
-        return can.Message(timestamp=ts, arbitration_id=arb, data=data, is_extended_id=arb > 0x7FF,
-                           is_rx=False, channel=0)
-
-    def _write_some(self, limit: int | None) -> int:
-        q = self._q
-        n = 0
-        w = self._writer
-        while q and (limit is None or n < limit):
-            item = q.popleft()
-            if w is not None:
-                w.on_message_received(self._to_message(item))
-            n += 1
-        self.n_written += n
-        return n
-
-    def _run(self) -> None:
-        try:
-            while not self._stop.is_set():
-                if self._q and self.gate():
-                    with self._lock:
-                        self._write_some(_CHUNK)
-                    continue
-                time.sleep(0.0005 if self._q else 0.005)
-        except BaseException as exc:  # pragma: no cover - disk full and the like
-            self.error = exc
-
-    # -- end ---------------------------------------------------------------
-    def close(self) -> None:
-        """Stop the writer, write everything still queued, flush and close (idempotent)."""
-        if self._closed:
-            return
-        self._closed = True
-        self._stop.set()
-        self._thread.join(timeout=10.0)
-        with self._lock:
-            try:
-                self._write_some(None)
-            finally:
-                if self._writer is not None:
-                    self._writer.stop()
-
+    # -- writing -----------------------------------------------------------
     @property
     def pending(self) -> int:
         """Entries not written yet."""
         return len(self._q)
+
+    def pump(self, limit: int | None = _CHUNK) -> int:
+        """Write up to ``limit`` queued entries (None: all) when the gate is open; returns how many."""
+        if not self._q or self._closed or not self.gate():
+            return 0
+        with self._lock:
+            return self._write_some(limit)
+
+    def _write_some(self, limit: int | None) -> int:
+        q = self._q
+        n = 0
+        w = self._writer if self.error is None else None
+        try:
+            while q and (limit is None or n < limit):
+                item = q.popleft()
+                if w is not None:
+                    w.on_message_received(_to_message(item))
+                n += 1
+        except OSError as exc:           # full disk, file too large, I/O error: a fault for the loop
+            self.error = exc
+        if w is not None or self.path is None:
+            self.n_written += n
+        return n
+
+    # -- end ---------------------------------------------------------------
+    def close(self) -> None:
+        """Write everything still queued, flush, close and rename into place (idempotent).
+
+        On a write error the partial file is removed and ``error`` is set; never raises.
+        """
+        if self._closed:
+            return
+        with self._lock:
+            self._closed = True
+            self._write_some(None)
+            if self._writer is not None:
+                try:
+                    self._writer.stop()
+                except OSError as exc:
+                    self.error = self.error or exc
+                except ValueError:        # a writer whose file already failed
+                    pass
+            if self._tmp is not None:
+                if self.error is None:
+                    try:
+                        os.chmod(self._tmp, 0o644)
+                        os.replace(self._tmp, self.path)
+                        self._tmp = None
+                    except OSError as exc:
+                        self.error = exc
+                self._discard()
+
+    def _discard(self) -> None:
+        if self._tmp is not None:
+            with contextlib.suppress(OSError):
+                os.unlink(self._tmp)
+            self._tmp = None
+
+    @property
+    def written(self) -> bool:
+        """True when the file is complete at ``path`` (after :meth:`close`)."""
+        return self.path is not None and self._closed and self.error is None
+
+    def describe_error(self) -> str:
+        """One line for the fault detail."""
+        exc = self.error
+        return f"{self.flag} {self.path}: cannot write ({getattr(exc, 'strerror', None) or exc})"
+
+
+def _to_message(item: Any) -> can.Message:
+    # one bus per log: every frame is written as channel 0 (BLF/ASC channel 1); python-can would otherwise
+    # turn the digits of a channel name ("vcan0", "demo-1746...") into the channel number
+    if isinstance(item, can.Message):
+        item.channel = 0
+        return item
+    ts, arb, data = item
+    return can.Message(timestamp=ts, arbitration_id=arb, data=data, is_extended_id=arb > 0x7FF, is_rx=False,
+                       channel=0)
 
 
 def _always() -> bool:

@@ -30,14 +30,19 @@ Only numpy (start-up) and the standard library are imported here.
 
 from __future__ import annotations
 
+import functools
 import math
-from dataclasses import dataclass, field
-from typing import Any
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Sequence
 
 import numpy as np
 
-__all__ = ["cv_model", "steady_state", "steady_state_gain", "gain_schedule", "jerk_psd_for_bandwidth", "AxisEstimator", "AxisStats", "Fault",
-           "DEFAULT_BANDWIDTH_HZ", "STALE_TPDO_CYCLES", "STALE_TPDO_MIN_S", "MISSED_CYCLES_MIN_S", "MISSED_CYCLES_FAULT", "FaultKind"]
+if TYPE_CHECKING:
+    from .config import AxisConfig
+    from .tracking import TpdoTracker
+
+__all__ = ["cv_model", "steady_state", "steady_state_gain", "gain_schedule", "jerk_psd_for_bandwidth",
+           "AxisEstimator", "AxisStats", "Monitor", "DEFAULT_BANDWIDTH_HZ"]
 
 #: Default bandwidth of the velocity/acceleration estimator, Hz (capped at MAX_BANDWIDTH_DT / (2 pi dt)).
 DEFAULT_BANDWIDTH_HZ = 20.0
@@ -47,52 +52,6 @@ DEFAULT_BANDWIDTH_HZ = 20.0
 MAX_BANDWIDTH_DT = 0.25
 #: Gains are scheduled for up to this many skipped samples in a row; after more the filter restarts.
 MAX_SKIPPED = 20
-#: A drive's TPDO older than this many cycles, and at least STALE_TPDO_MIN_S, is a fault ("tpdo-stale").
-STALE_TPDO_CYCLES = 3
-#: Floor of the stale-TPDO watchdog (s): host scheduling stalls of a few ms (seen here even for a lone
-#: SCHED_FIFO thread) must not read as a dead drive at 1 ms cycles.
-STALE_TPDO_MIN_S = 0.010
-#: This many missed cycles in a row, spanning at least MISSED_CYCLES_MIN_S, is a fault ("missed-cycles").
-MISSED_CYCLES_FAULT = 3
-#: Floor of the missed-cycle fault (s), for the same reason as STALE_TPDO_MIN_S.
-MISSED_CYCLES_MIN_S = 0.010
-
-
-class FaultKind:
-    """Fault kinds as written in the report (``faults[].kind``)."""
-
-    HEARTBEAT_LOSS = "heartbeat-loss"      # a drive's heartbeat older than the consumer timeout
-    NMT_STATE = "nmt-state"                # a drive's heartbeat reports a state other than OPERATIONAL
-    EMCY = "emcy"                          # an EMCY frame with an error code other than 0
-    DRIVE_FAULT = "drive-fault"            # statusword in FAULT / FAULT_REACTION_ACTIVE
-    DRIVE_STATE = "drive-state"            # drive left OPERATION_ENABLED on its own (e.g. quick stop)
-    FOLLOWING_ERROR = "following-error"    # |target - actual| over the window 0x6065
-    TPDO_STALE = "tpdo-stale"              # no fresh TPDO for STALE_TPDO_CYCLES cycles
-    RX_THREAD = "rx-thread"                # the receive thread died
-    SEND_ERROR = "send-error"              # any can.CanError while sending (ENOBUFS included)
-    MISSED_CYCLES = "missed-cycles"        # MISSED_CYCLES_FAULT cycles in a row missed
-    ENABLE_TIMEOUT = "enable-timeout"      # drives did not reach OPERATION_ENABLED in time
-    SIGINT = "sigint"
-    SIGTERM = "sigterm"
-
-
-@dataclass
-class Fault:
-    """One detected fault (a row of the report's ``faults``).
-
-    ``time_s`` is seconds since the first SYNC of the cyclic phase (negative
-    never), ``node`` the CANopen node id or None for executor-side faults.
-    """
-
-    time_s: float
-    node: int | None
-    kind: str
-    detail: str = ""
-    cycle: int = -1
-
-    def as_dict(self) -> dict[str, Any]:
-        """The report row ``{time_s, node, kind, detail}``."""
-        return {"time_s": round(self.time_s, 6), "node": self.node, "kind": self.kind, "detail": self.detail}
 
 
 def cv_model(dt: float, q: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -192,13 +151,11 @@ class AxisEstimator:
                  r: float | None = None):
         r = unit_per_count**2 / 12.0 if r is None else r
         bw = min(bandwidth_hz, MAX_BANDWIDTH_DT / (2 * math.pi * dt))
-        q = jerk_psd_for_bandwidth(bw, r, dt)
-        self.gains = gain_schedule(dt, q, r, MAX_SKIPPED)
-        K = steady_state_gain(dt, q, r)
+        self.gains, K = _gains(float(dt), float(r), float(bw))
         self.bandwidth_hz = bw
         self.dt = float(dt)
         self.h = 0.5 * dt * dt
-        self.k0, self.k1, self.k2 = (float(x) for x in K)
+        self.k0, self.k1, self.k2 = K
         self.p = self.v = self.a = 0.0
         self.n = 0
         self.skipped = 0
@@ -240,12 +197,78 @@ class AxisEstimator:
         self.n += 1
 
 
+@functools.lru_cache(maxsize=16)
+def _gains(dt: float, r: float, bw: float) -> tuple[list[tuple[float, float, float]], tuple[float, float, float]]:
+    """Scheduled and steady-state gains of one filter (cached: axes with the same units share them)."""
+    q = jerk_psd_for_bandwidth(bw, r, dt)
+    K = steady_state_gain(dt, q, r)
+    return gain_schedule(dt, q, r, MAX_SKIPPED), (float(K[0]), float(K[1]), float(K[2]))
+
+
 @dataclass
 class AxisStats:
-    """Running per-axis figures for the report."""
+    """Running per-axis figures for the report (units: m or rad, /s, /s²)."""
 
     max_following_error: float = 0.0
     max_est_velocity: float = 0.0
     max_est_acceleration: float = 0.0
-    samples: int = 0
-    history: list[tuple[float, float, float, float, float]] = field(default_factory=list)
+
+
+class Monitor:
+    """Estimator, report figures and the following-error check of every axis, once per cycle.
+
+    The TPDO read in cycle k answers SYNC k-1, at which the drive had applied
+    the target sent in cycle k-2 for one cycle: the following error is the
+    distance from the actual position to the targets of cycles k-4..k-2 (one
+    cycle of uncertainty either way in when a TPDO was sampled must not read
+    as a cycle's worth of motion); the reported figure is the nominal one
+    (against the target of cycle k-3).
+    """
+
+    def __init__(self, axes: "Sequence[AxisConfig]", cycle_s: float):
+        self.cpu = [float(a.counts_per_unit) for a in axes]
+        self.window = [a.fe_counts for a in axes]
+        self.est = [AxisEstimator(cycle_s, 1.0 / c) for c in self.cpu]
+        self.stats = [AxisStats() for _ in axes]
+
+    def reset(self, i: int, counts: int) -> None:
+        """Axis ``i`` at rest at ``counts``."""
+        self.est[i].reset(counts / self.cpu[i])
+
+    def step(self, tr: "TpdoTracker", lo: Sequence[int], mid: Sequence[int], hi: Sequence[int],
+             check: bool = True) -> int:
+        """Update every axis from the tracker's snapshot; returns the first axis over its window or -1.
+
+        ``lo``, ``mid``, ``hi``: the targets sent in cycles k-4, k-3, k-2 (counts).
+        """
+        over = -1
+        for i, e in enumerate(self.est):
+            sample = tr.sample[i]
+            if sample:
+                e.update(tr.pos[i] / self.cpu[i])
+            else:
+                e.predict()
+            st = self.stats[i]
+            av, aa = abs(e.v), abs(e.a)
+            if av > st.max_est_velocity:
+                st.max_est_velocity = av
+            if aa > st.max_est_acceleration:
+                st.max_est_acceleration = aa
+            if sample and check:
+                p = tr.pos[i]
+                fe_u = abs(mid[i] - p) / self.cpu[i]
+                if fe_u > st.max_following_error:
+                    st.max_following_error = fe_u
+                a, b, c = lo[i], mid[i], hi[i]
+                low = a if a < b else b
+                low = low if low < c else c
+                high = a if a > b else b
+                high = high if high > c else c
+                fe = low - p if p < low else (p - high if p > high else 0)
+                if fe > self.window[i] and over < 0:
+                    over = i
+        return over
+
+    def following_error(self, i: int, mid: Sequence[int], pos: Sequence[int]) -> float:
+        """The nominal following error of axis ``i`` (units), for the fault message."""
+        return abs(mid[i] - pos[i]) / self.cpu[i]

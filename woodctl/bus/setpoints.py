@@ -18,12 +18,18 @@ the velocity and the second difference over ``dt^2`` a weighted mean of the
 acceleration, so a plan that passes the exact verification and ends at rest
 always passes; one that does not end at rest fails at the hold.
 
+The streaming phase takes its setpoints from a :class:`TableSetpoints`: one
+row per SYNC sent (not per deadline: after a stall the next row follows, no
+row is skipped, so the drive never sees a doubled step).  The source is the
+one place a path clock (setpoint = plan at a scaled time) plugs in.
+
 Only numpy is imported here.
 """
 
 from __future__ import annotations
 
 import math
+from array import array
 from dataclasses import dataclass
 from typing import Sequence
 
@@ -31,9 +37,23 @@ import numpy as np
 
 from ..errors import TaskError, VerificationError
 
-__all__ = ["SetpointTable", "build_table", "INT32_MAX"]
+__all__ = ["SetpointTable", "TableSetpoints", "build_table", "check_table_size", "INT32_MAX", "MAX_ROWS"]
 
 INT32_MAX = 2**31 - 1
+#: Most setpoint rows per axis the executor builds (66.7 min at 2 ms; sampling takes about 3 x 8 bytes per
+#: row and axis while the table is built).
+MAX_ROWS = 2_000_000
+
+
+def check_table_size(total_time: float, cycle_s: float, hold: int = 0, where: str = "plan") -> int:
+    """Rows the table of a plan will have; refuses (exit 2) a table over MAX_ROWS before anything is allocated."""
+    if not math.isfinite(total_time) or total_time < 0:
+        raise TaskError(f"{where}: total time must be a finite number >= 0 s, got {total_time!r}")
+    rows = max(1, math.ceil(total_time / cycle_s - 1e-9)) + 1 + hold
+    if rows > MAX_ROWS:
+        raise TaskError(f"{where}: {total_time:.6g} s at {cycle_s * 1e3:g} ms is {rows:.3g} setpoints per axis; "
+                        f"the executor holds at most {MAX_ROWS} ({MAX_ROWS * cycle_s / 60:.3g} min at this cycle)")
+    return rows
 
 
 @dataclass(frozen=True)
@@ -81,8 +101,49 @@ class SetpointTable:
         return self.counts / self.counts_per_unit
 
     def rows(self) -> list[list[int]]:
-        """The table as Python ints (what the cyclic loop packs)."""
+        """The table as Python ints."""
         return self.counts.tolist()
+
+
+class TableSetpoints:
+    """The streaming phase's setpoints: the rows of a :class:`SetpointTable`, one per SYNC.
+
+    The table is held as one flat int32 array (4 bytes per value); :meth:`advance` writes the next row into
+    a caller's list and allocates nothing.
+    """
+
+    def __init__(self, table: SetpointTable):
+        self.n_axes = table.n_axes
+        self.n_rows = len(table)
+        self.flat = array("i", table.counts.astype(np.int32, copy=False).tobytes())
+        self.index = 0
+
+    def first(self, out: list[int]) -> None:
+        """The plan's first point (counts) into ``out``."""
+        self._row(0, out)
+
+    def start(self) -> None:
+        """Streaming starts: the next :meth:`advance` gives row 1 (row 0 is where the axes stand)."""
+        self.index = 0
+
+    def advance(self, out: list[int]) -> bool:
+        """The setpoint for the next SYNC into ``out``; True while rows remain after it."""
+        i = self.index + 1
+        if i >= self.n_rows - 1:
+            i = self.n_rows - 1
+        self.index = i
+        self._row(i, out)
+        return i < self.n_rows - 1
+
+    def final(self, out: list[int]) -> None:
+        """The last row (the held final setpoint) into ``out``."""
+        self._row(self.n_rows - 1, out)
+
+    def _row(self, i: int, out: list[int]) -> None:
+        base = i * self.n_axes
+        flat = self.flat
+        for j in range(self.n_axes):
+            out[j] = flat[base + j]
 
 
 def build_table(plan, cycle_s: float, counts_per_unit: Sequence[float], hold: int = 0,
@@ -120,6 +181,7 @@ def build_table(plan, cycle_s: float, counts_per_unit: Sequence[float], hold: in
         raise TaskError(f"can.counts_per_unit: need {J} values (one per joint), got {cpu.size}")
     names = list(names) if names is not None else [j.name for j in plan.joints]
     T = float(plan.total_time)
+    check_table_size(T, cycle_s, hold)
     K = max(1, math.ceil(T / cycle_s - 1e-9))
     t = np.minimum(np.arange(K + 1) * cycle_s, T)
     q = np.atleast_2d(plan.sample(t)[0]).reshape(K + 1, J)

@@ -1,22 +1,20 @@
 """``woodctl demo``: plan the paper's task and stream it to four simulated drives.
 
-Steps: load the embedded task (``examples/paper.toml``), plan it with
-synchronized GoldS-PSO (seed from the task), verify the plan exactly, start
-four simulated CiA 402 drives (:mod:`woodctl.sim`) on a python-can
-``virtual`` bus in this process, stream at the task's cycle (2 ms) and print a
-summary: planned vs. tracked per joint, timing, faults.  ``--json FILE``
-writes the metrics report (DESIGN 3.7); ``--out DIR`` also writes the frame
-log (``frames.blf``), the figure (``tracking.png``), the plan and the report.
-Exit codes as for ``woodctl stream``.
+Steps: check the output paths, load the embedded task (``examples/paper.toml``),
+plan it with synchronized GoldS-PSO (seed from the task), verify the plan
+exactly, start four simulated CiA 402 drives (:mod:`woodctl.sim`), stream at
+the task's cycle (2 ms) and print a summary: planned vs. tracked per joint,
+timing, faults.  ``--json FILE`` writes the metrics report; ``--out DIR``
+also writes the frame log (``frames.blf``), the figure (``tracking.png``),
+the plan and the report.  Exit codes as for ``woodctl stream``.
 
-Simulated drives in the executor's process share its GIL and this host's
-scheduling: their SYNC watchdog (1.5 x 0x1006 by default) then measures
-Python thread hand-overs and host stalls (on this VM a lone SCHED_FIFO
-thread sees 1-2 ms hiccups), not the bus.  The demo and the HIL suite start
-them with ``sync_timeout_factor`` so that the drive-side SYNC timeout is at
-least ``SIM_SYNC_TIMEOUT_S`` (:func:`sim_sync_timeout_factor`); sync-loss is
-still detected, only later.  The executor's own timing is measured and
-reported regardless.
+The simulated drives run on the executor's host, so a host freeze stops them
+together with the executor: the demo's time limits, on both sides, ride
+through freezes up to ``DEMO_FREEZE_S`` (100 ms;
+:func:`woodctl.bus.config.ride_through_timeouts`): the drives' SYNC
+watchdog, the heartbeat consumer timeouts in both directions, the
+executor's missed-cycle and stale-TPDO limits.  ``woodctl stream`` keeps the
+strict limits of real drives.
 """
 
 from __future__ import annotations
@@ -29,22 +27,29 @@ from typing import Any, Sequence
 
 from .stream import _bitrate, _cycle_ms
 
-#: Smallest drive-side SYNC timeout for simulated drives sharing a process with the executor (s).
+#: Smallest drive-side SYNC timeout for simulated drives sharing a host with the executor (s).
 SIM_SYNC_TIMEOUT_S = 0.020
+#: the simulated drives run in the executor's process: their threads get SCHED_FIFO this far below the loop
+#: (below the receive thread), so a busy machine cannot preempt one that holds the GIL
+IN_PROCESS_DRIVES_FIFO_BELOW = 20
+#: names of the simulated drives' threads (python-can's notifier and cyclic senders, the sim's watchdog)
+IN_PROCESS_DRIVE_THREADS = ("Notifier for bus", "Cyclic send task", "woodctl-sim")
+#: files ``--out`` writes
+OUT_FILES = ("frames.blf", "tracking.png", "plan.json", "report.json")
 
 
-def sim_sync_timeout_factor(cycle_s: float) -> float:
-    """``sync_timeout_factor`` for simulated drives: 1.5 cycles, but at least SIM_SYNC_TIMEOUT_S."""
-    return max(1.5, SIM_SYNC_TIMEOUT_S / cycle_s)
+def sim_sync_timeout_factor(cycle_s: float, timeout_s: float = SIM_SYNC_TIMEOUT_S) -> float:
+    """``sync_timeout_factor`` for simulated drives: 1.5 cycles, but at least ``timeout_s``."""
+    return max(1.5, timeout_s / cycle_s)
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     """Flags of ``woodctl demo``."""
     p.add_argument("--cycle-ms", type=_cycle_ms, default=None, help="cycle period, ms (default: the task's, 2)")
-    p.add_argument("--json", default=None, metavar="FILE", help="write the metrics report (DESIGN 3.7)")
+    p.add_argument("--json", default=None, metavar="FILE", help="write the metrics report (JSON)")
     p.add_argument("--inject", action="append", default=[], metavar="FAULT",
                    help="fault injection, e.g. heartbeat-loss:node=3:at=2.0 (repeatable; kinds: heartbeat-loss, "
-                        "emcy, stall, tpdo-drop, sync-loss, sigint)")
+                        "emcy, stall, tpdo-drop, sync-loss, sigint, master-stall)")
     p.add_argument("--out", default=None, metavar="DIR", help="also write frames.blf, tracking.png, plan.json, "
                                                                "report.json here")
     p.add_argument("--bitrate", type=_bitrate, default=None,
@@ -53,47 +58,117 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-realtime", action="store_true", help="do not ask for SCHED_FIFO / CPU affinity")
 
 
+def check_outputs(ns: argparse.Namespace) -> Path | None:
+    """``--json`` and ``--out`` (a folder, created if missing, and the files in it), before any work (exit 2)."""
+    from .._io import check_writable
+    from ..errors import UsageError
+    if ns.json:
+        check_writable(ns.json, "--json")
+    if not ns.out:
+        return None
+    out_dir = Path(ns.out)
+    if out_dir.exists() and not out_dir.is_dir():
+        raise UsageError(f"--out: {str(out_dir)!r} is not a folder")
+    try:
+        out_dir.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise UsageError(f"--out: {str(out_dir)!r}: cannot create ({exc.strerror or exc})") from None
+    for name in OUT_FILES:
+        check_writable(out_dir / name, "--out")
+    return out_dir
+
+
+def split_injections(specs: Sequence[str]) -> tuple[list, list[tuple[float, float]]]:
+    """(drive and signal injections, master stalls ``(at_s, ms)``) from the ``--inject`` values."""
+    from ..sim.faults import parse_injects
+    stalls: list[tuple[float, float]] = []
+    rest = []
+    for spec in specs:
+        if spec.strip().lower().startswith("master-stall"):
+            stalls.append(_master_stall(spec))
+        else:
+            rest.append(spec)
+    return parse_injects(rest), stalls
+
+
+def _master_stall(spec: str) -> tuple[float, float]:
+    """``master-stall:at=T:ms=M`` -> (T, M)."""
+    import math
+    from ..errors import UsageError
+    vals = {}
+    for item in spec.strip().split(":")[1:]:
+        key, sep, value = item.partition("=")
+        if not sep or key.strip() not in ("at", "ms") or key.strip() in vals:
+            raise UsageError(f"--inject: bad value {spec!r}: expected master-stall:at=T:ms=M")
+        try:
+            vals[key.strip()] = float(value)
+        except ValueError:
+            raise UsageError(f"--inject: bad value {spec!r}: {key.strip()}={value!r} is not a number") from None
+    if set(vals) != {"at", "ms"} or not all(math.isfinite(v) and v >= 0 for v in vals.values()) or vals["ms"] <= 0:
+        raise UsageError(f"--inject: bad value {spec!r}: expected master-stall:at=T:ms=M with T >= 0, M > 0")
+    return vals["at"], vals["ms"]
+
+
+def check_times(injections: Sequence, stalls: Sequence[tuple[float, float]], plan_end_s: float) -> None:
+    """An injection after the plan's end never fires: bad input (exit 2)."""
+    from ..errors import UsageError
+    for f in injections:
+        if f.at > plan_end_s:
+            raise UsageError(f"--inject: bad value {f.spec()!r}: at={f.at:g} s is after the plan's end "
+                             f"({plan_end_s:.4g} s)")
+    for at, ms in stalls:
+        if at > plan_end_s:
+            raise UsageError(f"--inject: bad value 'master-stall:at={at:g}:ms={ms:g}': at={at:g} s is after the "
+                             f"plan's end ({plan_end_s:.4g} s)")
+
+
+def demo_options(task: Any, ns: argparse.Namespace, injections: Sequence, stalls: Sequence[tuple[float, float]],
+                 out_dir: Path | None) -> Any:
+    """Stream options of the demo: virtual bus, ride-through limits, heartbeat timeouts that survive a freeze."""
+    from ..bus.config import DEMO_FREEZE_S, ride_through_heartbeat_ms
+    from ..bus.executor import options_from_task
+    cycle_s = task.can.cycle_ms * 1e-3 if ns.cycle_ms is None else ns.cycle_ms * 1e-3
+    sigint = [f.at for f in injections if f.kind == "sigint"]
+    hbt = max(task.can.heartbeat_timeout_ms, ride_through_heartbeat_ms(task.can.heartbeat_ms, cycle_s, DEMO_FREEZE_S))
+    return options_from_task(task, interface="virtual", channel=f"woodctl-demo-{time.time_ns()}",
+                             bitrate=0 if ns.bitrate is None else ns.bitrate, cycle_s=cycle_s,
+                             cycle_flag="--cycle-ms" if ns.cycle_ms is not None else None,
+                             heartbeat_timeout_ms=hbt, ride_through_s=DEMO_FREEZE_S,
+                             log_path=str(out_dir / "frames.blf") if out_dir else None,
+                             sigint_at=min(sigint) if sigint else None, master_stalls=tuple(stalls),
+                             realtime=not ns.no_realtime, others_fifo_below=IN_PROCESS_DRIVES_FIFO_BELOW,
+                             others_fifo_named=IN_PROCESS_DRIVE_THREADS)
+
+
 def run(ns: argparse.Namespace) -> int:
     """Entry point of ``woodctl demo``."""
-    from ..sim.faults import parse_injects
-
-    faults = parse_injects(ns.inject)           # bad --inject: exit 2 before any work
-    from ..bus.executor import execute, options_from_task, prepare, write_report
+    injections, stalls = split_injections(ns.inject)     # bad --inject: exit 2 before any work
+    out_dir = check_outputs(ns)
+    from ..bus.executor import execute, prepare
     from ..planner import plan as make_plan
     from ..task import load_task
-    from .stream import print_result, summary_lines
+    from .stream import finish, summary_lines
 
     task = load_task()
-    out_dir = Path(ns.out) if ns.out else None
-    if out_dir is not None:
-        try:
-            out_dir.mkdir(parents=True, exist_ok=True)
-        except OSError as exc:
-            from ..errors import UsageError
-            raise UsageError(f"--out: {out_dir}: cannot create ({exc.strerror or exc})") from None
     t0 = time.perf_counter()
     plan = make_plan(task, "goldspso", "sync", seed=task.optimizer.seed)
     t_plan = time.perf_counter() - t0
-    sigint = [f.at for f in faults if f.kind == "sigint"]
-    channel = f"woodctl-demo-{time.time_ns()}"
-    report_path = ns.json
-    opts = options_from_task(task, interface="virtual", channel=channel, bitrate=0 if ns.bitrate is None else ns.bitrate,
-                             cycle_s=None if ns.cycle_ms is None else ns.cycle_ms * 1e-3,
-                             log_path=str(out_dir / "frames.blf") if out_dir else None,
-                             report_path=report_path, sigint_at=min(sigint) if sigint else None,
-                             realtime=not ns.no_realtime)
+    check_times(injections, stalls, plan.total_time)
+    opts = demo_options(task, ns, injections, stalls, out_dir)
     prep = prepare(plan, opts, task_bitrate=task.can.bitrate)
     print(f"plan: GoldS-PSO, synchronized, seed {task.optimizer.seed}: segment times "
           + ", ".join(f"{t:.4f}" for t in plan.segment_times) + f" s, total {plan.total_time:.4f} s "
           f"({t_plan:.2f} s to plan)")
     for line in summary_lines(prep):
         print(line)
-    if faults:
-        print("inject: " + ", ".join(f.spec() for f in faults))
+    if injections or stalls:
+        print("inject: " + ", ".join([f.spec() for f in injections]
+                                     + [f"master-stall:at={a:g}:ms={m:g}" for a, m in stalls]))
     if out_dir is not None:
         plan.to_json(out_dir / "plan.json")
     sys.stdout.flush()
-    drives = start_sim(opts, task.waypoints[0], faults, task.can.heartbeat_ms)
+    drives = start_sim(opts, task.waypoints[0], injections, task.can.heartbeat_ms,
+                       sim_sync_timeout_factor(opts.cycle_s, prep.timeouts.drive_sync_timeout_s))
     try:
         result = execute(prep)
     finally:
@@ -102,40 +177,52 @@ def run(ns: argparse.Namespace) -> int:
     report["info"]["planner"] = {"method": "goldspso", "mode": "sync", "seed": task.optimizer.seed,
                                  "segment_times": [float(t) for t in plan.segment_times],
                                  "total_time": float(plan.total_time), "planning_s": t_plan}
-    report["info"]["sim_sync_timeout_factor"] = sim_sync_timeout_factor(opts.cycle_s)
-    if report_path:
-        write_report(report, report_path)
-    if out_dir is not None:
-        write_report(report, out_dir / "report.json")
-        if result.history is not None:
-            from ..plot import plot_tracking
-            hist = dict(result.history)
-            hist["stream_start_s"] = report["info"].get("stream_start_s")
-            fig = plot_tracking(plan, hist, opts.counts_per_unit, out_dir / "tracking.png",
+    report["info"]["sim_sync_timeout_factor"] = sim_sync_timeout_factor(opts.cycle_s,
+                                                                        prep.timeouts.drive_sync_timeout_s)
+    _write_outputs(result, report, plan, task, opts, out_dir, ns.json)
+    print()
+    print_planned_vs_tracked(prep, report)
+    return finish(result, "woodctl demo")
+
+
+def _write_outputs(result: Any, report: dict[str, Any], plan: Any, task: Any, opts: Any, out_dir: Path | None,
+                   json_path: str | None) -> None:
+    """The report (``--json``, and with ``--out`` its copy) and the figure."""
+    from ..bus.report import write_report
+    from ..errors import UsageError
+    try:
+        if json_path:
+            write_report(report, json_path, "--json")
+        if out_dir is not None:
+            write_report(report, out_dir / "report.json", "--out")
+    except UsageError as exc:
+        result.report_error = str(exc)
+        return
+    if out_dir is not None and result.history is not None:
+        from ..plot import plot_tracking
+        hist = dict(result.history)
+        hist["stream_start_s"] = report["info"].get("stream_start_s")
+        try:
+            fig = plot_tracking(plan, hist, [a.counts_per_unit for a in opts.axes], out_dir / "tracking.png",
                                 units=[j.unit for j in task.joints], faults=report["faults"],
                                 title=f"woodctl demo: planned vs. actual ({report['exit_reason']}, "
                                       f"{opts.cycle_s * 1e3:g} ms cycle)")
             print(f"figure: {fig}")
-    print()
-    print_planned_vs_tracked(prep, report)
-    print_result(report)
-    if result.exit_code:
-        first = report["faults"][0] if report["faults"] else None
-        what = f"{first['kind']} (node {first['node']}) at {first['time_s']:.3f} s" if first else ""
-        sys.stderr.write(f"woodctl demo: {report['exit_reason']}: {what}; controlled stop done\n")
-    return result.exit_code
+        except (OSError, UsageError) as exc:
+            result.report_error = f"--out: {out_dir / 'tracking.png'}: cannot write ({exc})"
 
 
-def start_sim(opts, initial_positions: Sequence[float], faults, heartbeat_ms: int):
-    """Four (or len(nodes)) simulated drives on the executor's virtual channel."""
+def start_sim(opts: Any, initial_positions: Sequence[float], injections: Sequence, heartbeat_ms: int,
+              sync_timeout_factor: float) -> Any:
+    """The simulated drives on the executor's virtual channel."""
     from ..sim.drive import start_drives
     return start_drives({"interface": "virtual", "channel": opts.channel}, opts.nodes, opts.cycle_s,
-                        opts.counts_per_unit, initial_positions=[float(x) for x in initial_positions],
-                        faults=[f for f in faults if f.on_drive], heartbeat_ms=heartbeat_ms,
-                        sync_timeout_factor=sim_sync_timeout_factor(opts.cycle_s))
+                        [a.counts_per_unit for a in opts.axes], initial_positions=[float(x) for x in initial_positions],
+                        faults=[f for f in injections if f.on_drive], heartbeat_ms=heartbeat_ms,
+                        sync_timeout_factor=sync_timeout_factor)
 
 
-def print_planned_vs_tracked(prep, report: dict[str, Any]) -> None:
+def print_planned_vs_tracked(prep: Any, report: dict[str, Any]) -> None:
     """Per joint: exact planned peaks against the Kalman estimates of the tracked motion."""
     from ._common import table
     peaks = prep.plan.verify().peaks

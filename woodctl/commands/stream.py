@@ -38,6 +38,17 @@ def _cycle_ms(text: str) -> float:
     return v
 
 
+def _ride_ms(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--ride-through-ms must be a number of milliseconds, got {text!r}") \
+            from None
+    if not math.isfinite(v) or not 0 < v <= 10_000:
+        raise argparse.ArgumentTypeError(f"--ride-through-ms must be in (0, 10000] ms, got {text!r}")
+    return v
+
+
 def _bitrate(text: str) -> int:
     try:
         v = int(text)
@@ -75,6 +86,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--dry-run", action="store_true",
                    help="run every check, print the bring-up sequence, bus load and setpoint count; open no bus")
     p.add_argument("--no-realtime", action="store_true", help="do not ask for SCHED_FIFO / CPU affinity")
+    p.add_argument("--ride-through-ms", type=_ride_ms, default=None, metavar="MS",
+                   help="ride through stalls of the executor's host up to MS (only for drives whose SYNC watchdog "
+                        "tolerates it, e.g. simulated ones; the heartbeat consumer timeout written to the drives "
+                        "grows to allow it). Default: the strict limits of 0x1006 x 1.5 and 0x1016")
 
 
 def load_inputs(ns: argparse.Namespace) -> tuple[Any, Any]:
@@ -102,6 +117,9 @@ def summary_lines(prep, heading: str = "") -> list[str]:
     rep = prep.plan.verify()
     lines.append(f"plan: {prep.plan.total_time:.6g} s, {prep.plan.n_joints} joints, exact verification passed "
                  f"(peak/limit v {max(rep.ratios[:, 0]):.4f}, a {max(rep.ratios[:, 1]):.4f})")
+    to = prep.timeouts
+    lines.append(f"time limits: ride through SYNC gaps up to {to.ride_through_s * 1e3:.4g} ms, stale TPDO after "
+                 f"{to.stale_tpdo_s * 1e3:.4g} ms, heartbeat timeout {o.heartbeat_timeout_ms} ms")
     lines.append(f"setpoints: {len(prep.table)} at {o.cycle_s * 1e3:g} ms ({prep.table.n_plan} sampling the plan, "
                  f"{len(prep.table) - prep.table.n_plan} hold), int32 counts, steps within limits")
     if prep.load is not None:
@@ -113,14 +131,32 @@ def summary_lines(prep, heading: str = "") -> list[str]:
     return lines
 
 
+def check_outputs(ns: argparse.Namespace) -> None:
+    """Every output path checked before any reading, planning or bus traffic (exit 2)."""
+    from .._io import check_writable
+    from ..bus.log import check_log_path
+    if getattr(ns, "log", None):
+        check_log_path(ns.log, "--log")
+    if getattr(ns, "report", None):
+        check_writable(ns.report, "--report")
+
+
 def run(ns: argparse.Namespace) -> int:
     """Entry point of ``woodctl stream``."""
+    check_outputs(ns)
     from ..bus.executor import execute, options_from_task, prepare
 
+    from ..bus.config import ride_through_heartbeat_ms
     plan, task = load_inputs(ns)
-    opts = options_from_task(task, interface=ns.interface, channel=ns.channel, bitrate=ns.bitrate, nodes=ns.nodes,
-                             cycle_s=None if ns.cycle_ms is None else ns.cycle_ms * 1e-3, log_path=ns.log,
-                             report_path=ns.report, realtime=not ns.no_realtime)
+    cycle_s = task.can.cycle_ms * 1e-3 if ns.cycle_ms is None else ns.cycle_ms * 1e-3
+    ride = None if ns.ride_through_ms is None else ns.ride_through_ms * 1e-3
+    hbt = None if ride is None else max(task.can.heartbeat_timeout_ms,
+                                        ride_through_heartbeat_ms(task.can.heartbeat_ms, cycle_s, ride))
+    opts = options_from_task(task, nodes=ns.nodes, interface=ns.interface, channel=ns.channel, bitrate=ns.bitrate,
+                             cycle_s=cycle_s, cycle_flag="--cycle-ms" if ns.cycle_ms is not None else None,
+                             log_path=ns.log, report_path=ns.report, realtime=not ns.no_realtime,
+                             ride_through_s=ride, heartbeat_timeout_ms=hbt)
+    check_eds(opts)
     prep = prepare(plan, opts, task_bitrate=task.can.bitrate)
     out = sys.stdout
     if ns.dry_run:
@@ -135,14 +171,33 @@ def run(ns: argparse.Namespace) -> int:
         print(line, file=out)
     out.flush()
     result = execute(prep)
+    return finish(result, "woodctl stream", out)
+
+
+def check_eds(opts) -> None:
+    """The drives' EDS (``can.eds``) exists, parses and has what bring-up writes (exit 2 otherwise)."""
+    if not opts.eds:
+        return
+    try:
+        from ..bus.eds import check_eds as _check
+    except ImportError:              # the EDS checker is not in this build
+        return
+    for node in opts.nodes:
+        _check(opts.eds, node)
+
+
+def finish(result, prog: str, out=sys.stdout) -> int:
+    """Print the run's summary (stdout, always) and, when it did not complete, one line on stderr."""
+    from ..bus.report import summary_line
     print_result(result.report, out)
-    if result.exit_code:
-        first = result.report["faults"][0] if result.report["faults"] else None
-        what = (f"{first['kind']} (node {first['node']}) at {first['time_s']:.3f} s: {first['detail']}"
-                if first else result.report["exit_reason"])
-        sys.stderr.write(f"woodctl stream: {result.report['exit_reason']}: {what}; controlled stop done, final "
-                         f"states {', '.join(str(j['final_state']) for j in result.report['joints'])}\n")
-    return result.exit_code
+    code = result.exit_code
+    msg = summary_line(result.report) if code else ""
+    if result.report_error:
+        msg = f"{msg}; {result.report_error}" if msg else result.report_error
+        code = code or 2
+    if msg:
+        sys.stderr.write(f"{prog}: {msg}\n")
+    return code
 
 
 def print_result(r: dict[str, Any], out=sys.stdout) -> None:
@@ -165,6 +220,12 @@ def print_result(r: dict[str, Any], out=sys.stdout) -> None:
                        "max est. a / a_max", "final state"]), file=out)
     for f in r["faults"]:
         print(f"fault: t = {f['time_s']:.4f} s node {f['node']} {f['kind']}: {f['detail']}", file=out)
+    freezes = r.get("host_freezes") or []
+    if freezes:
+        worst = max(freezes, key=lambda h: h["ms"])
+        print(f"host freezes: {len(freezes)} missed deadlines the host caused (the longest {worst['ms']:.0f} ms at "
+              f"{worst['time_s']:.3f} s, {worst['cpus']} CPU(s) stalled, steal {worst['steal_ms']:.0f} ms): this "
+              f"host cannot hold a SYNC watchdog shorter than that", file=out)
     if r["stop_latency_s"] is not None:
         print(f"stop latency: {r['stop_latency_s'] * 1e3:.1f} ms (first detection to every axis in "
               f"QUICK_STOP_ACTIVE / SWITCH_ON_DISABLED / FAULT)", file=out)

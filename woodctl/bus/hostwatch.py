@@ -1,0 +1,255 @@
+"""Telling a host freeze from the executor's own stalls.
+
+On a virtual machine the hypervisor can stop one virtual CPU or all of them
+for milliseconds to tenths of a second; the executor's loop then wakes late
+through no fault of its own (docs/results.md §4 measures it).  To say which
+it was, the executor starts one *freeze probe* per CPU: a separate process
+(no shared GIL) pinned to that CPU at the highest SCHED_FIFO priority that
+sleeps 1 ms at a time and reports every wake-up at least 0.5 ms late through
+a pipe.  Only the host (or the kernel) can delay such a process.
+
+A missed deadline of the loop is attributed (:meth:`HostWatch.attribute`):
+
+* ``host`` -- the probe on the loop's own CPU was late at the same time (that
+  CPU did not run); ``cpus`` says how many CPUs stalled together; the steal
+  time of /proc/stat over the event is given (10 ms resolution);
+* ``own`` -- the loop's CPU ran but the loop did not: the executor's process.
+
+Without SCHED_FIFO (no permission, ``--no-realtime``) no probe runs and only
+the steal time attributes (``host`` when it covers half the stall).
+
+``python -m woodctl.bus.hostwatch CPU`` is the probe (standard library only).
+"""
+
+from __future__ import annotations
+
+import gc
+import os
+import select
+import struct
+import subprocess
+import sys
+import time
+from dataclasses import dataclass
+from typing import Sequence
+
+__all__ = ["FreezeProbe", "HostWatch", "Stall", "read_steal_ms", "PROBE_PERIOD_NS", "PROBE_RECORD_NS"]
+
+#: probe period and the lateness from which it reports a wake-up (ns)
+PROBE_PERIOD_NS = 1_000_000
+PROBE_RECORD_NS = 500_000
+#: attribute an event this long after it (the probes have reported by then), ns
+ATTRIBUTE_AFTER_NS = 5_000_000
+_REC = struct.Struct("<qq")            # deadline ns, lateness ns (CLOCK_MONOTONIC = perf_counter_ns)
+_READY = _REC.pack(0, 0)
+_FAILED = _REC.pack(-1, 0)
+
+
+def probe_main(cpu: int) -> None:
+    """The probe process: report late 1 ms wake-ups on ``cpu`` as records on stdout."""
+    out = sys.stdout.fileno()
+    try:
+        os.sched_setaffinity(0, {cpu})
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(os.sched_get_priority_max(os.SCHED_FIFO)))
+    except (OSError, AttributeError):
+        os.write(out, _FAILED)
+        return
+    gc.disable()
+    os.write(out, _READY)
+    perf, sleep, pack = time.perf_counter_ns, time.sleep, _REC.pack
+    t = perf() + PROBE_PERIOD_NS
+    while True:
+        rem = t - perf()
+        if rem > 0:
+            sleep(rem * 1e-9)
+        now = perf()
+        late = now - t
+        if late >= PROBE_RECORD_NS:
+            try:
+                os.write(out, pack(t, late))
+            except BlockingIOError:
+                pass                                   # the executor stopped reading: drop
+            except OSError:
+                return                                 # the executor is gone
+        t = now + PROBE_PERIOD_NS if late >= PROBE_PERIOD_NS else t + PROBE_PERIOD_NS
+
+
+class FreezeProbe:
+    """One probe process on ``cpu``; :meth:`poll` collects its late wake-ups (deadline_ns, late_ns)."""
+
+    def __init__(self, cpu: int, proc: subprocess.Popen):
+        self.cpu = cpu
+        self.proc = proc
+        self.fd = proc.stdout.fileno()
+        os.set_blocking(self.fd, False)
+        self.stalls: list[tuple[int, int]] = []
+        self._buf = b""
+
+    @classmethod
+    def start(cls, cpu: int, timeout_s: float = 5.0) -> "FreezeProbe | None":
+        """Start a probe on ``cpu``; None when SCHED_FIFO or the CPU is refused (or it does not start)."""
+        try:
+            proc = subprocess.Popen([sys.executable, "-m", "woodctl.bus.hostwatch", str(cpu)],
+                                    stdout=subprocess.PIPE, stdin=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        except OSError:
+            return None
+        r, _, _ = select.select([proc.stdout], [], [], timeout_s)
+        first = os.read(proc.stdout.fileno(), _REC.size) if r else b""
+        if first != _READY:
+            proc.kill()
+            proc.wait()
+            return None
+        return cls(cpu, proc)
+
+    def poll(self) -> None:
+        """Read every record waiting in the pipe (non-blocking)."""
+        while True:
+            try:
+                chunk = os.read(self.fd, 4096)
+            except BlockingIOError:
+                return
+            except OSError:
+                return
+            if not chunk:
+                return
+            data = self._buf + chunk
+            n = len(data) // _REC.size * _REC.size
+            self.stalls.extend(_REC.iter_unpack(data[:n]))
+            self._buf = data[n:]
+            if len(self.stalls) > 4096:
+                del self.stalls[:-2048]
+
+    def late_ms(self, a_ns: int, b_ns: int) -> float:
+        """Largest probe stall (ms) whose interval [deadline, deadline + late] overlaps [a_ns, b_ns]."""
+        worst = 0
+        for t, late in self.stalls:
+            if t <= b_ns and t + late >= a_ns and late > worst:
+                worst = late
+        return worst / 1e6
+
+    def close(self) -> None:
+        """Stop the probe process."""
+        if self.proc.poll() is None:
+            self.proc.kill()
+        self.proc.wait()
+        if self.proc.stdout is not None:
+            self.proc.stdout.close()
+
+
+def read_steal_ms() -> list[float]:
+    """Steal time per CPU from /proc/stat (ms, 10 ms resolution); [] where unknown."""
+    try:
+        with open("/proc/stat") as f:
+            lines = f.readlines()
+        hz = os.sysconf("SC_CLK_TCK")
+    except (OSError, ValueError):
+        return []
+    out = []
+    for ln in lines:
+        if ln.startswith("cpu") and ln[3:4].isdigit():
+            parts = ln.split()
+            out.append(int(parts[8]) * 1000.0 / hz if len(parts) > 8 else 0.0)
+    return out
+
+
+@dataclass
+class Stall:
+    """A missed deadline of the loop and what the host did meanwhile."""
+
+    time_s: float              # loop wake-up, s since the first deadline
+    ms: float                  # how late the loop woke
+    cause: str = "?"           # "host" or "own" (see the module docstring)
+    cpus: int = 0              # CPUs whose probe stalled at the same time
+    steal_ms: float = 0.0      # steal time of the loop's CPU around it (10 ms resolution)
+    probe_ms: float = 0.0      # the loop CPU's probe stall overlapping it
+
+    def describe(self) -> str:
+        """``host freeze of 120 ms (2 CPUs, steal 0 ms)`` or ``stall in this process ...``."""
+        if self.cause == "host":
+            return (f"host freeze of {self.ms:.0f} ms ({self.cpus} CPU{'s' if self.cpus != 1 else ''} stalled, "
+                    f"steal {self.steal_ms:.0f} ms)")
+        return f"stall of {self.ms:.0f} ms in this process (the CPU ran; steal {self.steal_ms:.0f} ms)"
+
+
+class HostWatch:
+    """Collects the loop's missed deadlines and attributes them (see the module docstring).
+
+    Parameters
+    ----------
+    loop_cpu : int or None
+        The CPU the loop is pinned to.
+    probes : sequence of FreezeProbe
+        Running probes (any CPUs); may be empty.
+    t0_ns : int
+        Time origin of ``Stall.time_s``.
+    """
+
+    def __init__(self, loop_cpu: int | None, probes: Sequence[FreezeProbe] = (), t0_ns: int = 0):
+        self.loop_cpu = loop_cpu
+        self.probes = list(probes)
+        self.t0_ns = t0_ns
+        self.stalls: list[Stall] = []
+        self._pending: list[tuple[Stall, int, int, list[float]]] = []
+        self._steal = read_steal_ms()
+        self._steal_ns = time.perf_counter_ns()
+
+    def event(self, deadline_ns: int, wake_ns: int) -> Stall:
+        """A missed deadline (rare; allocates): attributed by :meth:`tick` a few ms later."""
+        st = Stall((wake_ns - self.t0_ns) / 1e9, (wake_ns - deadline_ns) / 1e6)
+        self.stalls.append(st)
+        self._pending.append((st, deadline_ns, wake_ns, self._steal))
+        return st
+
+    def tick(self, now_ns: int) -> None:
+        """Off the deadline, every ~100 ms and after events: read the probes, attribute due events."""
+        if self._pending and now_ns - self._pending[0][2] >= ATTRIBUTE_AFTER_NS:
+            self._attribute_due(now_ns)
+        elif now_ns - self._steal_ns >= 100_000_000:
+            self._steal, self._steal_ns = read_steal_ms(), now_ns
+            for p in self.probes:
+                p.poll()
+
+    def finish(self) -> None:
+        """Attribute every pending event (end of the run)."""
+        self._attribute_due(None)
+
+    def _attribute_due(self, now_ns: int | None) -> None:
+        for p in self.probes:
+            p.poll()
+        steal_now = read_steal_ms()
+        keep = []
+        for st, dl, wake, steal0 in self._pending:
+            if now_ns is not None and now_ns - wake < ATTRIBUTE_AFTER_NS:
+                keep.append((st, dl, wake, steal0))
+                continue
+            self.attribute(st, dl, wake, steal0, steal_now)
+        self._pending = keep
+        self._steal, self._steal_ns = steal_now, time.perf_counter_ns()
+
+    def attribute(self, st: Stall, dl: int, wake: int, steal0: Sequence[float], steal1: Sequence[float]) -> None:
+        """Fill ``st.cause``, ``cpus``, ``steal_ms`` and ``probe_ms`` from the probes and the steal time."""
+        cpu = self.loop_cpu
+        if cpu is not None and cpu < len(steal0) and cpu < len(steal1):
+            st.steal_ms = steal1[cpu] - steal0[cpu]
+        half = 0.5 * st.ms
+        late = {p.cpu: p.late_ms(dl, wake) for p in self.probes}
+        st.cpus = sum(1 for v in late.values() if v >= half)
+        st.probe_ms = late.get(cpu, 0.0) if cpu is not None else 0.0
+        if cpu is not None and cpu in late:
+            st.cause = "host" if st.probe_ms >= half else "own"
+        else:
+            st.cause = "host" if st.steal_ms >= half or st.cpus > 0 else "own"
+
+    def host_freezes(self) -> list[dict]:
+        """The report's ``host_freezes``: ``[{time_s, ms, steal_ms, cpus}]``."""
+        return [{"time_s": round(s.time_s, 6), "ms": round(s.ms, 3), "steal_ms": round(s.steal_ms, 1),
+                 "cpus": s.cpus} for s in self.stalls if s.cause == "host"]
+
+    def close(self) -> None:
+        """Stop the probes."""
+        for p in self.probes:
+            p.close()
+
+
+if __name__ == "__main__":
+    probe_main(int(sys.argv[1]))

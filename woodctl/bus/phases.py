@@ -1,0 +1,468 @@
+"""The loop's logic for one cycle, off the deadline: feedback, monitor, watchdogs, the phase, the commands.
+
+:class:`LoopLogic` is everything the cyclic loop decides; it never waits and
+never touches the bus (the frames it wants sent besides SYNC, RPDOs and the
+heartbeat go to :attr:`LoopLogic.outbox`).  The real-time driver
+(:mod:`woodctl.bus.cyclic`) calls :meth:`LoopLogic.step` once per cycle,
+after it has sent the cycle's frames; a unit test calls it with lock-step
+simulated drives and its own clock.
+
+Phases: START (NMT start) -> WAIT_FEEDBACK (first TPDO of every drive; the
+start-tolerance check) -> ENABLE (CiA 402 to OPERATION_ENABLED, target =
+actual) -> PREROLL (only when the actual position is not the plan's first
+point: a quintic blend within half the limits) -> STREAM (one setpoint per
+SYNC from :class:`~woodctl.bus.setpoints.TableSetpoints`) -> SETTLE (hold the
+final setpoint) -> FINISH (DISABLE_VOLTAGE, NMT pre-operational) -> DONE.
+On the first fault: STOP (QUICK_STOP to every axis until each reports
+QUICK_STOP_ACTIVE, SWITCH_ON_DISABLED or FAULT) -> STOP_DISABLE
+(DISABLE_VOLTAGE; FAULT_RESET with its bit-7 edge for a drive in FAULT) ->
+DONE.  A fault found in cycle k gives quick-stop controlwords in the RPDOs
+of cycle k+1.  A drive whose TPDOs stopped is asked for its statusword by
+SDO (frames from the loop, answers through the receive thread).
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+import os
+import signal
+from dataclasses import dataclass, field
+from typing import Any, Callable, Sequence
+
+from . import cia402
+from .cia402 import Command, State
+from .config import AxisConfig, LoopTimeouts
+from .faultlog import FaultKind, FaultLog
+from .history import History
+from .hostwatch import HostWatch, Stall
+from .monitor import AxisStats, Monitor
+from .receiver import Feedback, sdo_read_request, sdo_write_u16_request
+from .setpoints import TableSetpoints
+from .tracking import TpdoTracker
+from . import watchdogs
+
+__all__ = ["Phase", "LoopLogic", "LoopResult", "MOTION_PHASES", "STOP_PHASES", "cw_toward", "blend"]
+
+#: Settling: every axis within this many counts for SETTLE_CONSECUTIVE cycles in a row.
+SETTLE_TOL_COUNTS = 2
+SETTLE_CONSECUTIVE = 10
+#: Read the statusword of a drive without TPDOs by SDO every this many cycles (stop phases).
+SDO_POLL_CYCLES = 10
+_STOPPED = frozenset({State.QUICK_STOP_ACTIVE, State.SWITCH_ON_DISABLED, State.FAULT})
+_CW = cia402.CONTROLWORD
+
+
+class Phase(enum.StrEnum):
+    """The loop's phases (see the module docstring)."""
+
+    START = "start"
+    WAIT_FEEDBACK = "wait-feedback"
+    ENABLE = "enable"
+    PREROLL = "preroll"
+    STREAM = "stream"
+    SETTLE = "settle"
+    FINISH = "finish"
+    STOP = "stop"
+    STOP_DISABLE = "stop-disable"
+    DONE = "done"
+
+
+MOTION_PHASES = frozenset({Phase.PREROLL, Phase.STREAM, Phase.SETTLE})
+STOP_PHASES = frozenset({Phase.STOP, Phase.STOP_DISABLE})
+#: phases whose drives must answer every SYNC and stay enabled
+WATCHED_PHASES = MOTION_PHASES | {Phase.ENABLE}
+
+
+@dataclass
+class LoopResult:
+    """What one cyclic run produced (turned into the metrics report by the executor)."""
+
+    cycle_s: float
+    cycles: int = 0
+    missed_cycles: int = 0
+    tpdo_late: int = 0
+    faults: list = field(default_factory=list)
+    stop_latency_s: float | None = None
+    exit_reason: str = "completed"
+    refusal: str | None = None
+    final_states: list[State | None] = field(default_factory=list)
+    final_error: list[float] = field(default_factory=list)
+    stats: list[AxisStats] = field(default_factory=list)
+    stream_start_s: float | None = None
+    realtime: dict[str, Any] = field(default_factory=dict)
+    send_errors: int = 0
+    unconfirmed_nodes: list[int] = field(default_factory=list)
+    stop_states: dict[int, str] = field(default_factory=dict)
+    t0_ns: int = 0
+    stalls: list[Stall] = field(default_factory=list)
+    first_fault_cycle: int | None = None
+    lateness_ns: Any = None                 # array('q') per cycle: wake-up minus deadline
+    cpu_ns: Any = None                      # array('q') per cycle: the loop thread's CPU time
+    history: dict[str, Any] | None = None
+
+
+class LoopLogic:
+    """The per-cycle logic of one run (see the module docstring).
+
+    Parameters
+    ----------
+    axes : sequence of AxisConfig
+    cycle_s : float
+    timeouts : LoopTimeouts
+    setpoints : TableSetpoints
+    feedback : Feedback
+        Filled by the receive thread.
+    heartbeat_timeout_ms : int
+        Consumer timeout for the drives' heartbeats.
+    rx_alive : callable
+        Whether the receive thread still runs.
+    log_error : callable
+        The frame log's write error, or None.
+    signal_flag : callable
+        The first SIGINT/SIGTERM as ``(kind, ns)``, or None.
+    sigint_at, master_stalls :
+        Executor-side injections: SIGINT and loop stalls ``(at_s, ms)``, seconds after streaming starts.
+    """
+
+    def __init__(self, axes: Sequence[AxisConfig], cycle_s: float, timeouts: LoopTimeouts,
+                 setpoints: TableSetpoints, feedback: Feedback, heartbeat_timeout_ms: int,
+                 rx_alive: Callable[[], bool] = lambda: True, log_error: Callable[[], str | None] = lambda: None,
+                 signal_flag: Callable[[], tuple[str, int] | None] = lambda: None,
+                 sigint_at: float | None = None, master_stalls: Sequence[tuple[float, float]] = (),
+                 record_history: bool = True, hostwatch: HostWatch | None = None):
+        n = len(axes)
+        self.n = n
+        self.axes = list(axes)
+        self.nodes = [a.node for a in axes]
+        self.cycle_s = float(cycle_s)
+        self.to = timeouts
+        self.setpoints = setpoints
+        self.fb = feedback
+        self.hb_timeout_ns = int(heartbeat_timeout_ms * 1e6)
+        self.rx_alive, self.log_error, self.signal_flag = rx_alive, log_error, signal_flag
+        self.sigint_at = sigint_at
+        self.master_stalls = sorted(master_stalls)
+        self.tr = TpdoTracker(n)
+        self.mon = Monitor(axes, cycle_s)
+        self.faults = FaultLog(self.nodes)
+        self.host = hostwatch if hostwatch is not None else HostWatch(None)
+        self.history = History(n, setpoints.n_rows + int(5.0 / cycle_s)) if record_history else None
+        self.res = LoopResult(cycle_s=self.cycle_s, stats=self.mon.stats)
+        self.phase = Phase.START
+        self.phase_k = 0
+        self.k_stream0: int | None = None
+        self.k_ref: int | None = None              # SYNC index of stream time 0 (history time axis)
+        self.preroll: list[list[int]] = []
+        self.settle_ok = 0
+        self.stopped_ns: int | None = None
+        self.sigint_sent = False
+        self.rpdo_on = False
+        self.stall_request_ms = 0.0                # a master-stall injection due: the driver sleeps this long
+        self.cw = [_CW[Command.DISABLE_VOLTAGE]] * n
+        self.last_cw = list(self.cw)
+        self.target = [0] * n
+        self.ring = [[0] * n for _ in range(5)]    # targets sent at SYNC k (index k % 5)
+        self.plan_start = [0] * n
+        setpoints.first(self.plan_start)
+        self.outbox: list = []                     # extra frames to send this cycle (NMT, SDO)
+        self.send_error: str | None = None
+        self.missed_run = 0
+        self.last_sync_ns = 0                      # the SYNC before a run of missed cycles
+        self.t0_ns = 0
+        self._max_missed = timeouts.max_missed(cycle_s)
+        self._stale = timeouts.stale_cycles(cycle_s)
+        self._handlers = {Phase.START: self._start, Phase.WAIT_FEEDBACK: self._wait_feedback,
+                          Phase.ENABLE: self._enable, Phase.PREROLL: self._preroll, Phase.STREAM: self._stream,
+                          Phase.SETTLE: self._settle, Phase.FINISH: self._finish, Phase.STOP: self._stop,
+                          Phase.STOP_DISABLE: self._stop_disable}
+
+    # ------------------------------------------------------------------ driver interface
+    @property
+    def done(self) -> bool:
+        """True once the run is over."""
+        return self.phase is Phase.DONE
+
+    def begin(self, t0_ns: int) -> None:
+        """The first deadline is at ``t0_ns`` (the time origin of faults and stalls)."""
+        self.t0_ns = t0_ns
+        self.faults.t0_ns = t0_ns
+        self.host.t0_ns = t0_ns
+        self.res.t0_ns = t0_ns
+
+    def step(self, k: int, now_ns: int, skipped: int = 0, deadline_ns: int = 0) -> None:
+        """Cycle ``k``, after SYNC k and its RPDOs went out: decide the next cycle's commands.
+
+        ``skipped``: deadlines the driver found missed before this cycle (the SYNC gap was ``skipped + 1``
+        cycles); ``deadline_ns`` the first of them.
+        """
+        if skipped:
+            self.res.missed_cycles += skipped
+            if not self.missed_run:
+                self.last_sync_ns = deadline_ns - int(self.cycle_s * 1e9)
+            self.missed_run += skipped
+            self.host.event(deadline_ns, now_ns)
+        else:
+            self.missed_run = 0
+        if self.outbox:
+            self.outbox.clear()
+        ring = self.ring[k % 5]
+        if self.rpdo_on:
+            for i in range(self.n):
+                ring[i] = self.target[i]
+        tr = self.tr
+        tr.update(k, self.phase in WATCHED_PHASES)
+        for i, (sw, _ns) in self.fb.sdo_status.items():
+            tr.set_state(i, sw)
+        if self.phase in MOTION_PHASES or self.phase in STOP_PHASES:
+            self._monitor(k, now_ns)
+        if self.phase is not Phase.START:
+            watchdogs.check(self, k, now_ns)
+        self._injections(k)
+        if self.faults.any and self.phase not in STOP_PHASES:
+            self._enter(Phase.STOP, k)
+        self._handlers[self.phase](k, now_ns)
+        for i in range(self.n):
+            self.last_cw[i] = self.cw[i]
+        self.host.tick(now_ns)
+
+    # ------------------------------------------------------------------ pieces of a cycle
+    def fault(self, kind: str, axis: int | None, detail: str, now_ns: int, k: int) -> None:
+        """Record a fault (the controlled stop starts in this cycle)."""
+        row = self.faults.report(kind, axis, detail, now_ns, k)
+        first = self.res.first_fault_cycle
+        if row is not None and (first is None or k < first):
+            self.res.first_fault_cycle = k
+
+    def _monitor(self, k: int, now_ns: int) -> None:
+        r = self.ring
+        lo, mid, hi = r[(k - 4) % 5], r[(k - 3) % 5], r[(k - 2) % 5]
+        over = self.mon.step(self.tr, lo, mid, hi, check=self.phase in MOTION_PHASES)
+        if over >= 0:
+            fe = self.mon.following_error(over, mid, self.tr.pos)
+            self.fault(FaultKind.FOLLOWING_ERROR, over, f"|target - actual| = {fe:.6g} over window "
+                       f"{self.axes[over].following_error:g}", now_ns, k)
+        if self.history is not None and self.k_ref is not None:
+            self.history.add((k - 2 - self.k_ref) * self.cycle_s, r[(k - 1) % 5], self.tr.pos, self.mon.est,
+                             self.tr.fresh)
+
+    def _injections(self, k: int) -> None:
+        if self.k_stream0 is None or self.phase in STOP_PHASES:
+            return
+        t = (k - self.k_stream0) * self.cycle_s
+        if self.sigint_at is not None and not self.sigint_sent and t >= self.sigint_at:
+            self.sigint_sent = True
+            os.kill(os.getpid(), signal.SIGINT)
+        if self.master_stalls and t >= self.master_stalls[0][0]:
+            self.stall_request_ms = self.master_stalls.pop(0)[1]
+
+    def _enter(self, phase: Phase, k: int) -> None:
+        self.phase, self.phase_k = phase, k
+
+    def _all_states(self, wanted: State) -> bool:
+        return all(s is wanted for s in self.tr.states)
+
+    def _cw_all(self, target: State) -> None:
+        for i in range(self.n):
+            self.cw[i] = cw_toward(self.tr.states[i], target, self.last_cw[i])
+
+    def _nmt(self, command: int) -> None:
+        import can
+        for n in self.nodes:
+            self.outbox.append(can.Message(arbitration_id=cia402.NMT_COB_ID, data=[command, n],
+                                           is_extended_id=False))
+
+    def _elapsed(self, k: int) -> float:
+        return (k - self.phase_k) * self.cycle_s
+
+    # ------------------------------------------------------------------ phases
+    def _start(self, k: int, now_ns: int) -> None:
+        self._nmt(0x01)                            # NMT start, right after the first executor heartbeat
+        self._enter(Phase.WAIT_FEEDBACK, k)
+
+    def _wait_feedback(self, k: int, now_ns: int) -> None:
+        tr = self.tr
+        if all(s >= 0 for s in tr.sync) and tr.all_fresh():
+            far = self._start_check()
+            if far:
+                self.res.refusal = "; ".join(far)
+                self._nmt(0x80)                    # back to pre-operational
+                self._enter(Phase.DONE, k)
+                return
+            for i in range(self.n):
+                self.target[i] = tr.pos[i]
+                self.mon.reset(i, tr.pos[i])
+                for row in self.ring:
+                    row[i] = tr.pos[i]
+            self.rpdo_on = True
+            self.preroll = blend(list(tr.pos), self.plan_start, [a.counts_per_unit for a in self.axes],
+                                 [a.v_max for a in self.axes], [a.a_max for a in self.axes], self.cycle_s)
+            self._enter(Phase.ENABLE, k)
+        elif k - self.phase_k > self.to.cycles(self.to.feedback_s, self.cycle_s, at_least=50):
+            missing = [str(self.nodes[i]) for i in range(self.n) if tr.sync[i] < 0]
+            self.fault(FaultKind.TPDO_STALE, None, f"no TPDO after NMT start from node(s) "
+                       f"{', '.join(missing) or '?'} within {self.to.feedback_s:g} s", now_ns, k)
+            self._enter(Phase.STOP, k)
+
+    def _start_check(self) -> list[str]:
+        far = []
+        for i, a in enumerate(self.axes):
+            d = abs(self.plan_start[i] - self.tr.pos[i]) / a.counts_per_unit
+            if d > a.start_tolerance:
+                far.append(f"axis {i + 1} ({a.name}, node {a.node}) is {d:.6g} from the plan's first point "
+                           f"(tolerance {a.start_tolerance:g})")
+        return far
+
+    def _enable(self, k: int, now_ns: int) -> None:
+        if self._all_states(State.OPERATION_ENABLED) and self.tr.all_fresh():
+            if self.preroll:
+                self._enter(Phase.PREROLL, k)
+                self.k_ref = k + len(self.preroll) + 1
+                self._preroll(k, now_ns)
+            else:
+                self._begin_stream(k)
+        elif self._elapsed(k) > self.to.enable_s:
+            bad = [f"node {self.nodes[i]} {s.name if s else '?'}" for i, s in enumerate(self.tr.states)
+                   if s is not State.OPERATION_ENABLED]
+            self.fault(FaultKind.ENABLE_TIMEOUT, None, f"not OPERATION_ENABLED after {self.to.enable_s:g} s: "
+                       f"{', '.join(bad)}", now_ns, k)
+            self._enter(Phase.STOP, k)
+            self._stop(k, now_ns)
+        else:
+            self._cw_all(State.OPERATION_ENABLED)
+
+    def _preroll(self, k: int, now_ns: int) -> None:
+        j = k - self.phase_k
+        if j < len(self.preroll):
+            row = self.preroll[j]
+            for i in range(self.n):
+                self.target[i] = row[i]
+                self.cw[i] = _CW[Command.ENABLE_OPERATION]
+        else:
+            self._begin_stream(k)
+
+    def _begin_stream(self, k: int) -> None:
+        """Streaming starts: row 0 (where the axes stand) goes out at SYNC k+1, stream time 0."""
+        self._enter(Phase.STREAM, k)
+        self.k_stream0 = k + 1
+        self.k_ref = self.k_stream0
+        self.res.stream_start_s = self.k_stream0 * self.cycle_s
+        self.setpoints.start()
+        self.setpoints.first(self.target)
+        for i in range(self.n):
+            self.cw[i] = _CW[Command.ENABLE_OPERATION]
+
+    def _stream(self, k: int, now_ns: int) -> None:
+        if not self.setpoints.advance(self.target):
+            self._enter(Phase.SETTLE, k)
+            self.settle_ok = 0
+        for i in range(self.n):
+            self.cw[i] = _CW[Command.ENABLE_OPERATION]
+
+    def _settle(self, k: int, now_ns: int) -> None:
+        self.setpoints.final(self.target)
+        tr = self.tr
+        if all(tr.fresh[i] and abs(tr.pos[i] - self.target[i]) <= SETTLE_TOL_COUNTS for i in range(self.n)):
+            self.settle_ok += 1
+        else:
+            self.settle_ok = 0
+        t = self._elapsed(k)
+        if (t >= self.to.settle_min_s and self.settle_ok >= SETTLE_CONSECUTIVE) or t >= self.to.settle_max_s:
+            self.res.final_error = [abs(tr.pos[i] - self.target[i]) / a.counts_per_unit
+                                    for i, a in enumerate(self.axes)]
+            self._enter(Phase.FINISH, k)
+            self._finish(k, now_ns)
+
+    def _finish(self, k: int, now_ns: int) -> None:
+        self._cw_all(State.SWITCH_ON_DISABLED)
+        if (self._all_states(State.SWITCH_ON_DISABLED) and k > self.phase_k + 1) or \
+                self._elapsed(k) > self.to.disable_s:
+            self._nmt(0x80)
+            self._enter(Phase.DONE, k)
+
+    def _stop(self, k: int, now_ns: int) -> None:
+        self._cw_all(State.QUICK_STOP_ACTIVE)
+        self._poll_blind(k, resets=False)
+        states = self.tr.states
+        all_stopped = all(s in _STOPPED for s in states)
+        if all_stopped and self.stopped_ns is None:
+            self.stopped_ns = now_ns
+        if all_stopped or self._elapsed(k) > self.to.quick_stop_s:
+            self.res.unconfirmed_nodes = [self.nodes[i] for i, s in enumerate(states) if s not in _STOPPED]
+            self.res.stop_states = {self.nodes[i]: (s.name if s else "UNKNOWN") for i, s in enumerate(states)}
+            self._enter(Phase.STOP_DISABLE, k)
+
+    def _stop_disable(self, k: int, now_ns: int) -> None:
+        self._cw_all(State.SWITCH_ON_DISABLED)
+        self._poll_blind(k, resets=True)
+        done = self._all_states(State.SWITCH_ON_DISABLED) and k > self.phase_k + 1
+        if done or self._elapsed(k) > self.to.disable_s + self.to.fault_reset_s:
+            self._nmt(0x80)
+            self._enter(Phase.DONE, k)
+
+    def _poll_blind(self, k: int, resets: bool) -> None:
+        """Drives whose TPDOs stopped: read 0x6041 by SDO; in FAULT, reset by SDO (0x6040 = 0, then 0x80)."""
+        j = k - self.phase_k
+        for i in range(self.n):
+            if self.tr.age[i] < self._stale or self.tr.sync[i] < 0:
+                continue
+            node = self.nodes[i]
+            if resets and self.tr.states[i] is State.FAULT and j % 25 in (1, 3):
+                value = _CW[Command.DISABLE_VOLTAGE] if j % 25 == 1 else _CW[Command.FAULT_RESET]
+                self.outbox.append(sdo_write_u16_request(node, 0x6040, 0, value))
+            elif j % SDO_POLL_CYCLES == 0:
+                self.outbox.append(sdo_read_request(node, 0x6041, 0))
+
+    # ------------------------------------------------------------------ end
+    def finish(self, cycles: int) -> LoopResult:
+        """Close the run: attribution of stalls, final states and errors, exit reason, stop latency."""
+        res = self.res
+        self.host.finish()
+        res.cycles = cycles
+        res.tpdo_late = self.tr.late
+        res.stalls = list(self.host.stalls)
+        watchdogs.attribute_missed_faults(self)
+        res.final_states = list(self.tr.states)
+        if not res.final_error:
+            res.final_error = [abs(self.target[i] - self.tr.pos[i]) / a.counts_per_unit
+                               for i, a in enumerate(self.axes)]
+        res.faults = self.faults.sorted()
+        res.exit_reason = self.faults.exit_reason()
+        if self.faults.any and self.stopped_ns is not None:
+            res.stop_latency_s = max(0.0, (self.stopped_ns - self.faults.first_ns) / 1e9)
+        if not self.faults.any and res.refusal is not None:
+            res.exit_reason = "refused"
+        res.history = self.history.arrays() if self.history is not None else None
+        return res
+
+
+def cw_toward(state: State | None, target: State, last_cw: int) -> int:
+    """Controlword that moves a drive from ``state`` toward ``target`` (fault reset with its bit-7 edge)."""
+    if state is None:
+        return _CW[Command.DISABLE_VOLTAGE]
+    cmd = cia402.next_command(state, target)
+    if cmd is None:
+        cmd = cia402.hold_command(target)
+        if state is State.FAULT or state is State.FAULT_REACTION_ACTIVE:
+            return _CW[Command.DISABLE_VOLTAGE] if target is not State.QUICK_STOP_ACTIVE else _CW[Command.QUICK_STOP]
+    if cmd is Command.FAULT_RESET and last_cw & cia402.CW_FAULT_RESET:
+        return _CW[Command.DISABLE_VOLTAGE]       # bit 7 low first: reset acts on the edge
+    return _CW[cmd]
+
+
+def blend(start: list[int], end: list[int], cpu: list[float], v_max: list[float], a_max: list[float],
+          dt: float) -> list[list[int]]:
+    """Rest-to-rest quintic from ``start`` to ``end`` (counts) within half of v_max and a_max; [] when equal."""
+    d = [abs(e - s) / c for s, e, c in zip(start, end, cpu)]
+    if all(abs(e - s) < 1 for s, e in zip(start, end)):
+        return []
+    T = dt
+    for di, v, a in zip(d, v_max, a_max):
+        T = max(T, 1.875 * di / (0.5 * v), math.sqrt(5.7735 * di / (0.5 * a)))
+    n = int(math.ceil(T / dt))
+    out = []
+    for j in range(1, n + 1):
+        s = j / n
+        b = s * s * s * (10 - 15 * s + 6 * s * s)
+        out.append([int(round(s0 + (e - s0) * b)) for s0, e in zip(start, end)])
+    return out

@@ -1,0 +1,98 @@
+"""The bus session: the open bus and everything attached to it, closed in order on every exit path.
+
+:class:`BusSession` opens the python-can bus, the frame log, the feedback
+decoder, the one receive thread, the canopen network used for SDO (through
+a :class:`~woodctl.bus.log.CountingBus`, so SDO and NMT frames are logged
+too) and, when asked, the freeze probes (:mod:`woodctl.bus.hostwatch`).  On
+exit the receive thread stops, the frame log is written and renamed into
+place, the bus is shut down and the probes end.
+"""
+
+from __future__ import annotations
+
+import os
+from typing import Any, Sequence
+
+import can
+
+from ..errors import UsageError
+from .hostwatch import FreezeProbe
+from .log import CountingBus, FrameLog
+from .receiver import Feedback, Receiver
+
+__all__ = ["BusSession", "open_bus"]
+
+
+def open_bus(interface: str, channel: str, bitrate: int = 0, **kwargs: Any) -> can.BusABC:
+    """``can.Bus`` (the cheap-copy virtual bus for ``virtual``); exit 2 when it cannot be opened."""
+    kw = dict(kwargs)
+    if interface not in ("virtual", "socketcan") and bitrate:
+        kw.setdefault("bitrate", bitrate)
+    try:
+        if interface == "virtual":
+            from .vbus import FastVirtualBus
+            return FastVirtualBus(channel=channel, **kw)
+        return can.Bus(interface=interface, channel=channel, **kw)
+    except (can.CanError, OSError, ValueError, ImportError, NotImplementedError) as exc:
+        raise UsageError(f"--interface {interface} --channel {channel}: cannot open the bus ({exc})") from None
+
+
+class BusSession:
+    """Context manager holding bus, log, feedback, receive thread, canopen network and freeze probes.
+
+    Parameters
+    ----------
+    interface, channel, bitrate : python-can bus
+    nodes : sequence of int
+    log_path : str or None
+        Frame log (``.blf`` / ``.asc``); None: frames are counted only.
+    probes : bool
+        Start a freeze probe on every CPU (only useful with SCHED_FIFO).
+    """
+
+    def __init__(self, interface: str, channel: str, bitrate: int, nodes: Sequence[int], log_path: str | None,
+                 probes: bool = False, bus_kwargs: dict[str, Any] | None = None):
+        self.args = (interface, channel, bitrate, dict(bus_kwargs or {}))
+        self.nodes = list(nodes)
+        self.log_path = log_path
+        self.want_probes = probes
+        self.bus: can.BusABC | None = None
+        self.log: FrameLog | None = None
+        self.feedback: Feedback | None = None
+        self.receiver: Receiver | None = None
+        self.network: Any = None
+        self.probes: list[FreezeProbe] = []
+
+    def __enter__(self) -> "BusSession":
+        import canopen   # here, not at module level: ``--dry-run`` and ``--help`` never need it
+        interface, channel, bitrate, kw = self.args
+        self.bus = open_bus(interface, channel, bitrate, **kw)
+        try:
+            self.log = FrameLog(self.log_path)
+            self.feedback = Feedback(self.nodes, self.log)
+            self.network = canopen.Network()
+            self.network.bus = CountingBus(self.bus, self.log)
+            self.receiver = Receiver(self.bus, self.feedback, self.log, self.network).start()
+            if self.want_probes:
+                for cpu in sorted(os.sched_getaffinity(0)):
+                    p = FreezeProbe.start(cpu)
+                    if p is not None:
+                        self.probes.append(p)
+        except BaseException:
+            self.__exit__(None, None, None)
+            raise
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        if self.receiver is not None:
+            self.receiver.stop()
+        if self.log is not None:
+            self.log.close()
+        if self.bus is not None:
+            try:
+                self.bus.shutdown()
+            except Exception:  # noqa: BLE001 - closing on the way out
+                pass
+        for p in self.probes:
+            p.close()
+        self.probes = []

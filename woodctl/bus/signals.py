@@ -1,0 +1,54 @@
+"""SIGINT and SIGTERM during a run: remembered, never raised, so the controlled stop can run.
+
+:class:`SignalCatcher` is the one place the executor installs its handlers
+(main thread only; elsewhere it does nothing).  The first signal is kept as
+``(kind, perf_counter_ns)``; bring-up checks it between steps
+(:meth:`SignalCatcher.check` raises :class:`~woodctl.errors.Interrupted`,
+nothing enabled yet), the loop polls it every cycle and stops the axes.
+The previous handlers are restored on exit.
+"""
+
+from __future__ import annotations
+
+import signal
+import threading
+import time
+from typing import Any
+
+from ..errors import Interrupted
+
+__all__ = ["SignalCatcher"]
+
+_KINDS = {signal.SIGINT: "sigint", signal.SIGTERM: "sigterm"}
+
+
+class SignalCatcher:
+    """Context manager: remember the first SIGINT/SIGTERM (see the module docstring)."""
+
+    def __init__(self) -> None:
+        self.first: tuple[str, int] | None = None
+        self._old: dict[int, Any] = {}
+
+    def __enter__(self) -> "SignalCatcher":
+        if threading.current_thread() is threading.main_thread():
+            for s in _KINDS:
+                self._old[s] = signal.signal(s, self._on_signal)
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        for s, h in self._old.items():
+            signal.signal(s, h)
+        self._old.clear()
+
+    def _on_signal(self, signum: int, frame: Any) -> None:
+        if self.first is None:
+            self.first = (_KINDS.get(signum, "sigint"), time.perf_counter_ns())
+
+    def flag(self) -> tuple[str, int] | None:
+        """The first signal as ``(kind, ns)``, or None."""
+        return self.first
+
+    def check(self, where: str = "bring-up") -> None:
+        """Raise Interrupted (exit 130) when a signal came."""
+        if self.first is not None:
+            raise Interrupted(f"{self.first[0].upper()} during {where}; nothing was enabled")
