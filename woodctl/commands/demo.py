@@ -27,8 +27,6 @@ from typing import Any, Sequence
 
 from .stream import _bitrate, _cycle_ms
 
-#: Smallest drive-side SYNC timeout for simulated drives sharing a host with the executor (s).
-SIM_SYNC_TIMEOUT_S = 0.020
 #: the simulated drives run in the executor's process: their threads get SCHED_FIFO this far below the loop
 #: (below the receive thread), so a busy machine cannot preempt one that holds the GIL
 IN_PROCESS_DRIVES_FIFO_BELOW = 20
@@ -38,9 +36,10 @@ IN_PROCESS_DRIVE_THREADS = ("Notifier for bus", "Cyclic send task", "woodctl-sim
 OUT_FILES = ("frames.blf", "tracking.png", "plan.json", "report.json")
 
 
-def sim_sync_timeout_factor(cycle_s: float, timeout_s: float = SIM_SYNC_TIMEOUT_S) -> float:
-    """``sync_timeout_factor`` for simulated drives: 1.5 cycles, but at least ``timeout_s``."""
-    return max(1.5, timeout_s / cycle_s)
+def drive_sync_factor(timeouts: Any, cycle_s: float) -> float:
+    """The simulated drives' SYNC timeout in cycles: the ride-through rule's (LoopTimeouts.drive_sync_timeout_s)."""
+    from ..sim.rig import sim_sync_timeout_factor
+    return max(sim_sync_timeout_factor(cycle_s), timeouts.drive_sync_timeout_s / cycle_s)
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -79,47 +78,10 @@ def check_outputs(ns: argparse.Namespace) -> Path | None:
 
 
 def split_injections(specs: Sequence[str]) -> tuple[list, list[tuple[float, float]]]:
-    """(drive and signal injections, master stalls ``(at_s, ms)``) from the ``--inject`` values."""
+    """(every injection, the master stalls as ``(at_s, ms)``) from the ``--inject`` values (exit 2 when bad)."""
     from ..sim.faults import parse_injects
-    stalls: list[tuple[float, float]] = []
-    rest = []
-    for spec in specs:
-        if spec.strip().lower().startswith("master-stall"):
-            stalls.append(_master_stall(spec))
-        else:
-            rest.append(spec)
-    return parse_injects(rest), stalls
-
-
-def _master_stall(spec: str) -> tuple[float, float]:
-    """``master-stall:at=T:ms=M`` -> (T, M)."""
-    import math
-    from ..errors import UsageError
-    vals = {}
-    for item in spec.strip().split(":")[1:]:
-        key, sep, value = item.partition("=")
-        if not sep or key.strip() not in ("at", "ms") or key.strip() in vals:
-            raise UsageError(f"--inject: bad value {spec!r}: expected master-stall:at=T:ms=M")
-        try:
-            vals[key.strip()] = float(value)
-        except ValueError:
-            raise UsageError(f"--inject: bad value {spec!r}: {key.strip()}={value!r} is not a number") from None
-    if set(vals) != {"at", "ms"} or not all(math.isfinite(v) and v >= 0 for v in vals.values()) or vals["ms"] <= 0:
-        raise UsageError(f"--inject: bad value {spec!r}: expected master-stall:at=T:ms=M with T >= 0, M > 0")
-    return vals["at"], vals["ms"]
-
-
-def check_times(injections: Sequence, stalls: Sequence[tuple[float, float]], plan_end_s: float) -> None:
-    """An injection after the plan's end never fires: bad input (exit 2)."""
-    from ..errors import UsageError
-    for f in injections:
-        if f.at > plan_end_s:
-            raise UsageError(f"--inject: bad value {f.spec()!r}: at={f.at:g} s is after the plan's end "
-                             f"({plan_end_s:.4g} s)")
-    for at, ms in stalls:
-        if at > plan_end_s:
-            raise UsageError(f"--inject: bad value 'master-stall:at={at:g}:ms={ms:g}': at={at:g} s is after the "
-                             f"plan's end ({plan_end_s:.4g} s)")
+    injections = parse_injects(list(specs))
+    return injections, [(i.at, float(i.ms)) for i in injections if i.kind == "master-stall"]
 
 
 def demo_options(task: Any, ns: argparse.Namespace, injections: Sequence, stalls: Sequence[tuple[float, float]],
@@ -153,7 +115,8 @@ def run(ns: argparse.Namespace) -> int:
     t0 = time.perf_counter()
     plan = make_plan(task, "goldspso", "sync", seed=task.optimizer.seed)
     t_plan = time.perf_counter() - t0
-    check_times(injections, stalls, plan.total_time)
+    from ..sim.faults import check_times
+    check_times(injections, plan.total_time)
     opts = demo_options(task, ns, injections, stalls, out_dir)
     prep = prepare(plan, opts, task_bitrate=task.can.bitrate)
     print(f"plan: GoldS-PSO, synchronized, seed {task.optimizer.seed}: segment times "
@@ -161,14 +124,13 @@ def run(ns: argparse.Namespace) -> int:
           f"({t_plan:.2f} s to plan)")
     for line in summary_lines(prep):
         print(line)
-    if injections or stalls:
-        print("inject: " + ", ".join([f.spec() for f in injections]
-                                     + [f"master-stall:at={a:g}:ms={m:g}" for a, m in stalls]))
+    if injections:
+        print("inject: " + ", ".join(f.spec() for f in injections))
     if out_dir is not None:
         plan.to_json(out_dir / "plan.json")
     sys.stdout.flush()
-    drives = start_sim(opts, task.waypoints[0], injections, task.can.heartbeat_ms,
-                       sim_sync_timeout_factor(opts.cycle_s, prep.timeouts.drive_sync_timeout_s))
+    factor = drive_sync_factor(prep.timeouts, opts.cycle_s)
+    drives = start_sim(opts, task.waypoints[0], injections, task.can.heartbeat_ms, factor)
     try:
         result = execute(prep)
     finally:
@@ -177,8 +139,7 @@ def run(ns: argparse.Namespace) -> int:
     report["info"]["planner"] = {"method": "goldspso", "mode": "sync", "seed": task.optimizer.seed,
                                  "segment_times": [float(t) for t in plan.segment_times],
                                  "total_time": float(plan.total_time), "planning_s": t_plan}
-    report["info"]["sim_sync_timeout_factor"] = sim_sync_timeout_factor(opts.cycle_s,
-                                                                        prep.timeouts.drive_sync_timeout_s)
+    report["info"]["sim_sync_timeout_factor"] = factor
     _write_outputs(result, report, plan, task, opts, out_dir, ns.json)
     print()
     print_planned_vs_tracked(prep, report)
@@ -215,7 +176,7 @@ def _write_outputs(result: Any, report: dict[str, Any], plan: Any, task: Any, op
 def start_sim(opts: Any, initial_positions: Sequence[float], injections: Sequence, heartbeat_ms: int,
               sync_timeout_factor: float) -> Any:
     """The simulated drives on the executor's virtual channel."""
-    from ..sim.drive import start_drives
+    from ..sim.rig import start_drives
     return start_drives({"interface": "virtual", "channel": opts.channel}, opts.nodes, opts.cycle_s,
                         [a.counts_per_unit for a in opts.axes], initial_positions=[float(x) for x in initial_positions],
                         faults=[f for f in injections if f.on_drive], heartbeat_ms=heartbeat_ms,
