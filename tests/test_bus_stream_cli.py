@@ -121,3 +121,84 @@ def test_stream_help_is_fast_and_lean():
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, check=True)
     lines = out.stdout.split("\n")
     assert lines[1] == "", lines                      # --help needs nothing but the standard library
+
+
+# --------------------------------------------------------------------------- the machine's limits, sizes, outputs
+
+def test_plan_for_a_faster_machine_is_refused_in_the_dry_run(tmp_path, capsys):
+    """A plan made for limits 3x higher, streamed with the paper's task: exit 1 (the task's limits win)."""
+    import re
+    from woodctl.planner import plan
+    from woodctl.task import load_task
+    text = (ROOT / "examples" / "paper.toml").read_text()
+    fast_text = re.sub(r"(?m)^(v_max|a_max) = ([0-9.]+)", lambda m: f"{m[1]} = {3 * float(m[2])}", text)
+    fast = tmp_path / "fast.toml"
+    fast.write_text(fast_text)
+    p = plan(load_task(fast), "goldspso", "sync", seed=1)
+    assert p.feasible                                    # on the fast machine
+    path = tmp_path / "fast_plan.json"
+    p.to_json(path)
+    code, out, err = _stream([path, "--task", TASK, "--interface", "virtual", "--channel", "x", "--dry-run"], capsys)
+    assert code == 1, (out, err)
+    assert err.count("\n") == 1 and "Traceback" not in err and "exact verification" in err and "acceleration peak 2.4 m/s^2 exceeds limit 0.8" in err, err
+
+
+def test_a_plan_too_long_for_a_setpoint_table_is_refused_before_allocating(tmp_path, capsys, paper_task):
+    """3 x 1e6 s at 2 ms would be 1.5e9 rows (11 GiB of samples): exit 2, at once."""
+    import time
+    from woodctl.planner import plan_from_times
+    p = plan_from_times(paper_task, [1e6, 1e6, 1e6])
+    path = tmp_path / "long.json"
+    p.to_json(path)
+    t0 = time.perf_counter()
+    code, out, err = _stream([path, "--task", TASK, "--interface", "virtual", "--channel", "x", "--dry-run"], capsys)
+    assert code == 2, (out, err)
+    assert time.perf_counter() - t0 < 5.0
+    assert "setpoints per axis" in err and "at most 2000000" in err and err.count("\n") == 1, err
+
+
+@pytest.mark.parametrize("cycle_from", ["flag", "task"])
+def test_cycle_longer_than_the_heartbeat_timeout_is_refused_up_front(plan_file, tmp_path, capsys, cycle_from):
+    args = [plan_file, "--interface", "virtual", "--channel", "x", "--dry-run", "--bitrate", "0"]
+    if cycle_from == "flag":
+        args += ["--task", TASK, "--cycle-ms", "255"]
+        name = "--cycle-ms"
+    else:
+        task = tmp_path / "t255.toml"
+        task.write_text((ROOT / "examples" / "paper.toml").read_text().replace("cycle_ms = 2.0", "cycle_ms = 255"))
+        args += ["--task", task]
+        name = "can.cycle_ms"
+    code, out, err = _stream(args, capsys)
+    assert code == 2, (out, err)
+    assert err.startswith(f"woodctl: error: {name}: 255 ms") and "can.heartbeat_timeout_ms = 150" in err, err
+
+
+def test_cycle_message_names_the_field_and_a_short_value(plan_file, tmp_path, capsys):
+    task = tmp_path / "t.toml"
+    task.write_text((ROOT / "examples" / "paper.toml").read_text().replace("cycle_ms = 2.0", "cycle_ms = 1e6"))
+    code, out, err = _stream([plan_file, "--task", task, "--interface", "virtual", "--channel", "x", "--dry-run",
+                              "--bitrate", "0"], capsys)
+    assert code == 2 and "can.cycle_ms: 1e+06 ms" in err and "--cycle-ms" not in err and len(err) < 200, err
+
+
+@pytest.mark.parametrize("flag,value", [("--report", "{tmp}"), ("--report", "{tmp}/missing/r.json"),
+                                        ("--log", "{tmp}/missing/f.blf"), ("--log", "{tmp}/f.txt"),
+                                        ("--report", "/proc/r.json")])
+def test_outputs_checked_before_anything_is_read(tmp_path, capsys, flag, value):
+    """A bad output path: exit 2 naming the flag, before the plan is even read (here it does not exist)."""
+    v = value.format(tmp=tmp_path)
+    code, out, err = _stream([tmp_path / "no-plan.json", "--task", TASK, "--interface", "virtual", "--channel", "x",
+                              "--dry-run", flag, v], capsys)
+    assert code == 2 and err.startswith(f"woodctl: error: {flag}:") and "no-plan" not in err, err
+    assert not list(tmp_path.glob("**/*.json")) and not list(tmp_path.glob("**/.f*"))
+
+
+def test_ride_through_flag_sets_the_limits_and_the_heartbeat_timeout(plan_file, capsys):
+    code, out, err = _stream([plan_file, "--task", TASK, "--interface", "virtual", "--channel", "x", "--dry-run",
+                              "--ride-through-ms", "100"], capsys)
+    assert code == 0, err
+    assert "ride through SYNC gaps up to 104 ms" in out and "heartbeat timeout 200 ms" in out
+    assert "0x1016:1 heartbeat consumer: node 0x7F, 200 ms" in out
+    code, out, err = _stream([plan_file, "--task", TASK, "--interface", "virtual", "--channel", "x", "--dry-run"],
+                             capsys)
+    assert "ride through SYNC gaps up to 3 ms" in out and "stale TPDO after 20 ms" in out

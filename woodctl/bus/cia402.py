@@ -5,54 +5,13 @@ Shared by the executor (``woodctl.bus``) and the simulated drive
 arguments or a constant; nothing waits, nothing touches a bus.  Import cost is
 the standard library only (``enum``, ``struct``).
 
-State machine
--------------
-``decode_statusword`` maps a statusword (0x6041) to a :class:`State` with the
-standard masks (0x4F for NOT_READY_TO_SWITCH_ON, SWITCH_ON_DISABLED,
-FAULT_REACTION_ACTIVE, FAULT; 0x6F for the others).  ``controlword_command``
-decodes a controlword (0x6040) into a :class:`Command` on the drive side,
-``TRANSITIONS`` is the standard's transition table 2..16 and
-``next_command`` gives the executor the next command on the path to a target.
-
-Command bit patterns (controlword bits 7, 3, 2, 1, 0; x = don't care):
-
-=================  =========  ========  ===========
-command            bits       sent      transitions
-=================  =========  ========  ===========
-SHUTDOWN           0 x 1 1 0  0x0006    2, 6, 8
-SWITCH_ON          0 0 1 1 1  0x0007    3
-ENABLE_OPERATION   0 1 1 1 1  0x000F    4, 16 (and 3+4 from READY_TO_SWITCH_ON)
-DISABLE_VOLTAGE    0 x x 0 x  0x0000    7, 9, 10, 12
-QUICK_STOP         0 x 0 1 x  0x0002    7, 10, 11
-DISABLE_OPERATION  0 0 1 1 1  0x0007    5
-FAULT_RESET        0->1 edge  0x0080    15
-=================  =========  ========  ===========
-
-SWITCH_ON and DISABLE_OPERATION share one bit pattern; the state tells them
-apart (``controlword_command(..., state=OPERATION_ENABLED)`` gives
-DISABLE_OPERATION).  Fault reset acts only on a rising edge of bit 7, so the
-executor must send a controlword with bit 7 clear (e.g. DISABLE_VOLTAGE) in the
-cycle before ``CONTROLWORD[Command.FAULT_RESET]``.  Decoding priority: rising
-edge of bit 7, then DISABLE_VOLTAGE (bit 1 clear), QUICK_STOP (bit 2 clear),
-SHUTDOWN (bit 0 clear), SWITCH_ON (bit 3 clear), ENABLE_OPERATION.  A bit 7
-held high without an edge is ignored and the lower bits decode as usual.
-
-Quick stop option code 0x605A: 0 = disable drive function (straight to
-SWITCH_ON_DISABLED), 1..4 = ramp to standstill then SWITCH_ON_DISABLED
-(transition 12 taken automatically), 5..8 = ramp to standstill and stay in
-QUICK_STOP_ACTIVE until DISABLE_VOLTAGE (12) or ENABLE_OPERATION (16).  See
-:func:`quick_stop_stays_active`.
-
-PDO layout (fixed; both sides use it)
--------------------------------------
-* SYNC: COB-ID 0x80, no data.
-* RPDO1 (executor -> drive): COB-ID 0x200 + node, 6 bytes: controlword 0x6040
-  (u16 LE) + target position 0x607A (i32 LE, counts).
-* TPDO1 (drive -> executor): COB-ID 0x180 + node, transmission type 1 (every
-  SYNC), 6 bytes: statusword 0x6041 (u16 LE) + position actual value 0x6064
-  (i32 LE, counts).
-* Heartbeat 0x700 + node; EMCY 0x80 + node; the executor's own heartbeat is
-  0x700 + EXECUTOR_NODE_ID = 0x77F, watched by each drive through 0x1016.
+``decode_statusword`` maps a statusword (0x6041) to a :class:`State`;
+``controlword_command`` decodes a controlword (0x6040) on the drive side;
+``TRANSITION_TABLE`` is the standard's transition table, from which
+``TRANSITIONS`` and ``TRANSITION_NUMBERS`` are derived; ``next_command``
+gives the executor the next command on the path to a target.  The command
+bit patterns, the decoding priority, the quick-stop option codes and the PDO
+layout are tabulated in docs/executor.md ("CiA 402 as data").
 """
 
 from __future__ import annotations
@@ -61,14 +20,30 @@ import enum
 import struct
 
 __all__ = [
-    "State", "Command", "CONTROLWORD", "STATUSWORD", "TRANSITION_TABLE", "TRANSITIONS", "TRANSITION_NUMBERS",
-    "AUTOMATIC_TRANSITIONS", "decode_statusword", "encode_statusword",
-    "controlword_command", "apply_command", "next_command", "hold_command",
-    "quick_stop_stays_active", "pack_rpdo", "unpack_rpdo", "pack_tpdo", "unpack_tpdo",
+    "State",
+    "Command",
+    "CONTROLWORD",
+    "STATUSWORD",
+    "TRANSITION_TABLE",
+    "TRANSITIONS",
+    "TRANSITION_NUMBERS",
+    "AUTOMATIC_TRANSITIONS",
+    "decode_statusword",
+    "encode_statusword",
+    "controlword_command",
+    "apply_command",
+    "next_command",
+    "hold_command",
+    "quick_stop_stays_active",
+    "pack_rpdo",
+    "unpack_rpdo",
+    "pack_tpdo",
+    "unpack_tpdo",
 ]
 
 
 # --------------------------------------------------------------------------- states
+
 
 class State(enum.Enum):
     """CiA 402 drive states.  ``state.name`` is the name used in reports."""
@@ -101,19 +76,19 @@ SW_SWITCHED_ON = 1 << 1
 SW_OPERATION_ENABLED = 1 << 2
 SW_FAULT = 1 << 3
 SW_VOLTAGE_ENABLED = 1 << 4
-SW_QUICK_STOP = 1 << 5          # 0 = quick stop active
+SW_QUICK_STOP = 1 << 5  # 0 = quick stop active
 SW_SWITCH_ON_DISABLED = 1 << 6
 SW_WARNING = 1 << 7
 SW_REMOTE = 1 << 9
 SW_TARGET_REACHED = 1 << 10
 SW_INTERNAL_LIMIT = 1 << 11
-SW_CSP_FOLLOWING = 1 << 12      # CSP: drive follows the command value
+SW_CSP_FOLLOWING = 1 << 12  # CSP: drive follows the command value
 SW_CSP_FOLLOWING_ERROR = 1 << 13  # CSP: following error
 
 # controlword bits
 CW_SWITCH_ON = 1 << 0
 CW_ENABLE_VOLTAGE = 1 << 1
-CW_QUICK_STOP = 1 << 2          # 0 = quick stop
+CW_QUICK_STOP = 1 << 2  # 0 = quick stop
 CW_ENABLE_OPERATION = 1 << 3
 CW_FAULT_RESET = 1 << 7
 CW_HALT = 1 << 8
@@ -173,6 +148,7 @@ def encode_statusword(state: State, extra_bits: int = 0) -> int:
 
 
 # --------------------------------------------------------------------------- commands
+
 
 class Command(enum.Enum):
     """CiA 402 device control commands (controlword 0x6040)."""
@@ -256,7 +232,7 @@ TRANSITION_TABLE: tuple[tuple[str, State, Command, State], ...] = (
     ("11", S.OPERATION_ENABLED, C.QUICK_STOP, S.QUICK_STOP_ACTIVE),
     ("12", S.QUICK_STOP_ACTIVE, C.DISABLE_VOLTAGE, S.SWITCH_ON_DISABLED),
     ("15", S.FAULT, C.FAULT_RESET, S.SWITCH_ON_DISABLED),
-    ("16", S.QUICK_STOP_ACTIVE, C.ENABLE_OPERATION, S.OPERATION_ENABLED),   # option code 5..8 only
+    ("16", S.QUICK_STOP_ACTIVE, C.ENABLE_OPERATION, S.OPERATION_ENABLED),  # option code 5..8 only
 )
 
 #: (state, command) -> new state, from TRANSITION_TABLE.
@@ -296,13 +272,13 @@ def quick_stop_stays_active(option_code: int) -> bool:
 
 _PATH_TO: dict[State, dict[State, Command | None]] = {
     State.OPERATION_ENABLED: {
-        State.NOT_READY_TO_SWITCH_ON: None,          # wait for transition 1
+        State.NOT_READY_TO_SWITCH_ON: None,  # wait for transition 1
         State.SWITCH_ON_DISABLED: Command.SHUTDOWN,
         State.READY_TO_SWITCH_ON: Command.SWITCH_ON,
         State.SWITCHED_ON: Command.ENABLE_OPERATION,
         State.OPERATION_ENABLED: None,
         State.QUICK_STOP_ACTIVE: Command.DISABLE_VOLTAGE,  # via SWITCH_ON_DISABLED; works for every 0x605A
-        State.FAULT_REACTION_ACTIVE: None,           # wait for transition 14
+        State.FAULT_REACTION_ACTIVE: None,  # wait for transition 14
         State.FAULT: Command.FAULT_RESET,
     },
     State.SWITCH_ON_DISABLED: {
@@ -389,12 +365,12 @@ SYNC_COB_ID = 0x80
 EMCY_BASE = 0x80
 TPDO1_BASE = 0x180
 RPDO1_BASE = 0x200
-SDO_TX_BASE = 0x580       # server -> client
-SDO_RX_BASE = 0x600       # client -> server
+SDO_TX_BASE = 0x580  # server -> client
+SDO_RX_BASE = 0x600  # client -> server
 HEARTBEAT_BASE = 0x700
 NMT_COB_ID = 0x000
 EXECUTOR_NODE_ID = 0x7F
-EXECUTOR_HEARTBEAT_COB_ID = HEARTBEAT_BASE + EXECUTOR_NODE_ID   # 0x77F
+EXECUTOR_HEARTBEAT_COB_ID = HEARTBEAT_BASE + EXECUTOR_NODE_ID  # 0x77F
 
 #: heartbeat / boot-up state byte (CiA 301)
 NMT_BOOTUP = 0x00
@@ -419,16 +395,16 @@ TPDO1_MAP = ((0x6041, 0, 16), (0x6064, 0, 32))
 #: EMCY error codes (CiA 301 / CiA 402)
 EMCY_NO_ERROR = 0x0000
 EMCY_GENERIC = 0x1000
-EMCY_HEARTBEAT = 0x8130          # life guard error or heartbeat error
+EMCY_HEARTBEAT = 0x8130  # life guard error or heartbeat error
 EMCY_FOLLOWING_ERROR = 0x8611
-EMCY_SYNC = 0x8700               # sync controller (SYNC lost)
+EMCY_SYNC = 0x8700  # sync controller (SYNC lost)
 #: error register 0x1001 bits
 ERR_REG_GENERIC = 1 << 0
 ERR_REG_COMMUNICATION = 1 << 4
 ERR_REG_PROFILE = 1 << 5
 
 PDO_STRUCT = struct.Struct("<Hi")
-PDO_LEN = PDO_STRUCT.size        # 6 bytes
+PDO_LEN = PDO_STRUCT.size  # 6 bytes
 
 
 def rpdo1_cob_id(node: int) -> int:

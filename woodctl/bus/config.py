@@ -22,8 +22,16 @@ from dataclasses import dataclass, replace
 
 from . import cia402
 
-__all__ = ["AxisConfig", "LoopTimeouts", "strict_timeouts", "ride_through_timeouts", "ride_through_heartbeat_ms",
-           "heartbeat_period_ms", "DEMO_FREEZE_S", "FE_TIMEOUT_CYCLES"]
+__all__ = [
+    "AxisConfig",
+    "LoopTimeouts",
+    "strict_timeouts",
+    "ride_through_timeouts",
+    "ride_through_heartbeat_ms",
+    "heartbeat_period_ms",
+    "DEMO_FREEZE_S",
+    "FE_TIMEOUT_CYCLES",
+]
 
 #: Host freezes the demo and the HIL rig ride through (s).
 DEMO_FREEZE_S = 0.100
@@ -105,30 +113,34 @@ class LoopTimeouts:
 
     def cycles(self, seconds: float, cycle_s: float, at_least: int = 1) -> int:
         """``seconds`` as a whole number of cycles (rounded up, at least ``at_least``)."""
-        return max(at_least, int(math.ceil(seconds / cycle_s - 1e-9)))
+        return max(at_least, math.ceil(seconds / cycle_s - 1e-9))
 
     def max_missed(self, cycle_s: float) -> int:
         """Most cycles missed in a row that streaming rides through (the SYNC gap is missed + 1 cycles)."""
-        return max(0, int(math.floor(self.ride_through_s / cycle_s + 1e-9)) - 1)
+        return max(0, math.floor(self.ride_through_s / cycle_s + 1e-9) - 1)
 
     def stale_cycles(self, cycle_s: float) -> int:
         """A TPDO this many SYNCs old is stale."""
         return self.cycles(self.stale_tpdo_s, cycle_s, at_least=3)
 
-    def scaled(self, **changes: float) -> "LoopTimeouts":
+    def scaled(self, **changes: float) -> LoopTimeouts:
         """A copy with some limits changed (e.g. the slow-VM limits of the HIL suite)."""
         return replace(self, **changes)
 
 
 def heartbeat_period_ms(heartbeat_ms: int, cycle_s: float) -> float:
     """The executor's real heartbeat period: it sends from the loop, every ``round(hb / cycle)`` cycles."""
-    every = max(1, int(round(heartbeat_ms * 1e-3 / cycle_s)))
+    every = max(1, round(heartbeat_ms * 1e-3 / cycle_s))
     return every * cycle_s * 1e3
 
 
-def strict_timeouts(cycle_s: float, heartbeat_ms: int, heartbeat_timeout_ms: int,
-                    sync_timeout_factor: float = cia402.SYNC_TIMEOUT_FACTOR,
-                    fe_timeout_cycles: int = FE_TIMEOUT_CYCLES) -> LoopTimeouts:
+def strict_timeouts(
+    cycle_s: float,
+    heartbeat_ms: int,
+    heartbeat_timeout_ms: int,
+    sync_timeout_factor: float = cia402.SYNC_TIMEOUT_FACTOR,
+    fe_timeout_cycles: int = FE_TIMEOUT_CYCLES,
+) -> LoopTimeouts:
     """Limits that follow what bring-up configures in real drives (``woodctl stream``).
 
     * The drives trip on a SYNC gap longer than ``sync_timeout_factor`` x 0x1006, and on an executor
@@ -142,8 +154,9 @@ def strict_timeouts(cycle_s: float, heartbeat_ms: int, heartbeat_timeout_ms: int
     hb_period = heartbeat_period_ms(heartbeat_ms, cycle_s)
     sync = sync_timeout_factor * cycle_s
     ride = min(sync, (heartbeat_timeout_ms - hb_period) * 1e-3)
-    return LoopTimeouts(ride_through_s=max(ride, cycle_s), stale_tpdo_s=fe_timeout_cycles * cycle_s,
-                        drive_sync_timeout_s=sync)
+    return LoopTimeouts(
+        ride_through_s=max(ride, cycle_s), stale_tpdo_s=fe_timeout_cycles * cycle_s, drive_sync_timeout_s=sync
+    )
 
 
 def ride_through_timeouts(cycle_s: float, heartbeat_ms: int, freeze_s: float = DEMO_FREEZE_S) -> LoopTimeouts:
@@ -158,13 +171,20 @@ def ride_through_timeouts(cycle_s: float, heartbeat_ms: int, freeze_s: float = D
     margin = 2 * cycle_s
     slow = max(1.0, freeze_s / DEMO_FREEZE_S)
     d = LoopTimeouts(0.0, 0.0, 0.0)
-    return LoopTimeouts(ride_through_s=freeze_s + margin, stale_tpdo_s=freeze_s + margin,
-                        drive_sync_timeout_s=freeze_s + 5 * cycle_s + 0.020,
-                        feedback_s=d.feedback_s * slow, enable_s=d.enable_s * slow,
-                        quick_stop_s=d.quick_stop_s * slow, disable_s=d.disable_s * slow,
-                        fault_reset_s=d.fault_reset_s * slow, bootup_s=d.bootup_s * slow, sdo_s=d.sdo_s * slow)
+    return LoopTimeouts(
+        ride_through_s=freeze_s + margin,
+        stale_tpdo_s=freeze_s + margin,
+        drive_sync_timeout_s=freeze_s + 5 * cycle_s + 0.020,
+        feedback_s=d.feedback_s * slow,
+        enable_s=d.enable_s * slow,
+        quick_stop_s=d.quick_stop_s * slow,
+        disable_s=d.disable_s * slow,
+        fault_reset_s=d.fault_reset_s * slow,
+        bootup_s=d.bootup_s * slow,
+        sdo_s=d.sdo_s * slow,
+    )
 
 
 def ride_through_heartbeat_ms(heartbeat_ms: int, cycle_s: float, freeze_s: float = DEMO_FREEZE_S) -> int:
     """Heartbeat consumer timeout that survives a freeze of ``freeze_s``: period + freeze + 50 ms."""
-    return int(math.ceil(heartbeat_period_ms(heartbeat_ms, cycle_s) + freeze_s * 1e3 + 50))
+    return math.ceil(heartbeat_period_ms(heartbeat_ms, cycle_s) + freeze_s * 1e3 + 50)

@@ -1,29 +1,18 @@
 """The cyclic loop's hot path: wait for the deadline, account lateness, send the cycle's frames.
 
-Timing
-------
 Absolute deadlines on ``time.perf_counter_ns``: sleep until ``SPIN_NS``
 before the deadline, then spin.  At the deadline the loop copies the latest
 TPDOs (before SYNC k goes out, so no answer to SYNC k can be in the copy),
 sends SYNC (from the loop itself, never ``send_periodic``: a kernel timer
 would keep the drives' SYNC watchdogs fed when Python hangs), the prebuilt
-RPDO frame of every drive (``struct.pack_into`` into ``can.Message.data``,
-layout from the PDO map read at bring-up) and, every ``heartbeat_ms``, the
-executor heartbeat 0x77F.  Only then, off the deadline, does
-:meth:`~woodctl.bus.phases.LoopLogic.step` decide the next cycle, and the
-RPDO frames are packed for it.
-
-A wake-up later than one whole cycle skips the missed deadlines: the next
-deadline stays on the time grid, and the logic learns how many were skipped
-(a SYNC gap of skipped + 1 cycles).  The setpoint index counts SYNCs sent,
-not deadlines: after a stall the next row follows, so the drive never sees a
-doubled step; the rest of the trajectory is late by the stall
-(docs/executor.md, "After a stall").
-
-:meth:`CyclicLoop.cycle` is one cycle at a given time: ``run`` calls it at
-each deadline; a unit test calls it with its own clock and lock-step drives.
-Per cycle nothing that survives the cycle is allocated (lateness and CPU time
-go into preallocated arrays; the garbage collector is off).
+RPDO frame of every drive and, every ``heartbeat_ms``, the executor
+heartbeat.  Then, off the deadline, :meth:`~woodctl.bus.phases.LoopLogic.step`
+decides the next cycle and the RPDO frames are packed for it.  A wake-up
+later than a cycle skips the missed deadlines (the grid stays); the setpoint
+index counts SYNCs, so the drive never sees a doubled step (docs/executor.md,
+"After a stall").  :meth:`CyclicLoop.cycle` is one cycle at a given time: a
+unit test calls it with its own clock.  Nothing that survives the cycle is
+allocated.
 """
 
 from __future__ import annotations
@@ -31,7 +20,7 @@ from __future__ import annotations
 import struct
 import time
 from array import array
-from typing import Callable
+from collections.abc import Callable
 
 import can
 
@@ -68,24 +57,36 @@ class CyclicLoop:
         Wall clock of the deadlines (``perf_counter_ns``) and the loop thread's CPU time.
     """
 
-    def __init__(self, bus: can.BusABC, log: FrameLog, feedback: Feedback, logic: LoopLogic, heartbeat_ms: int,
-                 rpdo_format: str = "<Hi", send_timeout_s: float | None = None,
-                 clock: Callable[[], int] = time.perf_counter_ns, cpu_clock: Callable[[], int] = time.thread_time_ns):
+    def __init__(
+        self,
+        bus: can.BusABC,
+        log: FrameLog,
+        feedback: Feedback,
+        logic: LoopLogic,
+        heartbeat_ms: int,
+        rpdo_format: str = "<Hi",
+        send_timeout_s: float | None = None,
+        clock: Callable[[], int] = time.perf_counter_ns,
+        cpu_clock: Callable[[], int] = time.thread_time_ns,
+    ):
         self.bus = bus
         self.log = log
         self.fb = feedback
         self.logic = logic
         cyc = logic.cycle_s
-        self.cycle_ns = int(round(cyc * 1e9))
-        self.hb_every = max(1, int(round(heartbeat_ms * 1e-3 / cyc)))
+        self.cycle_ns = round(cyc * 1e9)
+        self.hb_every = max(1, round(heartbeat_ms * 1e-3 / cyc))
         self.pack = struct.Struct(rpdo_format).pack_into
         self.send_timeout_s = send_timeout_s if send_timeout_s is not None else min(0.5 * cyc, 0.01)
         self.clock, self.cpu_clock = clock, cpu_clock
         self.sync_msg = can.Message(arbitration_id=cia402.SYNC_COB_ID, data=b"", is_extended_id=False)
-        self.hb_msg = can.Message(arbitration_id=cia402.EXECUTOR_HEARTBEAT_COB_ID, data=[cia402.NMT_OPERATIONAL],
-                                  is_extended_id=False)
-        self.rpdo_msgs = [can.Message(arbitration_id=cia402.rpdo1_cob_id(n), data=bytearray(6), is_extended_id=False)
-                          for n in logic.nodes]
+        self.hb_msg = can.Message(
+            arbitration_id=cia402.EXECUTOR_HEARTBEAT_COB_ID, data=[cia402.NMT_OPERATIONAL], is_extended_id=False
+        )
+        self.rpdo_msgs = [
+            can.Message(arbitration_id=cia402.rpdo1_cob_id(n), data=bytearray(6), is_extended_id=False)
+            for n in logic.nodes
+        ]
         cap = logic.setpoints.n_rows + int(10.0 / cyc)
         self.lateness = array("q", bytes(8 * cap))
         self.cpu = array("q", bytes(8 * cap))
@@ -138,11 +139,11 @@ class CyclicLoop:
         if late >= cyc:
             skipped = late // cyc
             missed_dl = self.t_next
-            self.t_next += skipped * cyc              # the next deadline on the grid; k (SYNCs sent) goes on by one
+            self.t_next += skipped * cyc  # the next deadline on the grid; k (SYNCs sent) goes on by one
             late = now - self.t_next
         c0 = self.cpu_clock()
         logic = self.logic
-        logic.tr.snapshot(self.fb.latest)             # before SYNC k: no answer to it can be in the copy
+        logic.tr.snapshot(self.fb.latest)  # before SYNC k: no answer to it can be in the copy
         self.fb.sync_index = k
         self._send(self.sync_msg)
         if logic.rpdo_on:
@@ -180,7 +181,7 @@ class CyclicLoop:
                 while not logic.done:
                     self.next_wake_ns = self.t_next
                     self.cycle(self._wait(self.t_next))
-                    if logic.stall_request_ms:          # master-stall injection: the loop freezes
+                    if logic.stall_request_ms:  # master-stall injection: the loop freezes
                         time.sleep(logic.stall_request_ms * 1e-3)
                         logic.stall_request_ms = 0.0
                     if rt.others_below is not None and self.k % refresh_every == 5:

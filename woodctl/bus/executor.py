@@ -23,16 +23,24 @@ from __future__ import annotations
 import math
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
-from typing import Any, Callable
+from typing import Any
 
 import can
 import numpy as np
 
+from ..errors import BusError, Interrupted, TaskError, UsageError, VerificationError
 from . import busload, cia402
 from .bringup import DriveSettings, configure_drive, describe, executor_od, interpolation_period
-from .config import (FE_TIMEOUT_CYCLES, AxisConfig, LoopTimeouts, heartbeat_period_ms, ride_through_timeouts,
-                     strict_timeouts)
+from .config import (
+    FE_TIMEOUT_CYCLES,
+    AxisConfig,
+    LoopTimeouts,
+    heartbeat_period_ms,
+    ride_through_timeouts,
+    strict_timeouts,
+)
 from .cyclic import CyclicLoop
 from .faultlog import Fault, FaultKind
 from .hostwatch import HostWatch
@@ -42,7 +50,6 @@ from .report import build_report, write_report
 from .session import BusSession
 from .setpoints import SetpointTable, TableSetpoints, build_table, check_table_size
 from .signals import SignalCatcher
-from ..errors import BusError, Interrupted, TaskError, UsageError, VerificationError
 
 __all__ = ["StreamOptions", "Prepared", "options_from_task", "prepare", "execute", "RunOutcome", "write_report"]
 
@@ -81,6 +88,7 @@ class StreamOptions:
     others_fifo_below: int | None = None
     others_fifo_named: tuple[str, ...] = ()
     cycle_flag: str = "can.cycle_ms"
+    log_flag: str = "--log"
     bus_kwargs: dict[str, Any] = field(default_factory=dict)
 
     @property
@@ -96,12 +104,28 @@ def options_from_task(task: Any, nodes: tuple[int, ...] | None = None, **overrid
     nodes = tuple(nodes) if nodes else (tuple(c.nodes) if c.nodes else tuple(range(1, J + 1)))
     if len(nodes) != J:
         raise UsageError(f"--nodes: the task has {J} joints, got {len(nodes)} node ids ({','.join(map(str, nodes))})")
-    axes = tuple(AxisConfig(node=nodes[i], name=j.name, counts_per_unit=float(c.counts_per_unit[i]),
-                            v_max=float(j.v_max), a_max=float(j.a_max), following_error=float(c.following_error[i]),
-                            start_tolerance=float(c.start_tolerance[i])) for i, j in enumerate(task.joints))
-    o = StreamOptions(interface=c.interface, channel=c.channel, bitrate=c.bitrate, axes=axes,
-                      cycle_s=c.cycle_ms * 1e-3, heartbeat_ms=c.heartbeat_ms,
-                      heartbeat_timeout_ms=c.heartbeat_timeout_ms, eds=c.eds)
+    axes = tuple(
+        AxisConfig(
+            node=nodes[i],
+            name=j.name,
+            counts_per_unit=float(c.counts_per_unit[i]),
+            v_max=float(j.v_max),
+            a_max=float(j.a_max),
+            following_error=float(c.following_error[i]),
+            start_tolerance=float(c.start_tolerance[i]),
+        )
+        for i, j in enumerate(task.joints)
+    )
+    o = StreamOptions(
+        interface=c.interface,
+        channel=c.channel,
+        bitrate=c.bitrate,
+        axes=axes,
+        cycle_s=c.cycle_ms * 1e-3,
+        heartbeat_ms=c.heartbeat_ms,
+        heartbeat_timeout_ms=c.heartbeat_timeout_ms,
+        eds=c.eds,
+    )
     return replace(o, **{k: v for k, v in overrides.items() if v is not None})
 
 
@@ -137,15 +161,17 @@ def _check_cycle(o: StreamOptions) -> int:
     if abs(cycle_us - round(cycle_us)) > 1e-6:
         raise UsageError(f"{fld}: must be a whole number of microseconds, got {ms:.6g} ms")
     try:
-        interpolation_period(int(round(cycle_us)))
+        interpolation_period(round(cycle_us))
     except ValueError as exc:
         raise UsageError(f"{fld}: {ms:.4g} ms: {exc}") from None
     hb_period = heartbeat_period_ms(o.heartbeat_ms, o.cycle_s)
     if hb_period >= o.heartbeat_timeout_ms:
-        raise UsageError(f"{fld}: {ms:.4g} ms cycle: the executor's heartbeat goes out every {hb_period:.4g} ms, "
-                         f"not within can.heartbeat_timeout_ms = {o.heartbeat_timeout_ms}: every drive would "
-                         f"time out")
-    return int(round(cycle_us))
+        raise UsageError(
+            f"{fld}: {ms:.4g} ms cycle: the executor's heartbeat goes out every {hb_period:.4g} ms, "
+            f"not within can.heartbeat_timeout_ms = {o.heartbeat_timeout_ms}: every drive would "
+            f"time out"
+        )
+    return round(cycle_us)
 
 
 def loop_timeouts(o: StreamOptions) -> LoopTimeouts:
@@ -171,26 +197,30 @@ def prepare(plan: Any, options: StreamOptions, task_bitrate: int | None = None) 
     o = options
     J = len(plan.joints)
     if len(o.axes) != J:
-        raise UsageError(f"--nodes: the plan has {J} joints, got {len(o.axes)} axes "
-                         f"({','.join(map(str, o.nodes))})")
+        raise UsageError(f"--nodes: the plan has {J} joints, got {len(o.axes)} axes ({','.join(map(str, o.nodes))})")
     if len(set(o.nodes)) != J or not all(1 <= n <= 127 for n in o.nodes):
         raise UsageError(f"--nodes: need {J} distinct node ids in 1..127, got {','.join(map(str, o.nodes))}")
     cycle_us = _check_cycle(o)
-    hold = int(math.ceil(o.settle_hold_s / o.cycle_s)) if o.settle_hold_s > 0 else 0
+    hold = math.ceil(o.settle_hold_s / o.cycle_s) if o.settle_hold_s > 0 else 0
     check_table_size(float(plan.total_time), o.cycle_s, hold)
     rep = plan.verify()
     if not rep.feasible:
         raise VerificationError("plan fails exact verification: " + "; ".join(rep.violations))
-    table = build_table(plan, o.cycle_s, [a.counts_per_unit for a in o.axes], hold=hold,
-                        names=[a.name for a in o.axes])
+    table = build_table(plan, o.cycle_s, [a.counts_per_unit for a in o.axes], hold=hold, names=[a.name for a in o.axes])
     load = busload.check(J, o.cycle_s, o.bitrate, o.heartbeat_ms * 1e-3)
     ref_rate = o.bitrate or task_bitrate or 1_000_000
     load_ref = busload.estimate(J, o.cycle_s, ref_rate, o.heartbeat_ms * 1e-3)
-    fe_ms = max(1, int(math.ceil(FE_TIMEOUT_CYCLES * o.cycle_s * 1e3)))
-    settings = [DriveSettings(cycle_us=cycle_us, heartbeat_ms=o.heartbeat_ms,
-                              heartbeat_timeout_ms=o.heartbeat_timeout_ms,
-                              following_error_counts=int(round(a.fe_counts)),
-                              following_error_timeout_ms=fe_ms) for a in o.axes]
+    fe_ms = max(1, math.ceil(FE_TIMEOUT_CYCLES * o.cycle_s * 1e3))
+    settings = [
+        DriveSettings(
+            cycle_us=cycle_us,
+            heartbeat_ms=o.heartbeat_ms,
+            heartbeat_timeout_ms=o.heartbeat_timeout_ms,
+            following_error_counts=round(a.fe_counts),
+            following_error_timeout_ms=fe_ms,
+        )
+        for a in o.axes
+    ]
     return Prepared(plan, o, table, load, load_ref, settings, loop_timeouts(o))
 
 
@@ -208,18 +238,26 @@ class RunOutcome:
 
 def _info(prep: Prepared) -> dict[str, Any]:
     o = prep.options
-    return {"interface": o.interface, "channel": o.channel, "bitrate": o.bitrate, "nodes": list(o.nodes),
-            "setpoints": len(prep.table), "plan_total_time_s": float(prep.plan.total_time),
-            "bus_load": prep.load.load if prep.load else None,
-            "bus_load_at_bitrate": prep.load_at_task_bitrate.load if prep.load_at_task_bitrate else None,
-            "sent_frames_logged_from": "send path (no receive_own_messages)",
-            "heartbeat_ms": o.heartbeat_ms, "heartbeat_timeout_ms": o.heartbeat_timeout_ms,
-            "timeouts": {k: round(v, 6) for k, v in prep.timeouts.__dict__.items()}}
+    return {
+        "interface": o.interface,
+        "channel": o.channel,
+        "bitrate": o.bitrate,
+        "nodes": list(o.nodes),
+        "setpoints": len(prep.table),
+        "plan_total_time_s": float(prep.plan.total_time),
+        "bus_load": prep.load.load if prep.load else None,
+        "bus_load_at_bitrate": prep.load_at_task_bitrate.load if prep.load_at_task_bitrate else None,
+        "sent_frames_logged_from": "send path (no receive_own_messages)",
+        "heartbeat_ms": o.heartbeat_ms,
+        "heartbeat_timeout_ms": o.heartbeat_timeout_ms,
+        "timeouts": {k: round(v, 6) for k, v in prep.timeouts.__dict__.items()},
+    }
 
 
 def _bring_up(s: BusSession, prep: Prepared, sig: SignalCatcher) -> str:
     """NMT reset, boot-up of every drive, SDO configuration; returns the RPDO struct format."""
     import canopen
+
     o = prep.options
     fb = s.feedback
     t_reset = time.perf_counter_ns()
@@ -230,11 +268,12 @@ def _bring_up(s: BusSession, prep: Prepared, sig: SignalCatcher) -> str:
         sig.check()
         if time.monotonic() > deadline:
             missing = [str(n) for i, n in enumerate(o.nodes) if fb.bootup_ns[i] <= t_reset]
-            raise BusError(f"node(s) {', '.join(missing)}: no boot-up message within {prep.timeouts.bootup_s:g} s "
-                           f"after NMT reset communication on {o.interface} {o.channel}")
+            raise BusError(
+                f"node(s) {', '.join(missing)}: no boot-up message within {prep.timeouts.bootup_s:g} s "
+                f"after NMT reset communication on {o.interface} {o.channel}"
+            )
         time.sleep(0.002)
     rpdo_fmt = "<Hi"
-    s.sdo_nodes = {}
     for i, n in enumerate(o.nodes):
         od = canopen.import_od(o.eds, n) if o.eds else executor_od(n)
         node = canopen.RemoteNode(n, od)
@@ -253,18 +292,27 @@ def _release_drives(s: BusSession) -> None:
     for node in getattr(s, "sdo_nodes", {}).values():
         try:
             node.sdo.download(0x1016, 1, b"\x00\x00\x00\x00")
-        except Exception:  # noqa: BLE001 - best effort on the way out
+        except Exception:
             pass
 
 
 def build_loop(s: BusSession, prep: Prepared, sig: SignalCatcher, rpdo_fmt: str) -> CyclicLoop:
     """The cyclic loop over an open session."""
     o = prep.options
-    logic = LoopLogic(o.axes, o.cycle_s, prep.timeouts, TableSetpoints(prep.table), s.feedback,
-                      o.heartbeat_timeout_ms, rx_alive=s.receiver.alive,
-                      log_error=lambda: s.log.describe_error() if s.log.error is not None else None,
-                      signal_flag=sig.flag, sigint_at=o.sigint_at, master_stalls=o.master_stalls,
-                      hostwatch=HostWatch(None, s.probes))
+    logic = LoopLogic(
+        o.axes,
+        o.cycle_s,
+        prep.timeouts,
+        TableSetpoints(prep.table),
+        s.feedback,
+        o.heartbeat_timeout_ms,
+        rx_alive=s.receiver.alive,
+        log_error=lambda: s.log.describe_error() if s.log.error is not None else None,
+        signal_flag=sig.flag,
+        sigint_at=o.sigint_at,
+        master_stalls=o.master_stalls,
+        hostwatch=HostWatch(None, s.probes),
+    )
     loop = CyclicLoop(s.bus, s.log, s.feedback, logic, o.heartbeat_ms, rpdo_format=rpdo_fmt)
     s.log.gate = loop.gate
     return loop
@@ -298,8 +346,10 @@ def execute(prep: Prepared, on_ready: Callable[[], None] | None = None) -> RunOu
     exit_reason = "fault"
     error: BaseException | None = None
     with SignalCatcher() as sig:
-        session = BusSession(o.interface, o.channel, o.bitrate, o.nodes, o.log_path, probes=o.realtime,
-                             bus_kwargs=o.bus_kwargs)
+        session = BusSession(
+            o.interface, o.channel, o.bitrate, o.nodes, o.log_path, probes=o.realtime, bus_kwargs=o.bus_kwargs,
+            log_flag=o.log_flag,
+        )
         with session as s:
             try:
                 if on_ready is not None:
@@ -307,8 +357,14 @@ def execute(prep: Prepared, on_ready: Callable[[], None] | None = None) -> RunOu
                 rpdo_fmt = _bring_up(s, prep, sig)
                 info["rpdo_format"] = rpdo_fmt
                 loop = build_loop(s, prep, sig, rpdo_fmt)
-                res = loop.run(RealtimeSetup(enabled=o.realtime, helpers=[s.receiver.native_id or 0],
-                                             others_below=o.others_fifo_below, others_named=o.others_fifo_named))
+                res = loop.run(
+                    RealtimeSetup(
+                        enabled=o.realtime,
+                        helpers=[s.receiver.native_id or 0],
+                        others_below=o.others_fifo_below,
+                        others_named=o.others_fifo_named,
+                    )
+                )
                 faults, exit_reason = res.faults, res.exit_reason
                 _release_drives(s)
             except (BusError, can.CanError, OSError) as exc:
@@ -319,9 +375,13 @@ def execute(prep: Prepared, on_ready: Callable[[], None] | None = None) -> RunOu
                 kind = sig.first[0] if sig.first else "sigint"
                 faults, exit_reason, error = [Fault(0.0, None, kind, str(exc))], "interrupted", exc
             info["threads"] = {str(t.native_id): t.name for t in threading.enumerate()}
-        log = s.log
-    if log is not None and log.error is not None and res is not None and \
-            not any(f.kind == FaultKind.LOG_WRITE for f in faults):
+        log = getattr(s, "log", None)
+    if (
+        log is not None
+        and log.error is not None
+        and res is not None
+        and not any(f.kind == FaultKind.LOG_WRITE for f in faults)
+    ):
         faults = [*faults, Fault(res.cycles * o.cycle_s, None, FaultKind.LOG_WRITE, log.describe_error())]
         exit_reason = "fault" if exit_reason == "completed" else exit_reason
     info["wall_time_s"] = time.time() - t_wall
@@ -348,8 +408,16 @@ def _loop_info(info: dict[str, Any], res: LoopResult) -> None:
     info["send_errors"] = res.send_errors
     info["t0_monotonic_ns"] = res.t0_ns
     info["first_fault_cycle"] = res.first_fault_cycle
-    info["stalls"] = [{"time_s": round(s.time_s, 6), "ms": round(s.ms, 3), "cause": s.cause, "cpus": s.cpus,
-                       "steal_ms": round(s.steal_ms, 1)} for s in res.stalls]
+    info["stalls"] = [
+        {
+            "time_s": round(s.time_s, 6),
+            "ms": round(s.ms, 3),
+            "cause": s.cause,
+            "cpus": s.cpus,
+            "steal_ms": round(s.steal_ms, 1),
+        }
+        for s in res.stalls
+    ]
     info["late_events"] = [[None, round(s.time_s, 6), round(s.ms * 1e3, 1), s.cause] for s in res.stalls[:500]]
     if res.unconfirmed_nodes:
         info["unconfirmed_nodes"] = res.unconfirmed_nodes

@@ -10,8 +10,9 @@ learns whether the host froze once the freeze probe has reported, see
 from __future__ import annotations
 
 import enum
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any, Sequence
+from typing import Any
 
 __all__ = ["FaultKind", "Fault", "FaultLog", "SIGNAL_KINDS"]
 
@@ -19,18 +20,18 @@ __all__ = ["FaultKind", "Fault", "FaultLog", "SIGNAL_KINDS"]
 class FaultKind(enum.StrEnum):
     """Fault kinds as written in the report (``faults[].kind``)."""
 
-    HEARTBEAT_LOSS = "heartbeat-loss"      # a drive's heartbeat older than the consumer timeout
-    NMT_STATE = "nmt-state"                # a drive's heartbeat reports a state other than OPERATIONAL
-    EMCY = "emcy"                          # an EMCY frame with an error code other than 0
-    DRIVE_FAULT = "drive-fault"            # statusword in FAULT / FAULT_REACTION_ACTIVE
-    DRIVE_STATE = "drive-state"            # drive left OPERATION_ENABLED on its own (e.g. quick stop)
-    FOLLOWING_ERROR = "following-error"    # |target - actual| over the window 0x6065
-    TPDO_STALE = "tpdo-stale"              # no fresh TPDO for LoopTimeouts.stale_tpdo_s
-    RX_THREAD = "rx-thread"                # the receive thread died
-    SEND_ERROR = "send-error"              # any can.CanError while sending (ENOBUFS included)
-    MISSED_CYCLES = "missed-cycles"        # a SYNC gap longer than LoopTimeouts.ride_through_s
-    ENABLE_TIMEOUT = "enable-timeout"      # drives did not reach OPERATION_ENABLED in time
-    LOG_WRITE = "log-write"                # the frame log could not be written (full disk)
+    HEARTBEAT_LOSS = "heartbeat-loss"  # a drive's heartbeat older than the consumer timeout
+    NMT_STATE = "nmt-state"  # a drive's heartbeat reports a state other than OPERATIONAL
+    EMCY = "emcy"  # an EMCY frame with an error code other than 0
+    DRIVE_FAULT = "drive-fault"  # statusword in FAULT / FAULT_REACTION_ACTIVE
+    DRIVE_STATE = "drive-state"  # drive left OPERATION_ENABLED on its own (e.g. quick stop)
+    FOLLOWING_ERROR = "following-error"  # |target - actual| over the window 0x6065
+    TPDO_STALE = "tpdo-stale"  # no fresh TPDO for LoopTimeouts.stale_tpdo_s
+    RX_THREAD = "rx-thread"  # the receive thread died
+    SEND_ERROR = "send-error"  # any can.CanError while sending (ENOBUFS included)
+    MISSED_CYCLES = "missed-cycles"  # a SYNC gap longer than LoopTimeouts.ride_through_s
+    ENABLE_TIMEOUT = "enable-timeout"  # drives did not reach OPERATION_ENABLED in time
+    LOG_WRITE = "log-write"  # the frame log could not be written (full disk)
     SIGINT = "sigint"
     SIGTERM = "sigterm"
 
@@ -110,7 +111,7 @@ class FaultLog:
         return rows[0] if rows else None
 
     def exit_reason(self) -> str:
-        """"interrupted" when the first fault is a signal, "fault" otherwise, "completed" without faults."""
+        """ "interrupted" when the first fault is a signal, "fault" otherwise, "completed" without faults."""
         first = self.first()
         if first is None:
             return "completed"

@@ -11,7 +11,7 @@ is longer), so adding a row allocates nothing that survives the cycle.
 from __future__ import annotations
 
 from array import array
-from typing import Sequence
+from collections.abc import Sequence
 
 import numpy as np
 
@@ -35,7 +35,7 @@ class History:
     def _grow(self) -> None:
         for name in ("_t", "_target", "_actual", "_v", "_a", "_fresh"):
             buf = getattr(self, name)
-            buf.extend(buf)            # doubles (the old content is overwritten as rows come)
+            buf.extend(buf)  # doubles (the old content is overwritten as rows come)
         self.cap *= 2
 
     def add(self, t: float, target: Sequence[int], actual: Sequence[int], est: Sequence, fresh: Sequence[bool]) -> None:
@@ -61,9 +61,15 @@ class History:
         n, J = self.rows, self.n
 
         def mat(buf: array, dtype: type = float) -> np.ndarray:
-            return np.frombuffer(buf, dtype=np.float64 if dtype is float else np.int8)[: n * J].reshape(n, J) \
-                .astype(dtype)
+            return (
+                np.frombuffer(buf, dtype=np.float64 if dtype is float else np.int8)[: n * J].reshape(n, J).astype(dtype)
+            )
 
-        return {"t": np.frombuffer(self._t, dtype=np.float64)[:n].copy(), "target_counts": mat(self._target),
-                "actual_counts": mat(self._actual), "v_est": mat(self._v), "a_est": mat(self._a),
-                "fresh": mat(self._fresh, bool)}
+        return {
+            "t": np.frombuffer(self._t, dtype=np.float64)[:n].copy(),
+            "target_counts": mat(self._target),
+            "actual_counts": mat(self._actual),
+            "v_est": mat(self._v),
+            "a_est": mat(self._a),
+            "fresh": mat(self._fresh, bool),
+        }

@@ -1,23 +1,15 @@
 """Telling a host freeze from the executor's own stalls.
 
 On a virtual machine the hypervisor can stop one virtual CPU or all of them
-for milliseconds to tenths of a second; the executor's loop then wakes late
-through no fault of its own (docs/results.md §4 measures it).  To say which
-it was, the executor starts one *freeze probe* per CPU: a separate process
-(no shared GIL) pinned to that CPU at the highest SCHED_FIFO priority that
-sleeps 1 ms at a time and reports every wake-up at least 0.5 ms late through
-a pipe.  Only the host (or the kernel) can delay such a process.
-
-A missed deadline of the loop is attributed (:meth:`HostWatch.attribute`):
-
-* ``host`` -- the probe on the loop's own CPU was late at the same time (that
-  CPU did not run); ``cpus`` says how many CPUs stalled together; the steal
-  time of /proc/stat over the event is given (10 ms resolution);
-* ``own`` -- the loop's CPU ran but the loop did not: the executor's process.
-
-Without SCHED_FIFO (no permission, ``--no-realtime``) no probe runs and only
-the steal time attributes (``host`` when it covers half the stall).
-
+for milliseconds to tenths of a second; the loop then wakes late through no
+fault of its own.  The executor starts one *freeze probe* per CPU: a
+separate process (no shared GIL) pinned to that CPU at the highest
+SCHED_FIFO priority, sleeping 1 ms at a time and reporting every wake-up at
+least 0.5 ms late through a pipe; only the host (or the kernel) can delay it.
+A missed deadline of the loop is ``host`` when the probe on the loop's own
+CPU was late at the same time (that CPU did not run), ``own`` otherwise
+(:meth:`HostWatch.attribute`; docs/executor.md).  Without SCHED_FIFO no probe
+runs and only the steal time of /proc/stat attributes.
 ``python -m woodctl.bus.hostwatch CPU`` is the probe (standard library only).
 """
 
@@ -30,8 +22,8 @@ import struct
 import subprocess
 import sys
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Sequence
 
 __all__ = ["FreezeProbe", "HostWatch", "Stall", "read_steal_ms", "PROBE_PERIOD_NS", "PROBE_RECORD_NS"]
 
@@ -40,7 +32,7 @@ PROBE_PERIOD_NS = 1_000_000
 PROBE_RECORD_NS = 500_000
 #: attribute an event this long after it (the probes have reported by then), ns
 ATTRIBUTE_AFTER_NS = 5_000_000
-_REC = struct.Struct("<qq")            # deadline ns, lateness ns (CLOCK_MONOTONIC = perf_counter_ns)
+_REC = struct.Struct("<qq")  # deadline ns, lateness ns (CLOCK_MONOTONIC = perf_counter_ns)
 _READY = _REC.pack(0, 0)
 _FAILED = _REC.pack(-1, 0)
 
@@ -68,38 +60,44 @@ def probe_main(cpu: int) -> None:
             try:
                 os.write(out, pack(t, late))
             except BlockingIOError:
-                pass                                   # the executor stopped reading: drop
+                pass  # the executor stopped reading: drop
             except OSError:
-                return                                 # the executor is gone
+                return  # the executor is gone
         t = now + PROBE_PERIOD_NS if late >= PROBE_PERIOD_NS else t + PROBE_PERIOD_NS
 
 
 class FreezeProbe:
     """One probe process on ``cpu``; :meth:`poll` collects its late wake-ups (deadline_ns, late_ns)."""
 
-    def __init__(self, cpu: int, proc: subprocess.Popen):
+    def __init__(self, cpu: int, proc: subprocess.Popen, fd: int):
         self.cpu = cpu
         self.proc = proc
-        self.fd = proc.stdout.fileno()
+        self.fd = fd
         os.set_blocking(self.fd, False)
         self.stalls: list[tuple[int, int]] = []
         self._buf = b""
 
     @classmethod
-    def start(cls, cpu: int, timeout_s: float = 5.0) -> "FreezeProbe | None":
+    def start(cls, cpu: int, timeout_s: float = 5.0) -> FreezeProbe | None:
         """Start a probe on ``cpu``; None when SCHED_FIFO or the CPU is refused (or it does not start)."""
         try:
-            proc = subprocess.Popen([sys.executable, "-m", "woodctl.bus.hostwatch", str(cpu)],
-                                    stdout=subprocess.PIPE, stdin=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+            proc = subprocess.Popen(
+                [sys.executable, "-m", "woodctl.bus.hostwatch", str(cpu)],
+                stdout=subprocess.PIPE,
+                stdin=subprocess.DEVNULL,
+                stderr=subprocess.DEVNULL,
+            )
         except OSError:
             return None
-        r, _, _ = select.select([proc.stdout], [], [], timeout_s)
-        first = os.read(proc.stdout.fileno(), _REC.size) if r else b""
+        assert proc.stdout is not None
+        fd = proc.stdout.fileno()
+        r, _, _ = select.select([fd], [], [], timeout_s)
+        first = os.read(fd, _REC.size) if r else b""
         if first != _READY:
             proc.kill()
             proc.wait()
             return None
-        return cls(cpu, proc)
+        return cls(cpu, proc, fd)
 
     def poll(self) -> None:
         """Read every record waiting in the pipe (non-blocking)."""
@@ -156,18 +154,20 @@ def read_steal_ms() -> list[float]:
 class Stall:
     """A missed deadline of the loop and what the host did meanwhile."""
 
-    time_s: float              # loop wake-up, s since the first deadline
-    ms: float                  # how late the loop woke
-    cause: str = "?"           # "host" or "own" (see the module docstring)
-    cpus: int = 0              # CPUs whose probe stalled at the same time
-    steal_ms: float = 0.0      # steal time of the loop's CPU around it (10 ms resolution)
-    probe_ms: float = 0.0      # the loop CPU's probe stall overlapping it
+    time_s: float  # loop wake-up, s since the first deadline
+    ms: float  # how late the loop woke
+    cause: str = "?"  # "host" or "own" (see the module docstring)
+    cpus: int = 0  # CPUs whose probe stalled at the same time
+    steal_ms: float = 0.0  # steal time of the loop's CPU around it (10 ms resolution)
+    probe_ms: float = 0.0  # the loop CPU's probe stall overlapping it
 
     def describe(self) -> str:
         """``host freeze of 120 ms (2 CPUs, steal 0 ms)`` or ``stall in this process ...``."""
         if self.cause == "host":
-            return (f"host freeze of {self.ms:.0f} ms ({self.cpus} CPU{'s' if self.cpus != 1 else ''} stalled, "
-                    f"steal {self.steal_ms:.0f} ms)")
+            return (
+                f"host freeze of {self.ms:.0f} ms ({self.cpus} CPU{'s' if self.cpus != 1 else ''} stalled, "
+                f"steal {self.steal_ms:.0f} ms)"
+            )
         return f"stall of {self.ms:.0f} ms in this process (the CPU ran; steal {self.steal_ms:.0f} ms)"
 
 
@@ -242,8 +242,11 @@ class HostWatch:
 
     def host_freezes(self) -> list[dict]:
         """The report's ``host_freezes``: ``[{time_s, ms, steal_ms, cpus}]``."""
-        return [{"time_s": round(s.time_s, 6), "ms": round(s.ms, 3), "steal_ms": round(s.steal_ms, 1),
-                 "cpus": s.cpus} for s in self.stalls if s.cause == "host"]
+        return [
+            {"time_s": round(s.time_s, 6), "ms": round(s.ms, 3), "steal_ms": round(s.steal_ms, 1), "cpus": s.cpus}
+            for s in self.stalls
+            if s.cause == "host"
+        ]
 
     def close(self) -> None:
         """Stop the probes."""

@@ -26,8 +26,9 @@ import os
 import tempfile
 import threading
 import time
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import can
 
@@ -42,6 +43,7 @@ _CHUNK = 64
 def check_log_path(path: str | os.PathLike[str], flag: str = "--log") -> Path:
     """A frame-log path with a known suffix in a writable folder (exit 2 otherwise)."""
     from .._io import check_writable
+
     p = Path(path)
     suffix = p.suffix.lower()
     if suffix not in LOG_SUFFIXES:
@@ -120,7 +122,7 @@ class FrameLog:
                 if w is not None:
                     w.on_message_received(_to_message(item))
                 n += 1
-        except OSError as exc:           # full disk, file too large, I/O error: a fault for the loop
+        except OSError as exc:  # full disk, file too large, I/O error: a fault for the loop
             self.error = exc
         if w is not None or self.path is None:
             self.n_written += n
@@ -142,13 +144,17 @@ class FrameLog:
                     self._writer.stop()
                 except OSError as exc:
                     self.error = self.error or exc
-                except ValueError:        # a writer whose file already failed
+                except ValueError:  # a writer whose file already failed
                     pass
+                fh = getattr(self._writer, "file", None)
+                if fh is not None:  # closed even when stop() failed: a removed file frees its space
+                    with contextlib.suppress(OSError, ValueError):
+                        fh.close()
             if self._tmp is not None:
                 if self.error is None:
                     try:
                         os.chmod(self._tmp, 0o644)
-                        os.replace(self._tmp, self.path)
+                        os.replace(self._tmp, str(self.path))
                         self._tmp = None
                     except OSError as exc:
                         self.error = exc
@@ -178,8 +184,7 @@ def _to_message(item: Any) -> can.Message:
         item.channel = 0
         return item
     ts, arb, data = item
-    return can.Message(timestamp=ts, arbitration_id=arb, data=data, is_extended_id=arb > 0x7FF, is_rx=False,
-                       channel=0)
+    return can.Message(timestamp=ts, arbitration_id=arb, data=data, is_extended_id=arb > 0x7FF, is_rx=False, channel=0)
 
 
 def _always() -> bool:

@@ -1,39 +1,23 @@
-"""Per-axis monitor: Kalman estimate of velocity and acceleration, following
-error, and the executor's watchdogs (issue item 5).
+"""Per-axis monitor: Kalman estimate of velocity and acceleration, and the following error.
 
-Kalman filter
--------------
-State ``x = [p, v, a]`` (m or rad, /s, /s²), constant-acceleration model
-driven by white jerk of power spectral density ``q``:
-
-    F = [[1, dt, dt²/2], [0, 1, dt], [0, 0, 1]]
-    Q = q * [[dt⁵/20, dt⁴/8, dt³/6], [dt⁴/8, dt³/3, dt²/2], [dt³/6, dt²/2, dt]]
-    H = [1, 0, 0],  R = r  (position noise variance)
-
-The steady-state (converged) gain ``K`` is computed once at start-up with
-plain numpy by iterating the Riccati recursion (:func:`steady_state_gain`);
-the unit tests check it against filterpy's ``KalmanFilter`` converged on the
-same model.  Per cycle the filter is then a fixed-gain predictor-corrector in
-plain floats (:class:`AxisEstimator`, ≈ 0.3 µs; filterpy's predict+update is
-≈ 37 µs, DESIGN 3.6), so the executor never imports filterpy or scipy.
-
-``r`` defaults to the quantisation noise of one encoder count,
-``(1 / counts_per_unit)² / 12``, and ``q`` is chosen from a bandwidth: a
-triple integrator observed in white noise has a steady-state filter of
-bandwidth ``ω ≈ (q / (r dt))^(1/6)``, so ``q = ω⁶ r dt``
-(:func:`jerk_psd_for_bandwidth`).  The default 20 Hz keeps the acceleration
-noise from 1-count quantisation far below 1 % of the paper's limits while the
-lag on a jerk of a few m/s³ stays small.
-
-Only numpy (start-up) and the standard library are imported here.
+A constant-acceleration model driven by white jerk; the steady-state gain is
+computed once at start-up with plain numpy (:func:`steady_state_gain`,
+checked against filterpy in the tests) and cached, so that per cycle the
+filter is a fixed-gain predictor-corrector in plain floats
+(:class:`AxisEstimator`, ≈ 0.3 µs) and the executor never imports filterpy or
+scipy.  After skipped samples the gain is the one scheduled for that many
+(:func:`gain_schedule`).  :class:`Monitor` runs every axis once per cycle.
+The model, the noise choices and the bandwidth cap are in docs/executor.md
+("Monitor").  Only numpy (start-up) and the standard library are imported.
 """
 
 from __future__ import annotations
 
 import functools
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Sequence
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -41,8 +25,17 @@ if TYPE_CHECKING:
     from .config import AxisConfig
     from .tracking import TpdoTracker
 
-__all__ = ["cv_model", "steady_state", "steady_state_gain", "gain_schedule", "jerk_psd_for_bandwidth",
-           "AxisEstimator", "AxisStats", "Monitor", "DEFAULT_BANDWIDTH_HZ"]
+__all__ = [
+    "cv_model",
+    "steady_state",
+    "steady_state_gain",
+    "gain_schedule",
+    "jerk_psd_for_bandwidth",
+    "AxisEstimator",
+    "AxisStats",
+    "Monitor",
+    "DEFAULT_BANDWIDTH_HZ",
+]
 
 #: Default bandwidth of the velocity/acceleration estimator, Hz (capped at MAX_BANDWIDTH_DT / (2 pi dt)).
 DEFAULT_BANDWIDTH_HZ = 20.0
@@ -57,17 +50,20 @@ MAX_SKIPPED = 20
 def cv_model(dt: float, q: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """F, Q, H of the white-jerk constant-acceleration model (see module docstring)."""
     F = np.array([[1.0, dt, 0.5 * dt * dt], [0.0, 1.0, dt], [0.0, 0.0, 1.0]])
-    Q = q * np.array([
-        [dt**5 / 20, dt**4 / 8, dt**3 / 6],
-        [dt**4 / 8, dt**3 / 3, dt**2 / 2],
-        [dt**3 / 6, dt**2 / 2, dt],
-    ])
+    Q = q * np.array(
+        [
+            [dt**5 / 20, dt**4 / 8, dt**3 / 6],
+            [dt**4 / 8, dt**3 / 3, dt**2 / 2],
+            [dt**3 / 6, dt**2 / 2, dt],
+        ]
+    )
     H = np.array([[1.0, 0.0, 0.0]])
     return F, Q, H
 
 
-def steady_state(dt: float, q: float, r: float, tol: float = 1e-12,
-                 max_iter: int = 200_000) -> tuple[np.ndarray, np.ndarray]:
+def steady_state(
+    dt: float, q: float, r: float, tol: float = 1e-12, max_iter: int = 200_000
+) -> tuple[np.ndarray, np.ndarray]:
     """Converged Kalman gain and posterior covariance, by iterating the discrete Riccati recursion.
 
     Returns
@@ -77,7 +73,7 @@ def steady_state(dt: float, q: float, r: float, tol: float = 1e-12,
     P : ndarray, shape (3, 3)
         Posterior covariance after an update (steady state).
     """
-    F, Q, H = cv_model(dt, q)
+    F, Q, _H = cv_model(dt, q)
     P = np.diag([r, r / dt**2, r / dt**4]) * 10.0
     K = np.zeros(3)
     for _ in range(max_iter):
@@ -145,10 +141,11 @@ class AxisEstimator:
     would only add a transient; restarting at rest under-estimates instead).
     """
 
-    __slots__ = ("dt", "h", "k0", "k1", "k2", "gains", "skipped", "p", "v", "a", "n", "bandwidth_hz")
+    __slots__ = ("a", "bandwidth_hz", "dt", "gains", "h", "k0", "k1", "k2", "n", "p", "skipped", "v")
 
-    def __init__(self, dt: float, unit_per_count: float, bandwidth_hz: float = DEFAULT_BANDWIDTH_HZ,
-                 r: float | None = None):
+    def __init__(
+        self, dt: float, unit_per_count: float, bandwidth_hz: float = DEFAULT_BANDWIDTH_HZ, r: float | None = None
+    ):
         r = unit_per_count**2 / 12.0 if r is None else r
         bw = min(bandwidth_hz, MAX_BANDWIDTH_DT / (2 * math.pi * dt))
         self.gains, K = _gains(float(dt), float(r), float(bw))
@@ -185,7 +182,7 @@ class AxisEstimator:
             k0, k1, k2 = self.k0, self.k1, self.k2
         elif m <= MAX_SKIPPED:
             k0, k1, k2 = self.gains[m]
-        else:                                 # restart at the measurement, at rest (no extrapolated motion)
+        else:  # restart at the measurement, at rest (no extrapolated motion)
             self.p, self.v, self.a = float(z), 0.0, 0.0
             self.skipped = 0
             self.n += 1
@@ -225,7 +222,7 @@ class Monitor:
     (against the target of cycle k-3).
     """
 
-    def __init__(self, axes: "Sequence[AxisConfig]", cycle_s: float):
+    def __init__(self, axes: Sequence[AxisConfig], cycle_s: float):
         self.cpu = [float(a.counts_per_unit) for a in axes]
         self.window = [a.fe_counts for a in axes]
         self.est = [AxisEstimator(cycle_s, 1.0 / c) for c in self.cpu]
@@ -235,8 +232,9 @@ class Monitor:
         """Axis ``i`` at rest at ``counts``."""
         self.est[i].reset(counts / self.cpu[i])
 
-    def step(self, tr: "TpdoTracker", lo: Sequence[int], mid: Sequence[int], hi: Sequence[int],
-             check: bool = True) -> int:
+    def step(
+        self, tr: TpdoTracker, lo: Sequence[int], mid: Sequence[int], hi: Sequence[int], check: bool = True
+    ) -> int:
         """Update every axis from the tracker's snapshot; returns the first axis over its window or -1.
 
         ``lo``, ``mid``, ``hi``: the targets sent in cycles k-4, k-3, k-2 (counts).

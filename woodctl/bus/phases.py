@@ -1,48 +1,42 @@
 """The loop's logic for one cycle, off the deadline: feedback, monitor, watchdogs, the phase, the commands.
 
 :class:`LoopLogic` is everything the cyclic loop decides; it never waits and
-never touches the bus (the frames it wants sent besides SYNC, RPDOs and the
-heartbeat go to :attr:`LoopLogic.outbox`).  The real-time driver
-(:mod:`woodctl.bus.cyclic`) calls :meth:`LoopLogic.step` once per cycle,
-after it has sent the cycle's frames; a unit test calls it with lock-step
-simulated drives and its own clock.
-
-Phases: START (NMT start) -> WAIT_FEEDBACK (first TPDO of every drive; the
-start-tolerance check) -> ENABLE (CiA 402 to OPERATION_ENABLED, target =
-actual) -> PREROLL (only when the actual position is not the plan's first
-point: a quintic blend within half the limits) -> STREAM (one setpoint per
-SYNC from :class:`~woodctl.bus.setpoints.TableSetpoints`) -> SETTLE (hold the
-final setpoint) -> FINISH (DISABLE_VOLTAGE, NMT pre-operational) -> DONE.
-On the first fault: STOP (QUICK_STOP to every axis until each reports
-QUICK_STOP_ACTIVE, SWITCH_ON_DISABLED or FAULT) -> STOP_DISABLE
-(DISABLE_VOLTAGE; FAULT_RESET with its bit-7 edge for a drive in FAULT) ->
-DONE.  A fault found in cycle k gives quick-stop controlwords in the RPDOs
-of cycle k+1.  A drive whose TPDOs stopped is asked for its statusword by
-SDO (frames from the loop, answers through the receive thread).
+never touches the bus (frames besides SYNC, RPDOs and the heartbeat go to
+:attr:`LoopLogic.outbox`).  The real-time driver (:mod:`woodctl.bus.cyclic`)
+calls :meth:`LoopLogic.step` once per cycle, after the cycle's frames went
+out; a unit test calls it with lock-step simulated drives and its own clock.
+One handler per phase (:class:`~woodctl.bus.phase.Phase`): START, WAIT_FEEDBACK
+(start-tolerance check), ENABLE, PREROLL (quintic blend to the plan's first
+point), STREAM (one setpoint per SYNC from
+:class:`~woodctl.bus.setpoints.TableSetpoints`), SETTLE, FINISH, DONE; after a
+fault STOP (QUICK_STOP to every axis) and STOP_DISABLE.  A fault found in
+cycle k gives quick-stop controlwords in the RPDOs of cycle k+1.  A drive
+whose TPDOs stopped is read and reset by SDO.  docs/executor.md has the
+phases and their exits.
 """
 
 from __future__ import annotations
 
-import enum
 import math
 import os
 import signal
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Any, Callable, Sequence
+from typing import Any
 
-from . import cia402
+from . import cia402, watchdogs
 from .cia402 import Command, State
 from .config import AxisConfig, LoopTimeouts
 from .faultlog import FaultKind, FaultLog
 from .history import History
 from .hostwatch import HostWatch, Stall
 from .monitor import AxisStats, Monitor
+from .phase import MOTION_PHASES, STOP_PHASES, WATCHED_PHASES, Phase
 from .receiver import Feedback, sdo_read_request, sdo_write_u16_request
 from .setpoints import TableSetpoints
 from .tracking import TpdoTracker
-from . import watchdogs
 
-__all__ = ["Phase", "LoopLogic", "LoopResult", "MOTION_PHASES", "STOP_PHASES", "cw_toward", "blend"]
+__all__ = ["Phase", "LoopLogic", "LoopResult", "MOTION_PHASES", "STOP_PHASES", "WATCHED_PHASES", "cw_toward", "blend"]
 
 #: Settling: every axis within this many counts for SETTLE_CONSECUTIVE cycles in a row.
 SETTLE_TOL_COUNTS = 2
@@ -51,27 +45,6 @@ SETTLE_CONSECUTIVE = 10
 SDO_POLL_CYCLES = 10
 _STOPPED = frozenset({State.QUICK_STOP_ACTIVE, State.SWITCH_ON_DISABLED, State.FAULT})
 _CW = cia402.CONTROLWORD
-
-
-class Phase(enum.StrEnum):
-    """The loop's phases (see the module docstring)."""
-
-    START = "start"
-    WAIT_FEEDBACK = "wait-feedback"
-    ENABLE = "enable"
-    PREROLL = "preroll"
-    STREAM = "stream"
-    SETTLE = "settle"
-    FINISH = "finish"
-    STOP = "stop"
-    STOP_DISABLE = "stop-disable"
-    DONE = "done"
-
-
-MOTION_PHASES = frozenset({Phase.PREROLL, Phase.STREAM, Phase.SETTLE})
-STOP_PHASES = frozenset({Phase.STOP, Phase.STOP_DISABLE})
-#: phases whose drives must answer every SYNC and stay enabled
-WATCHED_PHASES = MOTION_PHASES | {Phase.ENABLE}
 
 
 @dataclass
@@ -97,8 +70,8 @@ class LoopResult:
     t0_ns: int = 0
     stalls: list[Stall] = field(default_factory=list)
     first_fault_cycle: int | None = None
-    lateness_ns: Any = None                 # array('q') per cycle: wake-up minus deadline
-    cpu_ns: Any = None                      # array('q') per cycle: the loop thread's CPU time
+    lateness_ns: Any = None  # array('q') per cycle: wake-up minus deadline
+    cpu_ns: Any = None  # array('q') per cycle: the loop thread's CPU time
     history: dict[str, Any] | None = None
 
 
@@ -125,12 +98,22 @@ class LoopLogic:
         Executor-side injections: SIGINT and loop stalls ``(at_s, ms)``, seconds after streaming starts.
     """
 
-    def __init__(self, axes: Sequence[AxisConfig], cycle_s: float, timeouts: LoopTimeouts,
-                 setpoints: TableSetpoints, feedback: Feedback, heartbeat_timeout_ms: int,
-                 rx_alive: Callable[[], bool] = lambda: True, log_error: Callable[[], str | None] = lambda: None,
-                 signal_flag: Callable[[], tuple[str, int] | None] = lambda: None,
-                 sigint_at: float | None = None, master_stalls: Sequence[tuple[float, float]] = (),
-                 record_history: bool = True, hostwatch: HostWatch | None = None):
+    def __init__(
+        self,
+        axes: Sequence[AxisConfig],
+        cycle_s: float,
+        timeouts: LoopTimeouts,
+        setpoints: TableSetpoints,
+        feedback: Feedback,
+        heartbeat_timeout_ms: int,
+        rx_alive: Callable[[], bool] = lambda: True,
+        log_error: Callable[[], str | None] = lambda: None,
+        signal_flag: Callable[[], tuple[str, int] | None] = lambda: None,
+        sigint_at: float | None = None,
+        master_stalls: Sequence[tuple[float, float]] = (),
+        record_history: bool = True,
+        hostwatch: HostWatch | None = None,
+    ):
         n = len(axes)
         self.n = n
         self.axes = list(axes)
@@ -152,30 +135,37 @@ class LoopLogic:
         self.phase = Phase.START
         self.phase_k = 0
         self.k_stream0: int | None = None
-        self.k_ref: int | None = None              # SYNC index of stream time 0 (history time axis)
+        self.k_ref: int | None = None  # SYNC index of stream time 0 (history time axis)
         self.preroll: list[list[int]] = []
         self.settle_ok = 0
         self.stopped_ns: int | None = None
         self.sigint_sent = False
         self.rpdo_on = False
-        self.stall_request_ms = 0.0                # a master-stall injection due: the driver sleeps this long
+        self.stall_request_ms = 0.0  # a master-stall injection due: the driver sleeps this long
         self.cw = [_CW[Command.DISABLE_VOLTAGE]] * n
         self.last_cw = list(self.cw)
         self.target = [0] * n
-        self.ring = [[0] * n for _ in range(5)]    # targets sent at SYNC k (index k % 5)
+        self.ring = [[0] * n for _ in range(5)]  # targets sent at SYNC k (index k % 5)
         self.plan_start = [0] * n
         setpoints.first(self.plan_start)
-        self.outbox: list = []                     # extra frames to send this cycle (NMT, SDO)
+        self.outbox: list = []  # extra frames to send this cycle (NMT, SDO)
         self.send_error: str | None = None
         self.missed_run = 0
-        self.last_sync_ns = 0                      # the SYNC before a run of missed cycles
+        self.last_sync_ns = 0  # the SYNC before a run of missed cycles
         self.t0_ns = 0
         self._max_missed = timeouts.max_missed(cycle_s)
         self._stale = timeouts.stale_cycles(cycle_s)
-        self._handlers = {Phase.START: self._start, Phase.WAIT_FEEDBACK: self._wait_feedback,
-                          Phase.ENABLE: self._enable, Phase.PREROLL: self._preroll, Phase.STREAM: self._stream,
-                          Phase.SETTLE: self._settle, Phase.FINISH: self._finish, Phase.STOP: self._stop,
-                          Phase.STOP_DISABLE: self._stop_disable}
+        self._handlers = {
+            Phase.START: self._start,
+            Phase.WAIT_FEEDBACK: self._wait_feedback,
+            Phase.ENABLE: self._enable,
+            Phase.PREROLL: self._preroll,
+            Phase.STREAM: self._stream,
+            Phase.SETTLE: self._settle,
+            Phase.FINISH: self._finish,
+            Phase.STOP: self._stop,
+            Phase.STOP_DISABLE: self._stop_disable,
+        }
 
     # ------------------------------------------------------------------ driver interface
     @property
@@ -240,11 +230,17 @@ class LoopLogic:
         over = self.mon.step(self.tr, lo, mid, hi, check=self.phase in MOTION_PHASES)
         if over >= 0:
             fe = self.mon.following_error(over, mid, self.tr.pos)
-            self.fault(FaultKind.FOLLOWING_ERROR, over, f"|target - actual| = {fe:.6g} over window "
-                       f"{self.axes[over].following_error:g}", now_ns, k)
+            self.fault(
+                FaultKind.FOLLOWING_ERROR,
+                over,
+                f"|target - actual| = {fe:.6g} over window {self.axes[over].following_error:g}",
+                now_ns,
+                k,
+            )
         if self.history is not None and self.k_ref is not None:
-            self.history.add((k - 2 - self.k_ref) * self.cycle_s, r[(k - 1) % 5], self.tr.pos, self.mon.est,
-                             self.tr.fresh)
+            self.history.add(
+                (k - 2 - self.k_ref) * self.cycle_s, r[(k - 1) % 5], self.tr.pos, self.mon.est, self.tr.fresh
+            )
 
     def _injections(self, k: int) -> None:
         if self.k_stream0 is None or self.phase in STOP_PHASES:
@@ -268,16 +264,16 @@ class LoopLogic:
 
     def _nmt(self, command: int) -> None:
         import can
+
         for n in self.nodes:
-            self.outbox.append(can.Message(arbitration_id=cia402.NMT_COB_ID, data=[command, n],
-                                           is_extended_id=False))
+            self.outbox.append(can.Message(arbitration_id=cia402.NMT_COB_ID, data=[command, n], is_extended_id=False))
 
     def _elapsed(self, k: int) -> float:
         return (k - self.phase_k) * self.cycle_s
 
     # ------------------------------------------------------------------ phases
     def _start(self, k: int, now_ns: int) -> None:
-        self._nmt(0x01)                            # NMT start, right after the first executor heartbeat
+        self._nmt(0x01)  # NMT start, right after the first executor heartbeat
         self._enter(Phase.WAIT_FEEDBACK, k)
 
     def _wait_feedback(self, k: int, now_ns: int) -> None:
@@ -286,7 +282,7 @@ class LoopLogic:
             far = self._start_check()
             if far:
                 self.res.refusal = "; ".join(far)
-                self._nmt(0x80)                    # back to pre-operational
+                self._nmt(0x80)  # back to pre-operational
                 self._enter(Phase.DONE, k)
                 return
             for i in range(self.n):
@@ -295,13 +291,24 @@ class LoopLogic:
                 for row in self.ring:
                     row[i] = tr.pos[i]
             self.rpdo_on = True
-            self.preroll = blend(list(tr.pos), self.plan_start, [a.counts_per_unit for a in self.axes],
-                                 [a.v_max for a in self.axes], [a.a_max for a in self.axes], self.cycle_s)
+            self.preroll = blend(
+                list(tr.pos),
+                self.plan_start,
+                [a.counts_per_unit for a in self.axes],
+                [a.v_max for a in self.axes],
+                [a.a_max for a in self.axes],
+                self.cycle_s,
+            )
             self._enter(Phase.ENABLE, k)
         elif k - self.phase_k > self.to.cycles(self.to.feedback_s, self.cycle_s, at_least=50):
             missing = [str(self.nodes[i]) for i in range(self.n) if tr.sync[i] < 0]
-            self.fault(FaultKind.TPDO_STALE, None, f"no TPDO after NMT start from node(s) "
-                       f"{', '.join(missing) or '?'} within {self.to.feedback_s:g} s", now_ns, k)
+            self.fault(
+                FaultKind.TPDO_STALE,
+                None,
+                f"no TPDO after NMT start from node(s) {', '.join(missing) or '?'} within {self.to.feedback_s:g} s",
+                now_ns,
+                k,
+            )
             self._enter(Phase.STOP, k)
 
     def _start_check(self) -> list[str]:
@@ -309,8 +316,10 @@ class LoopLogic:
         for i, a in enumerate(self.axes):
             d = abs(self.plan_start[i] - self.tr.pos[i]) / a.counts_per_unit
             if d > a.start_tolerance:
-                far.append(f"axis {i + 1} ({a.name}, node {a.node}) is {d:.6g} from the plan's first point "
-                           f"(tolerance {a.start_tolerance:g})")
+                far.append(
+                    f"axis {i + 1} ({a.name}, node {a.node}) is {d:.6g} from the plan's first point "
+                    f"(tolerance {a.start_tolerance:g})"
+                )
         return far
 
     def _enable(self, k: int, now_ns: int) -> None:
@@ -322,10 +331,18 @@ class LoopLogic:
             else:
                 self._begin_stream(k)
         elif self._elapsed(k) > self.to.enable_s:
-            bad = [f"node {self.nodes[i]} {s.name if s else '?'}" for i, s in enumerate(self.tr.states)
-                   if s is not State.OPERATION_ENABLED]
-            self.fault(FaultKind.ENABLE_TIMEOUT, None, f"not OPERATION_ENABLED after {self.to.enable_s:g} s: "
-                       f"{', '.join(bad)}", now_ns, k)
+            bad = [
+                f"node {self.nodes[i]} {s.name if s else '?'}"
+                for i, s in enumerate(self.tr.states)
+                if s is not State.OPERATION_ENABLED
+            ]
+            self.fault(
+                FaultKind.ENABLE_TIMEOUT,
+                None,
+                f"not OPERATION_ENABLED after {self.to.enable_s:g} s: {', '.join(bad)}",
+                now_ns,
+                k,
+            )
             self._enter(Phase.STOP, k)
             self._stop(k, now_ns)
         else:
@@ -368,15 +385,17 @@ class LoopLogic:
             self.settle_ok = 0
         t = self._elapsed(k)
         if (t >= self.to.settle_min_s and self.settle_ok >= SETTLE_CONSECUTIVE) or t >= self.to.settle_max_s:
-            self.res.final_error = [abs(tr.pos[i] - self.target[i]) / a.counts_per_unit
-                                    for i, a in enumerate(self.axes)]
+            self.res.final_error = [
+                abs(tr.pos[i] - self.target[i]) / a.counts_per_unit for i, a in enumerate(self.axes)
+            ]
             self._enter(Phase.FINISH, k)
             self._finish(k, now_ns)
 
     def _finish(self, k: int, now_ns: int) -> None:
         self._cw_all(State.SWITCH_ON_DISABLED)
-        if (self._all_states(State.SWITCH_ON_DISABLED) and k > self.phase_k + 1) or \
-                self._elapsed(k) > self.to.disable_s:
+        if (self._all_states(State.SWITCH_ON_DISABLED) and k > self.phase_k + 1) or self._elapsed(
+            k
+        ) > self.to.disable_s:
             self._nmt(0x80)
             self._enter(Phase.DONE, k)
 
@@ -424,12 +443,14 @@ class LoopLogic:
         watchdogs.attribute_missed_faults(self)
         res.final_states = list(self.tr.states)
         if not res.final_error:
-            res.final_error = [abs(self.target[i] - self.tr.pos[i]) / a.counts_per_unit
-                               for i, a in enumerate(self.axes)]
+            res.final_error = [
+                abs(self.target[i] - self.tr.pos[i]) / a.counts_per_unit for i, a in enumerate(self.axes)
+            ]
         res.faults = self.faults.sorted()
         res.exit_reason = self.faults.exit_reason()
-        if self.faults.any and self.stopped_ns is not None:
-            res.stop_latency_s = max(0.0, (self.stopped_ns - self.faults.first_ns) / 1e9)
+        first_ns = self.faults.first_ns
+        if first_ns is not None and self.stopped_ns is not None:
+            res.stop_latency_s = max(0.0, (self.stopped_ns - first_ns) / 1e9)
         if not self.faults.any and res.refusal is not None:
             res.exit_reason = "refused"
         res.history = self.history.arrays() if self.history is not None else None
@@ -446,23 +467,24 @@ def cw_toward(state: State | None, target: State, last_cw: int) -> int:
         if state is State.FAULT or state is State.FAULT_REACTION_ACTIVE:
             return _CW[Command.DISABLE_VOLTAGE] if target is not State.QUICK_STOP_ACTIVE else _CW[Command.QUICK_STOP]
     if cmd is Command.FAULT_RESET and last_cw & cia402.CW_FAULT_RESET:
-        return _CW[Command.DISABLE_VOLTAGE]       # bit 7 low first: reset acts on the edge
+        return _CW[Command.DISABLE_VOLTAGE]  # bit 7 low first: reset acts on the edge
     return _CW[cmd]
 
 
-def blend(start: list[int], end: list[int], cpu: list[float], v_max: list[float], a_max: list[float],
-          dt: float) -> list[list[int]]:
+def blend(
+    start: list[int], end: list[int], cpu: list[float], v_max: list[float], a_max: list[float], dt: float
+) -> list[list[int]]:
     """Rest-to-rest quintic from ``start`` to ``end`` (counts) within half of v_max and a_max; [] when equal."""
-    d = [abs(e - s) / c for s, e, c in zip(start, end, cpu)]
-    if all(abs(e - s) < 1 for s, e in zip(start, end)):
+    d = [abs(e - s) / c for s, e, c in zip(start, end, cpu, strict=True)]
+    if all(abs(e - s) < 1 for s, e in zip(start, end, strict=True)):
         return []
     T = dt
-    for di, v, a in zip(d, v_max, a_max):
+    for di, v, a in zip(d, v_max, a_max, strict=True):
         T = max(T, 1.875 * di / (0.5 * v), math.sqrt(5.7735 * di / (0.5 * a)))
-    n = int(math.ceil(T / dt))
+    n = math.ceil(T / dt)
     out = []
     for j in range(1, n + 1):
         s = j / n
         b = s * s * s * (10 - 15 * s + 6 * s * s)
-        out.append([int(round(s0 + (e - s0) * b)) for s0, e in zip(start, end)])
+        out.append([round(s0 + (e - s0) * b) for s0, e in zip(start, end, strict=True)])
     return out

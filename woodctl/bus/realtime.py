@@ -17,7 +17,8 @@ import gc
 import os
 import sys
 import threading
-from typing import Any, Sequence
+from collections.abc import Sequence
+from typing import Any
 
 __all__ = ["RealtimeSetup", "LOOP_PRIORITY", "HELPER_PRIORITY_BELOW", "SWITCH_INTERVAL_S"]
 
@@ -43,10 +44,17 @@ class RealtimeSetup:
         The CPU; default the last one the process may use.
     """
 
-    def __init__(self, enabled: bool = True, helpers: Sequence[int] = (), cpu: int | None = None,
-                 priority: int = LOOP_PRIORITY, helper_below: int | None = HELPER_PRIORITY_BELOW,
-                 switch_interval_s: float = SWITCH_INTERVAL_S, others_below: int | None = None,
-                 others_named: Sequence[str] = ()):
+    def __init__(
+        self,
+        enabled: bool = True,
+        helpers: Sequence[int] = (),
+        cpu: int | None = None,
+        priority: int = LOOP_PRIORITY,
+        helper_below: int | None = HELPER_PRIORITY_BELOW,
+        switch_interval_s: float = SWITCH_INTERVAL_S,
+        others_below: int | None = None,
+        others_named: Sequence[str] = (),
+    ):
         self.enabled = enabled
         self.others_below = others_below if others_named else None
         self.others_named = tuple(others_named)
@@ -59,22 +67,32 @@ class RealtimeSetup:
         self._saved: dict[str, Any] = {}
         self._helpers_saved: list[tuple[int, int, int, set[int]]] = []
 
-    def __enter__(self) -> "RealtimeSetup":
-        gc.collect()                      # before any priority change: a full collection takes tens of ms
+    def __enter__(self) -> RealtimeSetup:
+        gc.collect()  # before any priority change: a full collection takes tens of ms
         gc.freeze()
         self._gc_was = gc.isenabled()
         gc.disable()
         self._switch = sys.getswitchinterval()
         sys.setswitchinterval(self.switch_interval_s)
-        rep: dict[str, Any] = {"sched_fifo": False, "priority": None, "affinity": None, "helper_threads": 0,
-                               "helper_policy": None, "switch_interval_s": self.switch_interval_s, "notes": []}
+        rep: dict[str, Any] = {
+            "sched_fifo": False,
+            "priority": None,
+            "affinity": None,
+            "helper_threads": 0,
+            "helper_policy": None,
+            "switch_interval_s": self.switch_interval_s,
+            "notes": [],
+        }
         self.report = rep
         if not self.enabled:
             rep["notes"].append("not requested")
             return self
         try:
-            self._saved = {"policy": os.sched_getscheduler(0), "prio": os.sched_getparam(0).sched_priority,
-                           "affinity": os.sched_getaffinity(0)}
+            self._saved = {
+                "policy": os.sched_getscheduler(0),
+                "prio": os.sched_getparam(0).sched_priority,
+                "affinity": os.sched_getaffinity(0),
+            }
             cpus = sorted(self._saved["affinity"])
             cpu = self.cpu if self.cpu is not None else cpus[-1]
             os.sched_setaffinity(0, {cpu})
@@ -104,8 +122,9 @@ class RealtimeSetup:
             if tid is None or tid in known:
                 continue
             try:
-                self._helpers_saved.append((tid, os.sched_getscheduler(tid), os.sched_getparam(tid).sched_priority,
-                                            os.sched_getaffinity(tid)))
+                self._helpers_saved.append(
+                    (tid, os.sched_getscheduler(tid), os.sched_getparam(tid).sched_priority, os.sched_getaffinity(tid))
+                )
                 os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(prio))
                 self.report["other_threads_fifo"] += 1
             except OSError:
@@ -113,8 +132,7 @@ class RealtimeSetup:
 
     def _setup_helper(self, tid: int, rep: dict[str, Any]) -> None:
         try:
-            saved = (tid, os.sched_getscheduler(tid), os.sched_getparam(tid).sched_priority,
-                     os.sched_getaffinity(tid))
+            saved = (tid, os.sched_getscheduler(tid), os.sched_getparam(tid).sched_priority, os.sched_getaffinity(tid))
         except OSError:
             return
         self._helpers_saved.append(saved)

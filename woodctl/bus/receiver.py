@@ -20,7 +20,8 @@ import collections
 import struct
 import threading
 import time
-from typing import Any, Callable, Sequence
+from collections.abc import Callable, Sequence
+from typing import Any
 
 import can
 
@@ -31,21 +32,27 @@ __all__ = ["Feedback", "Receiver", "sdo_read_request", "sdo_write_u16_request"]
 
 _HB_STATE_MASK = 0x7F
 _SDO_TX_END = cia402.SDO_TX_BASE + 0x80
-_SDO_UPLOAD_2 = 0x4B          # expedited upload response, 2 data bytes
+_SDO_UPLOAD_2 = 0x4B  # expedited upload response, 2 data bytes
 #: receive timeout of the thread (bounds how long stop() waits and how often the log is written), s
 RECV_TIMEOUT_S = 0.005
 
 
 def sdo_read_request(node: int, index: int, sub: int = 0) -> can.Message:
     """Expedited SDO upload request (CiA 301 initiate upload, client -> server 0x600 + node)."""
-    return can.Message(arbitration_id=cia402.SDO_RX_BASE + node, is_extended_id=False,
-                       data=bytes([0x40, index & 0xFF, index >> 8, sub, 0, 0, 0, 0]))
+    return can.Message(
+        arbitration_id=cia402.SDO_RX_BASE + node,
+        is_extended_id=False,
+        data=bytes([0x40, index & 0xFF, index >> 8, sub, 0, 0, 0, 0]),
+    )
 
 
 def sdo_write_u16_request(node: int, index: int, sub: int, value: int) -> can.Message:
     """Expedited SDO download of a 16-bit value (initiate download, 2 bytes)."""
-    return can.Message(arbitration_id=cia402.SDO_RX_BASE + node, is_extended_id=False,
-                       data=bytes([0x2B, index & 0xFF, index >> 8, sub, value & 0xFF, value >> 8, 0, 0]))
+    return can.Message(
+        arbitration_id=cia402.SDO_RX_BASE + node,
+        is_extended_id=False,
+        data=bytes([0x2B, index & 0xFF, index >> 8, sub, value & 0xFF, value >> 8, 0, 0]),
+    )
 
 
 class Feedback:
@@ -101,7 +108,7 @@ class Feedback:
                 sw, pos = self._unpack(msg.data)
                 n = self.tpdo_count[i] + 1
                 self.tpdo_count[i] = n
-                self.latest[i] = (sw, pos, self.sync_index, n)       # one atomic slot
+                self.latest[i] = (sw, pos, self.sync_index, n)  # one atomic slot
             return
         i = self.hb_axis.get(cid)
         if i is not None:
@@ -121,8 +128,13 @@ class Feedback:
                     self.emcy.append((self.clock(), i, code, msg.data[2], bytes(msg.data)))
             return
         i = self.sdo_axis.get(cid)
-        if i is not None and len(msg.data) >= 6 and msg.data[0] == _SDO_UPLOAD_2 \
-                and msg.data[1] == 0x41 and msg.data[2] == 0x60:
+        if (
+            i is not None
+            and len(msg.data) >= 6
+            and msg.data[0] == _SDO_UPLOAD_2
+            and msg.data[1] == 0x41
+            and msg.data[2] == 0x60
+        ):
             self.sdo_status[i] = (msg.data[4] | (msg.data[5] << 8), self.clock())
 
 
@@ -149,7 +161,7 @@ class Receiver:
         self._ready = threading.Event()
         self.native_id: int | None = None
 
-    def start(self) -> "Receiver":
+    def start(self) -> Receiver:
         """Start the thread; returns once it runs."""
         self._thread.start()
         self._ready.wait(2.0)
@@ -173,7 +185,7 @@ class Receiver:
                     net.notify(cid, msg.data, msg.timestamp)
                 if self.log.pending >= 64:
                     pump(16)
-        except BaseException as exc:  # noqa: BLE001 - reported by alive() and turned into a fault
+        except BaseException as exc:
             self.exception = exc
 
     def alive(self) -> bool:

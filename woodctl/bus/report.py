@@ -12,7 +12,8 @@ from __future__ import annotations
 
 import json
 import os
-from typing import Any, Sequence
+from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 
@@ -23,32 +24,37 @@ from .log import FrameLog
 __all__ = ["build_report", "write_report", "summary_line"]
 
 
-def _pct(values: Sequence[int] | None, scale: float) -> dict[str, float | None]:
+def _pct(values: Any, scale: float) -> dict[str, float | None]:
+    """p50, p99 and max of an int64 buffer (``array('q')``) or a sequence of numbers, scaled."""
     if values is None or len(values) == 0:
         return {"p50": None, "p99": None, "max": None}
-    a = np.frombuffer(values, dtype=np.int64).astype(float) if not isinstance(values, list) else \
-        np.asarray(values, dtype=float)
+    a = np.asarray(values, dtype=float)
     a = a * scale
     return {"p50": float(np.percentile(a, 50)), "p99": float(np.percentile(a, 99)), "max": float(a.max())}
 
 
-def build_report(prep: Any, res: Any, log: FrameLog | None, faults: Sequence[Fault], exit_reason: str,
-                 info: dict[str, Any]) -> dict[str, Any]:
+def build_report(
+    prep: Any, res: Any, log: FrameLog | None, faults: Sequence[Fault], exit_reason: str, info: dict[str, Any]
+) -> dict[str, Any]:
     """The metrics report of one run (``res`` is the LoopResult, None when the loop never ran)."""
     axes = prep.options.axes
     joints = []
     for i, ax in enumerate(axes):
         st = res.stats[i] if res is not None and res.stats else None
         fs = res.final_states[i] if res is not None and res.final_states else None
-        joints.append({
-            "name": ax.name, "node": ax.node,
-            "final_error": float(res.final_error[i]) if res is not None and res.final_error else None,
-            "max_following_error": st.max_following_error if st else None,
-            "max_est_velocity": st.max_est_velocity if st else None,
-            "max_est_acceleration": st.max_est_acceleration if st else None,
-            "v_max": float(ax.v_max), "a_max": float(ax.a_max),
-            "final_state": fs.name if fs is not None else None,
-        })
+        joints.append(
+            {
+                "name": ax.name,
+                "node": ax.node,
+                "final_error": float(res.final_error[i]) if res is not None and res.final_error else None,
+                "max_following_error": st.max_following_error if st else None,
+                "max_est_velocity": st.max_est_velocity if st else None,
+                "max_est_acceleration": st.max_est_acceleration if st else None,
+                "v_max": float(ax.v_max),
+                "a_max": float(ax.a_max),
+                "final_state": fs.name if fs is not None else None,
+            }
+        )
     written = log is not None and log.written
     stalls = res.stalls if res is not None else []
     return {
@@ -60,13 +66,16 @@ def build_report(prep: Any, res: Any, log: FrameLog | None, faults: Sequence[Fau
         "cpu_us_per_cycle": {k: v for k, v in _pct(res.cpu_ns if res else None, 1e-3).items() if k != "max"},
         "frames_sent": log.n_sent if log else 0,
         "frames_received": log.n_received if log else 0,
-        "log_path": str(log.path) if written else None,
-        "log_frames": log.n_written if written else 0,
+        "log_path": str(log.path) if log is not None and written else None,
+        "log_frames": log.n_written if log is not None and written else 0,
         "faults": [f.as_dict() for f in faults],
         "stop_latency_s": res.stop_latency_s if res else None,
         "stop_kind": "quick" if faults and res is not None and res.stop_latency_s is not None else None,
-        "host_freezes": [{"time_s": round(s.time_s, 6), "ms": round(s.ms, 3), "steal_ms": round(s.steal_ms, 1),
-                          "cpus": s.cpus} for s in stalls if s.cause == "host"],
+        "host_freezes": [
+            {"time_s": round(s.time_s, 6), "ms": round(s.ms, 3), "steal_ms": round(s.steal_ms, 1), "cpus": s.cpus}
+            for s in stalls
+            if s.cause == "host"
+        ],
         "exit_reason": exit_reason,
         "joints": joints,
         "info": info,
@@ -92,7 +101,10 @@ def summary_line(report: dict[str, Any]) -> str:
     """One line for stderr after a fault: the first fault, what the host did, the final states."""
     faults = report["faults"]
     first = faults[0] if faults else None
-    what = (f"{first['kind']} (node {first['node']}) at {first['time_s']:.3f} s: {first['detail']}"
-            if first else report["exit_reason"])
+    what = (
+        f"{first['kind']} (node {first['node']}) at {first['time_s']:.3f} s: {first['detail']}"
+        if first
+        else report["exit_reason"]
+    )
     states = ", ".join(str(j["final_state"]) for j in report["joints"])
     return f"{report['exit_reason']}: {what}; controlled stop done, final states {states}"

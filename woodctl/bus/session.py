@@ -11,7 +11,8 @@ place, the bus is shut down and the probes end.
 from __future__ import annotations
 
 import os
-from typing import Any, Sequence
+from collections.abc import Sequence
+from typing import Any
 
 import can
 
@@ -31,6 +32,7 @@ def open_bus(interface: str, channel: str, bitrate: int = 0, **kwargs: Any) -> c
     try:
         if interface == "virtual":
             from .vbus import FastVirtualBus
+
             return FastVirtualBus(channel=channel, **kw)
         return can.Bus(interface=interface, channel=channel, **kw)
     except (can.CanError, OSError, ValueError, ImportError, NotImplementedError) as exc:
@@ -50,25 +52,38 @@ class BusSession:
         Start a freeze probe on every CPU (only useful with SCHED_FIFO).
     """
 
-    def __init__(self, interface: str, channel: str, bitrate: int, nodes: Sequence[int], log_path: str | None,
-                 probes: bool = False, bus_kwargs: dict[str, Any] | None = None):
+    bus: can.BusABC
+    log: FrameLog
+    feedback: Feedback
+    receiver: Receiver
+    network: Any
+
+    def __init__(
+        self,
+        interface: str,
+        channel: str,
+        bitrate: int,
+        nodes: Sequence[int],
+        log_path: str | None,
+        probes: bool = False,
+        bus_kwargs: dict[str, Any] | None = None,
+        log_flag: str = "--log",
+    ):
+        self.log_flag = log_flag
         self.args = (interface, channel, bitrate, dict(bus_kwargs or {}))
         self.nodes = list(nodes)
         self.log_path = log_path
         self.want_probes = probes
-        self.bus: can.BusABC | None = None
-        self.log: FrameLog | None = None
-        self.feedback: Feedback | None = None
-        self.receiver: Receiver | None = None
-        self.network: Any = None
         self.probes: list[FreezeProbe] = []
+        self.sdo_nodes: dict[int, Any] = {}
 
-    def __enter__(self) -> "BusSession":
-        import canopen   # here, not at module level: ``--dry-run`` and ``--help`` never need it
+    def __enter__(self) -> BusSession:
+        import canopen  # here, not at module level: ``--dry-run`` and ``--help`` never need it
+
         interface, channel, bitrate, kw = self.args
         self.bus = open_bus(interface, channel, bitrate, **kw)
         try:
-            self.log = FrameLog(self.log_path)
+            self.log = FrameLog(self.log_path, self.log_flag)
             self.feedback = Feedback(self.nodes, self.log)
             self.network = canopen.Network()
             self.network.bus = CountingBus(self.bus, self.log)
@@ -84,13 +99,16 @@ class BusSession:
         return self
 
     def __exit__(self, *exc: object) -> None:
-        if self.receiver is not None:
-            self.receiver.stop()
-        if self.log is not None:
-            self.log.close()
-        if self.bus is not None:
+        receiver = getattr(self, "receiver", None)
+        if receiver is not None:
+            receiver.stop()
+        log = getattr(self, "log", None)
+        if log is not None:
+            log.close()
+        bus = getattr(self, "bus", None)
+        if bus is not None:
             try:
-                self.bus.shutdown()
+                bus.shutdown()
             except Exception:  # noqa: BLE001 - closing on the way out
                 pass
         for p in self.probes:

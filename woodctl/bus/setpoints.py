@@ -1,37 +1,25 @@
-"""Setpoint table: a plan sampled at the drive cycle, in encoder counts (issue item 1).
+"""Setpoint table: a plan sampled at the drive cycle, in encoder counts.
 
-The plan is sampled at ``t_k = k * cycle_s`` for ``k = 0 .. K`` with
-``K = ceil(total_time / cycle_s)`` (the plan clamps ``t`` to its end, so the
-last sample is the final point), converted to int32 counts per axis with
-``counts_per_unit`` and followed by ``hold`` copies of the final setpoint.
-
-Check against the limits "beyond rounding": each sample is rounded by at most
-half a count, so a first difference is off by at most 1 count and a second
-difference by at most 2 counts.  A table is accepted when, for every axis,
-
-    |c[k+1] - c[k]|              <= v_max * cpu * dt   + 1
-    |c[k+1] - 2 c[k] + c[k-1]|   <= a_max * cpu * dt^2 + 2
-
-(``cpu`` counts per unit, ``dt`` the cycle).  For the exact, continuous plan
-(held constant after its end) the first difference over ``dt`` is a mean of
-the velocity and the second difference over ``dt^2`` a weighted mean of the
-acceleration, so a plan that passes the exact verification and ends at rest
-always passes; one that does not end at rest fails at the hold.
+The plan is sampled every cycle, converted to int32 counts per axis with
+``counts_per_unit``, followed by ``hold`` copies of the final setpoint, and
+checked against v_max and a_max "beyond rounding" (one count per first
+difference, two per second difference; docs/executor.md explains why a plan
+that passes the exact verification always passes).  The size is checked
+before anything is allocated (:func:`check_table_size`).
 
 The streaming phase takes its setpoints from a :class:`TableSetpoints`: one
 row per SYNC sent (not per deadline: after a stall the next row follows, no
 row is skipped, so the drive never sees a doubled step).  The source is the
-one place a path clock (setpoint = plan at a scaled time) plugs in.
-
-Only numpy is imported here.
+one place a path clock (setpoint = plan at a scaled time) plugs in.  Only
+numpy is imported here.
 """
 
 from __future__ import annotations
 
 import math
 from array import array
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Sequence
 
 import numpy as np
 
@@ -51,8 +39,10 @@ def check_table_size(total_time: float, cycle_s: float, hold: int = 0, where: st
         raise TaskError(f"{where}: total time must be a finite number >= 0 s, got {total_time!r}")
     rows = max(1, math.ceil(total_time / cycle_s - 1e-9)) + 1 + hold
     if rows > MAX_ROWS:
-        raise TaskError(f"{where}: {total_time:.6g} s at {cycle_s * 1e3:g} ms is {rows:.3g} setpoints per axis; "
-                        f"the executor holds at most {MAX_ROWS} ({MAX_ROWS * cycle_s / 60:.3g} min at this cycle)")
+        raise TaskError(
+            f"{where}: {total_time:.6g} s at {cycle_s * 1e3:g} ms is {rows:.3g} setpoints per axis; "
+            f"the executor holds at most {MAX_ROWS} ({MAX_ROWS * cycle_s / 60:.3g} min at this cycle)"
+        )
     return rows
 
 
@@ -146,8 +136,9 @@ class TableSetpoints:
             out[j] = flat[base + j]
 
 
-def build_table(plan, cycle_s: float, counts_per_unit: Sequence[float], hold: int = 0,
-                names: Sequence[str] | None = None) -> SetpointTable:
+def build_table(
+    plan, cycle_s: float, counts_per_unit: Sequence[float], hold: int = 0, names: Sequence[str] | None = None
+) -> SetpointTable:
     """Sample ``plan`` every ``cycle_s`` into counts and check the steps.
 
     Parameters
@@ -189,8 +180,10 @@ def build_table(plan, cycle_s: float, counts_per_unit: Sequence[float], hold: in
     big = np.abs(scaled) > INT32_MAX
     if big.any():
         k, j = map(int, np.argwhere(big)[0])
-        raise TaskError(f"can.counts_per_unit[{j}]: joint {names[j]} setpoint {q[k, j]:g} at t = {t[k]:g} s is "
-                        f"{scaled[k, j]:.0f} counts, outside int32")
+        raise TaskError(
+            f"can.counts_per_unit[{j}]: joint {names[j]} setpoint {q[k, j]:g} at t = {t[k]:g} s is "
+            f"{scaled[k, j]:.0f} counts, outside int32"
+        )
     counts = scaled.astype(np.int32)
     if hold > 0:
         counts = np.vstack([counts, np.repeat(counts[-1:], hold, axis=0)])
@@ -210,11 +203,13 @@ def build_table(plan, cycle_s: float, counts_per_unit: Sequence[float], hold: in
             raise VerificationError(
                 f"setpoint table: joint {j + 1} ({names[j]}) step {k} -> {k + 1} (t = {k * cycle_s:.6g} s) is "
                 f"{d1[k, j]} counts per {cycle_s * 1e3:g} ms cycle = {v:.6g} /s, over v_max {jt.v_max:g} /s "
-                f"beyond rounding")
+                f"beyond rounding"
+            )
         if max2[j] > lim2:
             k = int(np.argmax(np.abs(d2[:, j]))) + 1
             a = d2[k - 1, j] / cpu[j] / cycle_s**2
             raise VerificationError(
                 f"setpoint table: joint {j + 1} ({names[j]}) second difference at step {k} (t = {k * cycle_s:.6g} s) "
-                f"is {d2[k - 1, j]} counts = {a:.6g} /s^2, over a_max {jt.a_max:g} /s^2 beyond rounding")
+                f"is {d2[k - 1, j]} counts = {a:.6g} /s^2, over a_max {jt.a_max:g} /s^2 beyond rounding"
+            )
     return SetpointTable(counts, cpu, float(cycle_s), K + 1, max1, max2)

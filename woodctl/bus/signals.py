@@ -29,7 +29,7 @@ class SignalCatcher:
         self.first: tuple[str, int] | None = None
         self._old: dict[int, Any] = {}
 
-    def __enter__(self) -> "SignalCatcher":
+    def __enter__(self) -> SignalCatcher:
         if threading.current_thread() is threading.main_thread():
             for s in _KINDS:
                 self._old[s] = signal.signal(s, self._on_signal)
@@ -42,7 +42,8 @@ class SignalCatcher:
 
     def _on_signal(self, signum: int, frame: Any) -> None:
         if self.first is None:
-            self.first = (_KINDS.get(signum, "sigint"), time.perf_counter_ns())
+            kind = "sigterm" if signum == signal.SIGTERM else "sigint"
+            self.first = (kind, time.perf_counter_ns())
 
     def flag(self) -> tuple[str, int] | None:
         """The first signal as ``(kind, ns)``, or None."""

@@ -16,7 +16,7 @@ Everything is preallocated per axis; :meth:`update` allocates nothing.
 
 from __future__ import annotations
 
-from typing import Sequence
+from collections.abc import Sequence
 
 from . import cia402
 from .cia402 import State

@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import queue
 import time
-from typing import Optional
 
 from can import CanOperationError, Message
 from can.interfaces.virtual import VirtualBus
@@ -46,7 +45,7 @@ def copy_message(msg: Message, timestamp: float, channel, is_rx: bool) -> Messag
 class FastVirtualBus(VirtualBus):
     """``VirtualBus`` with a cheap per-receiver copy in :meth:`send` (see the module docstring)."""
 
-    def send(self, msg: Message, timeout: Optional[float] = None) -> None:
+    def send(self, msg: Message, timeout: float | None = None) -> None:
         self._check_if_open()
         timestamp = msg.timestamp if self.preserve_timestamps else time.time()
         all_sent = True
@@ -54,8 +53,11 @@ class FastVirtualBus(VirtualBus):
             if bus_queue is self.queue and not self.receive_own_messages:
                 continue
             try:
-                bus_queue.put(copy_message(msg, timestamp, self.channel_id, bus_queue is not self.queue),
-                              block=True, timeout=timeout)
+                bus_queue.put(
+                    copy_message(msg, timestamp, self.channel_id, bus_queue is not self.queue),
+                    block=True,
+                    timeout=timeout,
+                )
             except queue.Full:
                 all_sent = False
         if not all_sent:

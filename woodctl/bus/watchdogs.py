@@ -9,30 +9,32 @@ states.  After the run, faults that a host freeze explains get the figures
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
+from typing import Any
 
 from . import cia402
 from .cia402 import State
 from .faultlog import FaultKind
-
-if TYPE_CHECKING:
-    from .phases import LoopLogic
+from .phase import MOTION_PHASES, WATCHED_PHASES
 
 __all__ = ["check", "attribute_missed_faults"]
 
 
-def check(L: "LoopLogic", k: int, now: int) -> None:
-    """Every watchdog for cycle ``k`` at ``now`` (ns); faults go to ``L.fault``."""
-    from .phases import MOTION_PHASES, WATCHED_PHASES
+def check(L: Any, k: int, now: int) -> None:
+    """Every watchdog for cycle ``k`` at ``now`` (ns); ``L`` is the LoopLogic, faults go to ``L.fault``."""
     if L.send_error is not None:
         L.fault(FaultKind.SEND_ERROR, None, L.send_error, now, k)
     if L.missed_run > L._max_missed:
         gap = L.missed_run + 1
         # the gap passed the limit at (last SYNC + ride-through), before the loop could notice it
         at = min(now, L.last_sync_ns + int(L.to.ride_through_s * 1e9)) if L.last_sync_ns else now
-        L.fault(FaultKind.MISSED_CYCLES, None, f"{L.missed_run} cycles missed in a row (no SYNC for "
-                f"{gap * L.cycle_s * 1e3:.0f} ms, over the {L.to.ride_through_s * 1e3:.0f} ms ridden through)",
-                at, k)
+        L.fault(
+            FaultKind.MISSED_CYCLES,
+            None,
+            f"{L.missed_run} cycles missed in a row (no SYNC for "
+            f"{gap * L.cycle_s * 1e3:.0f} ms, over the {L.to.ride_through_s * 1e3:.0f} ms ridden through)",
+            at,
+            k,
+        )
     if k % 8 == 0 and not L.rx_alive():
         L.fault(FaultKind.RX_THREAD, None, "receive thread is not running", now, k)
     err = L.log_error()
@@ -51,17 +53,23 @@ def check(L: "LoopLogic", k: int, now: int) -> None:
         tr = L.tr
         for i in range(L.n):
             if tr.age[i] >= L._stale and tr.sync[i] >= 0:
-                L.fault(FaultKind.TPDO_STALE, i, f"no TPDO for {tr.age[i]} cycles "
-                        f"({tr.age[i] * L.cycle_s * 1e3:.0f} ms)", now, k)
+                L.fault(
+                    FaultKind.TPDO_STALE,
+                    i,
+                    f"no TPDO for {tr.age[i]} cycles ({tr.age[i] * L.cycle_s * 1e3:.0f} ms)",
+                    now,
+                    k,
+                )
             s = tr.states[i]
             if s is State.FAULT or s is State.FAULT_REACTION_ACTIVE:
                 L.fault(FaultKind.DRIVE_FAULT, i, f"statusword 0x{tr.sw[i]:04X} ({s.name})", now, k)
             elif L.phase in MOTION_PHASES and s is not State.OPERATION_ENABLED and tr.fresh[i]:
-                L.fault(FaultKind.DRIVE_STATE, i, f"drive left OPERATION_ENABLED: "
-                        f"{s.name if s else hex(tr.sw[i])}", now, k)
+                L.fault(
+                    FaultKind.DRIVE_STATE, i, f"drive left OPERATION_ENABLED: {s.name if s else hex(tr.sw[i])}", now, k
+                )
 
 
-def _heartbeats(L: "LoopLogic", k: int, now: int, watched: bool) -> None:
+def _heartbeats(L: Any, k: int, now: int, watched: bool) -> None:
     """A heartbeat counts from the loop's start: every drive must produce one within the timeout."""
     fb = L.fb
     t0 = L.t0_ns
@@ -69,15 +77,25 @@ def _heartbeats(L: "LoopLogic", k: int, now: int, watched: bool) -> None:
         hb = fb.hb_ns[i]
         ref = hb if hb > t0 else t0
         if now - ref > L.hb_timeout_ns:
-            L.fault(FaultKind.HEARTBEAT_LOSS, i, f"no heartbeat for {(now - ref) / 1e6:.0f} ms "
-                    f"(timeout {L.hb_timeout_ns / 1e6:g} ms)", now, k)
+            L.fault(
+                FaultKind.HEARTBEAT_LOSS,
+                i,
+                f"no heartbeat for {(now - ref) / 1e6:.0f} ms (timeout {L.hb_timeout_ns / 1e6:g} ms)",
+                now,
+                k,
+            )
         hs = fb.hb_state[i]
-        if (watched and hs is not None and hs != cia402.NMT_OPERATIONAL and hb > t0
-                and now - t0 > L.to.nmt_grace_s * 1e9):
+        if (
+            watched
+            and hs is not None
+            and hs != cia402.NMT_OPERATIONAL
+            and hb > t0
+            and now - t0 > L.to.nmt_grace_s * 1e9
+        ):
             L.fault(FaultKind.NMT_STATE, i, f"heartbeat reports NMT state 0x{hs:02X}", now, k)
 
 
-def attribute_missed_faults(L: "LoopLogic") -> None:
+def attribute_missed_faults(L: Any) -> None:
     """Append what the host did to faults a freeze can explain (after the stalls are attributed).
 
     ``missed-cycles``: the loop's own stall that tripped it (host freeze or this process).
@@ -86,8 +104,11 @@ def attribute_missed_faults(L: "LoopLogic") -> None:
     for f in L.faults.rows:
         t_ns = L.t0_ns + int(f.time_s * 1e9)
         if f.kind == FaultKind.MISSED_CYCLES:
-            st = max((s for s in L.host.stalls if 0 <= s.time_s - f.time_s <= s.ms / 1e3 + 2 * L.cycle_s),
-                     key=lambda s: s.ms, default=None)
+            st = max(
+                (s for s in L.host.stalls if 0 <= s.time_s - f.time_s <= s.ms / 1e3 + 2 * L.cycle_s),
+                key=lambda s: s.ms,
+                default=None,
+            )
             if st is not None:
                 f.detail += f"; {st.describe()}"
         elif f.kind in (FaultKind.TPDO_STALE, FaultKind.HEARTBEAT_LOSS):

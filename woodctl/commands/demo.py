@@ -22,8 +22,9 @@ from __future__ import annotations
 import argparse
 import sys
 import time
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any
 
 from .stream import _bitrate, _cycle_ms
 
@@ -39,6 +40,7 @@ OUT_FILES = ("frames.blf", "tracking.png", "plan.json", "report.json")
 def drive_sync_factor(timeouts: Any, cycle_s: float) -> float:
     """The simulated drives' SYNC timeout in cycles: the ride-through rule's (LoopTimeouts.drive_sync_timeout_s)."""
     from ..sim.rig import sim_sync_timeout_factor
+
     return max(sim_sync_timeout_factor(cycle_s), timeouts.drive_sync_timeout_s / cycle_s)
 
 
@@ -46,14 +48,24 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     """Flags of ``woodctl demo``."""
     p.add_argument("--cycle-ms", type=_cycle_ms, default=None, help="cycle period, ms (default: the task's, 2)")
     p.add_argument("--json", default=None, metavar="FILE", help="write the metrics report (JSON)")
-    p.add_argument("--inject", action="append", default=[], metavar="FAULT",
-                   help="fault injection, e.g. heartbeat-loss:node=3:at=2.0 (repeatable; kinds: heartbeat-loss, "
-                        "emcy, stall, tpdo-drop, sync-loss, sigint, master-stall)")
-    p.add_argument("--out", default=None, metavar="DIR", help="also write frames.blf, tracking.png, plan.json, "
-                                                               "report.json here")
-    p.add_argument("--bitrate", type=_bitrate, default=None,
-                   help="bit rate for the bus-load check (default 0: the virtual bus has no bit rate, so no check; "
-                        "the load at the task's bit rate is still printed)")
+    p.add_argument(
+        "--inject",
+        action="append",
+        default=[],
+        metavar="FAULT",
+        help="fault injection, e.g. heartbeat-loss:node=3:at=2.0 (repeatable; kinds: heartbeat-loss, "
+        "emcy, stall, tpdo-drop, sync-loss, sigint, master-stall)",
+    )
+    p.add_argument(
+        "--out", default=None, metavar="DIR", help="also write frames.blf, tracking.png, plan.json, report.json here"
+    )
+    p.add_argument(
+        "--bitrate",
+        type=_bitrate,
+        default=None,
+        help="bit rate for the bus-load check (default 0: the virtual bus has no bit rate, so no check; "
+        "the load at the task's bit rate is still printed)",
+    )
     p.add_argument("--no-realtime", action="store_true", help="do not ask for SCHED_FIFO / CPU affinity")
 
 
@@ -61,6 +73,7 @@ def check_outputs(ns: argparse.Namespace) -> Path | None:
     """``--json`` and ``--out`` (a folder, created if missing, and the files in it), before any work (exit 2)."""
     from .._io import check_writable
     from ..errors import UsageError
+
     if ns.json:
         check_writable(ns.json, "--json")
     if not ns.out:
@@ -80,31 +93,43 @@ def check_outputs(ns: argparse.Namespace) -> Path | None:
 def split_injections(specs: Sequence[str]) -> tuple[list, list[tuple[float, float]]]:
     """(every injection, the master stalls as ``(at_s, ms)``) from the ``--inject`` values (exit 2 when bad)."""
     from ..sim.faults import parse_injects
+
     injections = parse_injects(list(specs))
-    return injections, [(i.at, float(i.ms)) for i in injections if i.kind == "master-stall"]
+    return injections, [(i.at, float(i.ms or 0.0)) for i in injections if i.kind == "master-stall"]
 
 
-def demo_options(task: Any, ns: argparse.Namespace, injections: Sequence, stalls: Sequence[tuple[float, float]],
-                 out_dir: Path | None) -> Any:
+def demo_options(
+    task: Any, ns: argparse.Namespace, injections: Sequence, stalls: Sequence[tuple[float, float]], out_dir: Path | None
+) -> Any:
     """Stream options of the demo: virtual bus, ride-through limits, heartbeat timeouts that survive a freeze."""
     from ..bus.config import DEMO_FREEZE_S, ride_through_heartbeat_ms
     from ..bus.executor import options_from_task
+
     cycle_s = task.can.cycle_ms * 1e-3 if ns.cycle_ms is None else ns.cycle_ms * 1e-3
     sigint = [f.at for f in injections if f.kind == "sigint"]
     hbt = max(task.can.heartbeat_timeout_ms, ride_through_heartbeat_ms(task.can.heartbeat_ms, cycle_s, DEMO_FREEZE_S))
-    return options_from_task(task, interface="virtual", channel=f"woodctl-demo-{time.time_ns()}",
-                             bitrate=0 if ns.bitrate is None else ns.bitrate, cycle_s=cycle_s,
-                             cycle_flag="--cycle-ms" if ns.cycle_ms is not None else None,
-                             heartbeat_timeout_ms=hbt, ride_through_s=DEMO_FREEZE_S,
-                             log_path=str(out_dir / "frames.blf") if out_dir else None,
-                             sigint_at=min(sigint) if sigint else None, master_stalls=tuple(stalls),
-                             realtime=not ns.no_realtime, others_fifo_below=IN_PROCESS_DRIVES_FIFO_BELOW,
-                             others_fifo_named=IN_PROCESS_DRIVE_THREADS)
+    return options_from_task(
+        task,
+        interface="virtual",
+        channel=f"woodctl-demo-{time.time_ns()}",
+        bitrate=0 if ns.bitrate is None else ns.bitrate,
+        cycle_s=cycle_s,
+        cycle_flag="--cycle-ms" if ns.cycle_ms is not None else None,
+        heartbeat_timeout_ms=hbt,
+        ride_through_s=DEMO_FREEZE_S,
+        log_path=str(out_dir / "frames.blf") if out_dir else None,
+        log_flag="--out",
+        sigint_at=min(sigint) if sigint else None,
+        master_stalls=tuple(stalls),
+        realtime=not ns.no_realtime,
+        others_fifo_below=IN_PROCESS_DRIVES_FIFO_BELOW,
+        others_fifo_named=IN_PROCESS_DRIVE_THREADS,
+    )
 
 
 def run(ns: argparse.Namespace) -> int:
     """Entry point of ``woodctl demo``."""
-    injections, stalls = split_injections(ns.inject)     # bad --inject: exit 2 before any work
+    injections, stalls = split_injections(ns.inject)  # bad --inject: exit 2 before any work
     out_dir = check_outputs(ns)
     from ..bus.executor import execute, prepare
     from ..planner import plan as make_plan
@@ -116,12 +141,16 @@ def run(ns: argparse.Namespace) -> int:
     plan = make_plan(task, "goldspso", "sync", seed=task.optimizer.seed)
     t_plan = time.perf_counter() - t0
     from ..sim.faults import check_times
+
     check_times(injections, plan.total_time)
     opts = demo_options(task, ns, injections, stalls, out_dir)
     prep = prepare(plan, opts, task_bitrate=task.can.bitrate)
-    print(f"plan: GoldS-PSO, synchronized, seed {task.optimizer.seed}: segment times "
-          + ", ".join(f"{t:.4f}" for t in plan.segment_times) + f" s, total {plan.total_time:.4f} s "
-          f"({t_plan:.2f} s to plan)")
+    print(
+        f"plan: GoldS-PSO, synchronized, seed {task.optimizer.seed}: segment times "
+        + ", ".join(f"{t:.4f}" for t in plan.segment_times)
+        + f" s, total {plan.total_time:.4f} s "
+        f"({t_plan:.2f} s to plan)"
+    )
     for line in summary_lines(prep):
         print(line)
     if injections:
@@ -136,9 +165,14 @@ def run(ns: argparse.Namespace) -> int:
     finally:
         drives.stop()
     report = result.report
-    report["info"]["planner"] = {"method": "goldspso", "mode": "sync", "seed": task.optimizer.seed,
-                                 "segment_times": [float(t) for t in plan.segment_times],
-                                 "total_time": float(plan.total_time), "planning_s": t_plan}
+    report["info"]["planner"] = {
+        "method": "goldspso",
+        "mode": "sync",
+        "seed": task.optimizer.seed,
+        "segment_times": [float(t) for t in plan.segment_times],
+        "total_time": float(plan.total_time),
+        "planning_s": t_plan,
+    }
     report["info"]["sim_sync_timeout_factor"] = factor
     _write_outputs(result, report, plan, task, opts, out_dir, ns.json)
     print()
@@ -146,11 +180,13 @@ def run(ns: argparse.Namespace) -> int:
     return finish(result, "woodctl demo")
 
 
-def _write_outputs(result: Any, report: dict[str, Any], plan: Any, task: Any, opts: Any, out_dir: Path | None,
-                   json_path: str | None) -> None:
+def _write_outputs(
+    result: Any, report: dict[str, Any], plan: Any, task: Any, opts: Any, out_dir: Path | None, json_path: str | None
+) -> None:
     """The report (``--json``, and with ``--out`` its copy) and the figure."""
     from ..bus.report import write_report
     from ..errors import UsageError
+
     try:
         if json_path:
             write_report(report, json_path, "--json")
@@ -161,36 +197,63 @@ def _write_outputs(result: Any, report: dict[str, Any], plan: Any, task: Any, op
         return
     if out_dir is not None and result.history is not None:
         from ..plot import plot_tracking
+
         hist = dict(result.history)
         hist["stream_start_s"] = report["info"].get("stream_start_s")
         try:
-            fig = plot_tracking(plan, hist, [a.counts_per_unit for a in opts.axes], out_dir / "tracking.png",
-                                units=[j.unit for j in task.joints], faults=report["faults"],
-                                title=f"woodctl demo: planned vs. actual ({report['exit_reason']}, "
-                                      f"{opts.cycle_s * 1e3:g} ms cycle)")
+            fig = plot_tracking(
+                plan,
+                hist,
+                [a.counts_per_unit for a in opts.axes],
+                out_dir / "tracking.png",
+                units=[j.unit for j in task.joints],
+                faults=report["faults"],
+                title=f"woodctl demo: planned vs. actual ({report['exit_reason']}, {opts.cycle_s * 1e3:g} ms cycle)",
+            )
             print(f"figure: {fig}")
-        except (OSError, UsageError) as exc:
-            result.report_error = f"--out: {out_dir / 'tracking.png'}: cannot write ({exc})"
+        except UsageError as exc:
+            result.report_error = str(exc)
+        except OSError as exc:
+            result.report_error = f"--out: {out_dir / 'tracking.png'}: cannot write ({exc.strerror or exc})"
 
 
-def start_sim(opts: Any, initial_positions: Sequence[float], injections: Sequence, heartbeat_ms: int,
-              sync_timeout_factor: float) -> Any:
+def start_sim(
+    opts: Any, initial_positions: Sequence[float], injections: Sequence, heartbeat_ms: int, sync_timeout_factor: float
+) -> Any:
     """The simulated drives on the executor's virtual channel."""
     from ..sim.rig import start_drives
-    return start_drives({"interface": "virtual", "channel": opts.channel}, opts.nodes, opts.cycle_s,
-                        [a.counts_per_unit for a in opts.axes], initial_positions=[float(x) for x in initial_positions],
-                        faults=[f for f in injections if f.on_drive], heartbeat_ms=heartbeat_ms,
-                        sync_timeout_factor=sync_timeout_factor)
+
+    return start_drives(
+        {"interface": "virtual", "channel": opts.channel},
+        opts.nodes,
+        opts.cycle_s,
+        [a.counts_per_unit for a in opts.axes],
+        initial_positions=[float(x) for x in initial_positions],
+        faults=[f for f in injections if f.on_drive],
+        heartbeat_ms=heartbeat_ms,
+        sync_timeout_factor=sync_timeout_factor,
+    )
 
 
 def print_planned_vs_tracked(prep: Any, report: dict[str, Any]) -> None:
     """Per joint: exact planned peaks against the Kalman estimates of the tracked motion."""
     from ._common import table
+
     peaks = prep.plan.verify().peaks
     rows = []
     for i, j in enumerate(report["joints"]):
         ev, ea = j["max_est_velocity"], j["max_est_acceleration"]
-        rows.append([j["name"], f"{peaks[i, 0]:.4f}", "-" if ev is None else f"{ev:.4f}", f"{j['v_max']:g}",
-                     f"{peaks[i, 1]:.4f}", "-" if ea is None else f"{ea:.4f}", f"{j['a_max']:g}"])
-    print(table(rows, ["joint", "planned |v|max", "tracked |v|max", "v_max", "planned |a|max", "tracked |a|max",
-                       "a_max"]))
+        rows.append(
+            [
+                j["name"],
+                f"{peaks[i, 0]:.4f}",
+                "-" if ev is None else f"{ev:.4f}",
+                f"{j['v_max']:g}",
+                f"{peaks[i, 1]:.4f}",
+                "-" if ea is None else f"{ea:.4f}",
+                f"{j['a_max']:g}",
+            ]
+        )
+    print(
+        table(rows, ["joint", "planned |v|max", "tracked |v|max", "v_max", "planned |a|max", "tracked |a|max", "a_max"])
+    )

@@ -1,21 +1,17 @@
 """``woodctl stream PLAN --task TASK --interface I --channel C ...``: stream a plan to CiA 402 drives.
 
-Order of checks (exit codes of DESIGN 3.3): the plan file and the task are
-read (2 on bad input), the plan is verified exactly (1, nothing is sent),
-the setpoint table is built and checked (1), the bus load is estimated (2 when
-over 70 %, with the figure and the shortest cycle that fits; ``--bitrate 0``
-means a bus without a bit rate such as python-can's ``virtual`` and skips the
-check).  ``--dry-run`` stops there and prints the bring-up sequence, the bus
-load and the setpoint count without opening the bus.  Otherwise the bus is
-opened, the drives are brought up and the plan is streamed; a plan whose first
-point is farther than ``start_tolerance`` from an axis exits 2 before anything
-is enabled, a fault exits 4 and SIGINT/SIGTERM 130, both after a controlled
-stop.  ``--report`` writes the metrics report (DESIGN 3.7) in every case
-where the bus was opened.
-
-Only the standard library is imported at module level (``--help`` stays
-fast); the executor path imports numpy, python-can and canopen, never scipy,
-filterpy, CasADi or matplotlib.
+Order of checks: every output path (2), the plan file and the task (2), the
+drives' EDS (2), the cycle against the heartbeats (2), the table's size (2),
+the exact verification against the task's limits and ranges (1, nothing is
+sent), the setpoint table's steps (1), the bus load (2 when over 70 %;
+``--bitrate 0``: a bus without a bit rate, no check).  ``--dry-run`` stops
+there and prints the time limits, the bring-up sequence, the bus load and the
+setpoint count.  Otherwise the plan is streamed: a plan whose first point is
+too far from an axis exits 2 before anything is enabled, a fault exits 4 and
+SIGINT/SIGTERM 130, both after a controlled stop; ``--report`` is written in
+every case where the bus was opened.  The time limits follow what bring-up
+configures in the drives (docs/executor.md, "Time limits").  Only the
+standard library is imported at module level (``--help`` stays fast).
 """
 
 from __future__ import annotations
@@ -24,8 +20,6 @@ import argparse
 import math
 import sys
 from typing import Any
-
-from ..errors import UsageError
 
 
 def _cycle_ms(text: str) -> float:
@@ -42,8 +36,7 @@ def _ride_ms(text: str) -> float:
     try:
         v = float(text)
     except ValueError:
-        raise argparse.ArgumentTypeError(f"--ride-through-ms must be a number of milliseconds, got {text!r}") \
-            from None
+        raise argparse.ArgumentTypeError(f"--ride-through-ms must be a number of milliseconds, got {text!r}") from None
     if not math.isfinite(v) or not 0 < v <= 10_000:
         raise argparse.ArgumentTypeError(f"--ride-through-ms must be in (0, 10000] ms, got {text!r}")
     return v
@@ -53,8 +46,9 @@ def _bitrate(text: str) -> int:
     try:
         v = int(text)
     except ValueError:
-        raise argparse.ArgumentTypeError(f"--bitrate must be an integer bit/s (0 = no bit rate), got {text!r}") \
-            from None
+        raise argparse.ArgumentTypeError(
+            f"--bitrate must be an integer bit/s (0 = no bit rate), got {text!r}"
+        ) from None
     if v != 0 and not 10_000 <= v <= 1_000_000:
         raise argparse.ArgumentTypeError(f"--bitrate must be 0 or in 10000..1000000 bit/s, got {v}")
     return v
@@ -76,20 +70,32 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--task", required=True, metavar="TASK", help="task file (limits, [can] settings)")
     p.add_argument("--interface", required=True, help="python-can interface: socketcan, virtual, ...")
     p.add_argument("--channel", required=True, help="python-can channel, e.g. vcan0")
-    p.add_argument("--bitrate", type=_bitrate, default=None,
-                   help="bus bit rate for the load check, bit/s (default: the task's; 0 = no bit rate, e.g. "
-                        "the virtual bus: no load check)")
+    p.add_argument(
+        "--bitrate",
+        type=_bitrate,
+        default=None,
+        help="bus bit rate for the load check, bit/s (default: the task's; 0 = no bit rate, e.g. "
+        "the virtual bus: no load check)",
+    )
     p.add_argument("--nodes", type=_nodes, default=None, help="node id per joint, e.g. 1,2,3,4 (default: the task's)")
     p.add_argument("--cycle-ms", type=_cycle_ms, default=None, help="cycle period, ms (default: the task's, 2)")
     p.add_argument("--log", default=None, metavar="FILE", help="frame log, .blf or .asc (python-can)")
-    p.add_argument("--report", default=None, metavar="FILE", help="metrics report, JSON (DESIGN 3.7)")
-    p.add_argument("--dry-run", action="store_true",
-                   help="run every check, print the bring-up sequence, bus load and setpoint count; open no bus")
+    p.add_argument("--report", default=None, metavar="FILE", help="metrics report, JSON")
+    p.add_argument(
+        "--dry-run",
+        action="store_true",
+        help="run every check, print the bring-up sequence, bus load and setpoint count; open no bus",
+    )
     p.add_argument("--no-realtime", action="store_true", help="do not ask for SCHED_FIFO / CPU affinity")
-    p.add_argument("--ride-through-ms", type=_ride_ms, default=None, metavar="MS",
-                   help="ride through stalls of the executor's host up to MS (only for drives whose SYNC watchdog "
-                        "tolerates it, e.g. simulated ones; the heartbeat consumer timeout written to the drives "
-                        "grows to allow it). Default: the strict limits of 0x1006 x 1.5 and 0x1016")
+    p.add_argument(
+        "--ride-through-ms",
+        type=_ride_ms,
+        default=None,
+        metavar="MS",
+        help="ride through stalls of the executor's host up to MS (only for drives whose SYNC watchdog "
+        "tolerates it, e.g. simulated ones; the heartbeat consumer timeout written to the drives "
+        "grows to allow it). Default: the strict limits of 0x1006 x 1.5 and 0x1016",
+    )
 
 
 def load_inputs(ns: argparse.Namespace) -> tuple[Any, Any]:
@@ -103,6 +109,7 @@ def load_inputs(ns: argparse.Namespace) -> tuple[Any, Any]:
 
     from ..task import load_task
     from ..trajectory import Plan
+
     task = load_task(ns.task)
     plan = Plan.from_json(ns.plan)
     return dataclasses.replace(plan, joints=plan.limits_for(task)), task
@@ -115,19 +122,27 @@ def summary_lines(prep, heading: str = "") -> list[str]:
     if heading:
         lines.append(heading)
     rep = prep.plan.verify()
-    lines.append(f"plan: {prep.plan.total_time:.6g} s, {prep.plan.n_joints} joints, exact verification passed "
-                 f"(peak/limit v {max(rep.ratios[:, 0]):.4f}, a {max(rep.ratios[:, 1]):.4f})")
+    lines.append(
+        f"plan: {prep.plan.total_time:.6g} s, {prep.plan.n_joints} joints, exact verification passed "
+        f"(peak/limit v {max(rep.ratios[:, 0]):.4f}, a {max(rep.ratios[:, 1]):.4f})"
+    )
     to = prep.timeouts
-    lines.append(f"time limits: ride through SYNC gaps up to {to.ride_through_s * 1e3:.4g} ms, stale TPDO after "
-                 f"{to.stale_tpdo_s * 1e3:.4g} ms, heartbeat timeout {o.heartbeat_timeout_ms} ms")
-    lines.append(f"setpoints: {len(prep.table)} at {o.cycle_s * 1e3:g} ms ({prep.table.n_plan} sampling the plan, "
-                 f"{len(prep.table) - prep.table.n_plan} hold), int32 counts, steps within limits")
+    lines.append(
+        f"time limits: ride through SYNC gaps up to {to.ride_through_s * 1e3:.4g} ms, stale TPDO after "
+        f"{to.stale_tpdo_s * 1e3:.4g} ms, heartbeat timeout {o.heartbeat_timeout_ms} ms"
+    )
+    lines.append(
+        f"setpoints: {len(prep.table)} at {o.cycle_s * 1e3:g} ms ({prep.table.n_plan} sampling the plan, "
+        f"{len(prep.table) - prep.table.n_plan} hold), int32 counts, steps within limits"
+    )
     if prep.load is not None:
         lines.append(f"bus load: {prep.load.describe()} (limit 70 %)")
     else:
         ref = prep.load_at_task_bitrate
-        lines.append("bus load: not checked (--bitrate 0: bus without a bit rate); at "
-                     f"{ref.bitrate / 1e3:g} kbit/s it would be {100 * ref.load:.1f} %")
+        lines.append(
+            "bus load: not checked (--bitrate 0: bus without a bit rate); at "
+            f"{ref.bitrate / 1e3:g} kbit/s it would be {100 * ref.load:.1f} %"
+        )
     return lines
 
 
@@ -135,6 +150,7 @@ def check_outputs(ns: argparse.Namespace) -> None:
     """Every output path checked before any reading, planning or bus traffic (exit 2)."""
     from .._io import check_writable
     from ..bus.log import check_log_path
+
     if getattr(ns, "log", None):
         check_log_path(ns.log, "--log")
     if getattr(ns, "report", None):
@@ -144,24 +160,40 @@ def check_outputs(ns: argparse.Namespace) -> None:
 def run(ns: argparse.Namespace) -> int:
     """Entry point of ``woodctl stream``."""
     check_outputs(ns)
+    from ..bus.config import ride_through_heartbeat_ms
     from ..bus.executor import execute, options_from_task, prepare
 
-    from ..bus.config import ride_through_heartbeat_ms
     plan, task = load_inputs(ns)
     cycle_s = task.can.cycle_ms * 1e-3 if ns.cycle_ms is None else ns.cycle_ms * 1e-3
     ride = None if ns.ride_through_ms is None else ns.ride_through_ms * 1e-3
-    hbt = None if ride is None else max(task.can.heartbeat_timeout_ms,
-                                        ride_through_heartbeat_ms(task.can.heartbeat_ms, cycle_s, ride))
-    opts = options_from_task(task, nodes=ns.nodes, interface=ns.interface, channel=ns.channel, bitrate=ns.bitrate,
-                             cycle_s=cycle_s, cycle_flag="--cycle-ms" if ns.cycle_ms is not None else None,
-                             log_path=ns.log, report_path=ns.report, realtime=not ns.no_realtime,
-                             ride_through_s=ride, heartbeat_timeout_ms=hbt)
+    hbt = (
+        None
+        if ride is None
+        else max(task.can.heartbeat_timeout_ms, ride_through_heartbeat_ms(task.can.heartbeat_ms, cycle_s, ride))
+    )
+    opts = options_from_task(
+        task,
+        nodes=ns.nodes,
+        interface=ns.interface,
+        channel=ns.channel,
+        bitrate=ns.bitrate,
+        cycle_s=cycle_s,
+        cycle_flag="--cycle-ms" if ns.cycle_ms is not None else None,
+        log_path=ns.log,
+        report_path=ns.report,
+        realtime=not ns.no_realtime,
+        ride_through_s=ride,
+        heartbeat_timeout_ms=hbt,
+    )
     check_eds(opts)
     prep = prepare(plan, opts, task_bitrate=task.can.bitrate)
     out = sys.stdout
     if ns.dry_run:
-        for line in summary_lines(prep, f"dry run: {ns.plan} on {ns.interface} {ns.channel}, nodes "
-                                        f"{','.join(map(str, opts.nodes))} (no bus opened)"):
+        for line in summary_lines(
+            prep,
+            f"dry run: {ns.plan} on {ns.interface} {ns.channel}, nodes "
+            f"{','.join(map(str, opts.nodes))} (no bus opened)",
+        ):
             print(line, file=out)
         print("bring-up sequence:", file=out)
         for line in prep.bringup_lines():
@@ -180,7 +212,7 @@ def check_eds(opts) -> None:
         return
     try:
         from ..bus.eds import check_eds as _check
-    except ImportError:              # the EDS checker is not in this build
+    except ImportError:  # the EDS checker is not in this build
         return
     for node in opts.nodes:
         _check(opts.eds, node)
@@ -189,6 +221,7 @@ def check_eds(opts) -> None:
 def finish(result, prog: str, out=sys.stdout) -> int:
     """Print the run's summary (stdout, always) and, when it did not complete, one line on stderr."""
     from ..bus.report import summary_line
+
     print_result(result.report, out)
     code = result.exit_code
     msg = summary_line(result.report) if code else ""
@@ -203,29 +236,66 @@ def finish(result, prog: str, out=sys.stdout) -> int:
 def print_result(r: dict[str, Any], out=sys.stdout) -> None:
     """The run's timing, faults and per-joint figures as plain text."""
     from ._common import table
+
     lat, cpu = r["lateness_us"], r["cpu_us_per_cycle"]
     fmt = lambda v: "-" if v is None else f"{v:.1f}"  # noqa: E731
-    print(f"{r['exit_reason']}: {r['cycles']} cycles of {r['cycle_s'] * 1e3:g} ms, missed {r['missed_cycles']}, "
-          f"late TPDOs {r['tpdo_late']}; lateness p50/p99/max {fmt(lat['p50'])}/{fmt(lat['p99'])}/"
-          f"{fmt(lat['max'])} us; CPU per cycle p50/p99 {fmt(cpu['p50'])}/{fmt(cpu['p99'])} us", file=out)
-    print(f"frames: {r['frames_sent']} sent + {r['frames_received']} received; log {r['log_path'] or '-'} "
-          f"({r['log_frames']} frames)", file=out)
+    print(
+        f"{r['exit_reason']}: {r['cycles']} cycles of {r['cycle_s'] * 1e3:g} ms, missed {r['missed_cycles']}, "
+        f"late TPDOs {r['tpdo_late']}; lateness p50/p99/max {fmt(lat['p50'])}/{fmt(lat['p99'])}/"
+        f"{fmt(lat['max'])} us; CPU per cycle p50/p99 {fmt(cpu['p50'])}/{fmt(cpu['p99'])} us",
+        file=out,
+    )
+    print(
+        f"frames: {r['frames_sent']} sent + {r['frames_received']} received; log {r['log_path'] or '-'} "
+        f"({r['log_frames']} frames)",
+        file=out,
+    )
     rows = []
     for j in r["joints"]:
-        g = lambda k, s=1.0: "-" if j[k] is None else f"{j[k] * s:.4g}"  # noqa: E731
-        rows.append([j["name"], j["node"], g("final_error"), g("max_following_error"),
-                     f"{g('max_est_velocity')} / {j['v_max']:g}", f"{g('max_est_acceleration')} / {j['a_max']:g}",
-                     j["final_state"] or "-"])
-    print(table(rows, ["joint", "node", "final error", "max following error", "max est. v / v_max",
-                       "max est. a / a_max", "final state"]), file=out)
+
+        def g(k: str, j: dict = j) -> str:
+            return "-" if j[k] is None else f"{j[k]:.4g}"
+
+        rows.append(
+            [
+                j["name"],
+                j["node"],
+                g("final_error"),
+                g("max_following_error"),
+                f"{g('max_est_velocity')} / {j['v_max']:g}",
+                f"{g('max_est_acceleration')} / {j['a_max']:g}",
+                j["final_state"] or "-",
+            ]
+        )
+    print(
+        table(
+            rows,
+            [
+                "joint",
+                "node",
+                "final error",
+                "max following error",
+                "max est. v / v_max",
+                "max est. a / a_max",
+                "final state",
+            ],
+        ),
+        file=out,
+    )
     for f in r["faults"]:
         print(f"fault: t = {f['time_s']:.4f} s node {f['node']} {f['kind']}: {f['detail']}", file=out)
     freezes = r.get("host_freezes") or []
     if freezes:
         worst = max(freezes, key=lambda h: h["ms"])
-        print(f"host freezes: {len(freezes)} missed deadlines the host caused (the longest {worst['ms']:.0f} ms at "
-              f"{worst['time_s']:.3f} s, {worst['cpus']} CPU(s) stalled, steal {worst['steal_ms']:.0f} ms): this "
-              f"host cannot hold a SYNC watchdog shorter than that", file=out)
+        print(
+            f"host freezes: {len(freezes)} missed deadlines the host caused (the longest {worst['ms']:.0f} ms at "
+            f"{worst['time_s']:.3f} s, {worst['cpus']} CPU(s) stalled, steal {worst['steal_ms']:.0f} ms): this "
+            f"host cannot hold a SYNC watchdog shorter than that",
+            file=out,
+        )
     if r["stop_latency_s"] is not None:
-        print(f"stop latency: {r['stop_latency_s'] * 1e3:.1f} ms (first detection to every axis in "
-              f"QUICK_STOP_ACTIVE / SWITCH_ON_DISABLED / FAULT)", file=out)
+        print(
+            f"stop latency: {r['stop_latency_s'] * 1e3:.1f} ms (first detection to every axis in "
+            f"QUICK_STOP_ACTIVE / SWITCH_ON_DISABLED / FAULT)",
+            file=out,
+        )

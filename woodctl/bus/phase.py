@@ -1,0 +1,28 @@
+"""The cyclic loop's phases (what :class:`~woodctl.bus.phases.LoopLogic` is doing in a cycle)."""
+
+from __future__ import annotations
+
+import enum
+
+__all__ = ["Phase", "MOTION_PHASES", "STOP_PHASES", "WATCHED_PHASES"]
+
+
+class Phase(enum.StrEnum):
+    """The loop's phases, in the order of a clean run; STOP and STOP_DISABLE follow a fault."""
+
+    START = "start"
+    WAIT_FEEDBACK = "wait-feedback"
+    ENABLE = "enable"
+    PREROLL = "preroll"
+    STREAM = "stream"
+    SETTLE = "settle"
+    FINISH = "finish"
+    STOP = "stop"
+    STOP_DISABLE = "stop-disable"
+    DONE = "done"
+
+
+MOTION_PHASES = frozenset({Phase.PREROLL, Phase.STREAM, Phase.SETTLE})
+STOP_PHASES = frozenset({Phase.STOP, Phase.STOP_DISABLE})
+#: phases whose drives must answer every SYNC and stay enabled
+WATCHED_PHASES = MOTION_PHASES | {Phase.ENABLE}
