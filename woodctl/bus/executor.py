@@ -408,6 +408,7 @@ def _loop_info(info: dict[str, Any], res: LoopResult) -> None:
     info["send_errors"] = res.send_errors
     info["t0_monotonic_ns"] = res.t0_ns
     info["first_fault_cycle"] = res.first_fault_cycle
+    info["freeze_probes"] = res.probe_cpus
     info["stalls"] = [
         {
             "time_s": round(s.time_s, 6),

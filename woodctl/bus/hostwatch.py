@@ -168,7 +168,9 @@ class Stall:
                 f"host freeze of {self.ms:.0f} ms ({self.cpus} CPU{'s' if self.cpus != 1 else ''} stalled, "
                 f"steal {self.steal_ms:.0f} ms)"
             )
-        return f"stall of {self.ms:.0f} ms in this process (the CPU ran; steal {self.steal_ms:.0f} ms)"
+        if self.cause == "own":
+            return f"stall of {self.ms:.0f} ms in this process (its CPU ran; steal {self.steal_ms:.0f} ms)"
+        return f"stall of {self.ms:.0f} ms (no freeze probe ran; steal {self.steal_ms:.0f} ms)"
 
 
 class HostWatch:
@@ -238,7 +240,7 @@ class HostWatch:
         if cpu is not None and cpu in late:
             st.cause = "host" if st.probe_ms >= half else "own"
         else:
-            st.cause = "host" if st.steal_ms >= half or st.cpus > 0 else "own"
+            st.cause = "host" if st.steal_ms >= half or st.cpus > 0 else "unknown"
 
     def host_freezes(self) -> list[dict]:
         """The report's ``host_freezes``: ``[{time_s, ms, steal_ms, cpus}]``."""

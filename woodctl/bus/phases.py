@@ -70,6 +70,7 @@ class LoopResult:
     t0_ns: int = 0
     stalls: list[Stall] = field(default_factory=list)
     first_fault_cycle: int | None = None
+    probe_cpus: list[int] = field(default_factory=list)
     lateness_ns: Any = None  # array('q') per cycle: wake-up minus deadline
     cpu_ns: Any = None  # array('q') per cycle: the loop thread's CPU time
     history: dict[str, Any] | None = None
@@ -440,6 +441,7 @@ class LoopLogic:
         res.cycles = cycles
         res.tpdo_late = self.tr.late
         res.stalls = list(self.host.stalls)
+        res.probe_cpus = [p.cpu for p in self.host.probes]
         watchdogs.attribute_missed_faults(self)
         res.final_states = list(self.tr.states)
         if not res.final_error:
