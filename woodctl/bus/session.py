@@ -109,7 +109,7 @@ class BusSession:
         if bus is not None:
             try:
                 bus.shutdown()
-            except Exception:  # noqa: BLE001 - closing on the way out
+            except Exception:  # closing on the way out
                 pass
         for p in self.probes:
             p.close()
