@@ -148,7 +148,8 @@ def test_memory_cap_names_the_flag_before_building(paper_task):
                         "--method", "jerk", "--jerk-scale", "2", "--jerk-intervals", "10000000"],
                        capture_output=True, text=True, cwd=ROOT, timeout=60)
     assert r.returncode == 2
-    assert r.stderr.count("\n") == 1 and "--jerk-intervals: 10000000" in r.stderr
+    # the command line refuses it first (its own cap), the library by the memory estimate: both name flag and value
+    assert r.stderr.count("\n") == 1 and "--jerk-intervals" in r.stderr and "10000000" in r.stderr
 
 
 def test_bad_strategy_and_k(paper_task):
