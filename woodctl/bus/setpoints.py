@@ -1,39 +1,49 @@
-"""Setpoint table: a plan sampled at the drive cycle, in encoder counts (issue item 1).
+"""Setpoint table: a plan sampled at the drive cycle, in encoder counts.
 
-The plan is sampled at ``t_k = k * cycle_s`` for ``k = 0 .. K`` with
-``K = ceil(total_time / cycle_s)`` (the plan clamps ``t`` to its end, so the
-last sample is the final point), converted to int32 counts per axis with
-``counts_per_unit`` and followed by ``hold`` copies of the final setpoint.
+The plan is sampled every cycle, converted to int32 counts per axis with
+``counts_per_unit``, followed by ``hold`` copies of the final setpoint, and
+checked against v_max and a_max "beyond rounding" (one count per first
+difference, two per second difference; docs/executor.md explains why a plan
+that passes the exact verification always passes).  The size is checked
+before anything is allocated (:func:`check_table_size`).
 
-Check against the limits "beyond rounding": each sample is rounded by at most
-half a count, so a first difference is off by at most 1 count and a second
-difference by at most 2 counts.  A table is accepted when, for every axis,
-
-    |c[k+1] - c[k]|              <= v_max * cpu * dt   + 1
-    |c[k+1] - 2 c[k] + c[k-1]|   <= a_max * cpu * dt^2 + 2
-
-(``cpu`` counts per unit, ``dt`` the cycle).  For the exact, continuous plan
-(held constant after its end) the first difference over ``dt`` is a mean of
-the velocity and the second difference over ``dt^2`` a weighted mean of the
-acceleration, so a plan that passes the exact verification and ends at rest
-always passes; one that does not end at rest fails at the hold.
-
-Only numpy is imported here.
+The streaming phase takes its setpoints from a :class:`TableSetpoints`: one
+row per SYNC sent (not per deadline: after a stall the next row follows, no
+row is skipped, so the drive never sees a doubled step).  The source is the
+one place a path clock (setpoint = plan at a scaled time) plugs in.  Only
+numpy is imported here.
 """
 
 from __future__ import annotations
 
 import math
+from array import array
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Sequence
 
 import numpy as np
 
 from ..errors import TaskError, VerificationError
 
-__all__ = ["SetpointTable", "build_table", "INT32_MAX"]
+__all__ = ["SetpointTable", "TableSetpoints", "build_table", "check_table_size", "INT32_MAX", "MAX_ROWS"]
 
 INT32_MAX = 2**31 - 1
+#: Most setpoint rows per axis the executor builds (66.7 min at 2 ms; sampling takes about 3 x 8 bytes per
+#: row and axis while the table is built).
+MAX_ROWS = 2_000_000
+
+
+def check_table_size(total_time: float, cycle_s: float, hold: int = 0, where: str = "plan") -> int:
+    """Rows the table of a plan will have; refuses (exit 2) a table over MAX_ROWS before anything is allocated."""
+    if not math.isfinite(total_time) or total_time < 0:
+        raise TaskError(f"{where}: total time must be a finite number >= 0 s, got {total_time!r}")
+    rows = max(1, math.ceil(total_time / cycle_s - 1e-9)) + 1 + hold
+    if rows > MAX_ROWS:
+        raise TaskError(
+            f"{where}: {total_time:.6g} s at {cycle_s * 1e3:g} ms is {rows:.3g} setpoints per axis; "
+            f"the executor holds at most {MAX_ROWS} ({MAX_ROWS * cycle_s / 60:.3g} min at this cycle)"
+        )
+    return rows
 
 
 @dataclass(frozen=True)
@@ -81,12 +91,54 @@ class SetpointTable:
         return self.counts / self.counts_per_unit
 
     def rows(self) -> list[list[int]]:
-        """The table as Python ints (what the cyclic loop packs)."""
+        """The table as Python ints."""
         return self.counts.tolist()
 
 
-def build_table(plan, cycle_s: float, counts_per_unit: Sequence[float], hold: int = 0,
-                names: Sequence[str] | None = None) -> SetpointTable:
+class TableSetpoints:
+    """The streaming phase's setpoints: the rows of a :class:`SetpointTable`, one per SYNC.
+
+    The table is held as one flat int32 array (4 bytes per value); :meth:`advance` writes the next row into
+    a caller's list and allocates nothing.
+    """
+
+    def __init__(self, table: SetpointTable):
+        self.n_axes = table.n_axes
+        self.n_rows = len(table)
+        self.flat = array("i", table.counts.astype(np.int32, copy=False).tobytes())
+        self.index = 0
+
+    def first(self, out: list[int]) -> None:
+        """The plan's first point (counts) into ``out``."""
+        self._row(0, out)
+
+    def start(self) -> None:
+        """Streaming starts: the next :meth:`advance` gives row 1 (row 0 is where the axes stand)."""
+        self.index = 0
+
+    def advance(self, out: list[int]) -> bool:
+        """The setpoint for the next SYNC into ``out``; True while rows remain after it."""
+        i = self.index + 1
+        if i >= self.n_rows - 1:
+            i = self.n_rows - 1
+        self.index = i
+        self._row(i, out)
+        return i < self.n_rows - 1
+
+    def final(self, out: list[int]) -> None:
+        """The last row (the held final setpoint) into ``out``."""
+        self._row(self.n_rows - 1, out)
+
+    def _row(self, i: int, out: list[int]) -> None:
+        base = i * self.n_axes
+        flat = self.flat
+        for j in range(self.n_axes):
+            out[j] = flat[base + j]
+
+
+def build_table(
+    plan, cycle_s: float, counts_per_unit: Sequence[float], hold: int = 0, names: Sequence[str] | None = None
+) -> SetpointTable:
     """Sample ``plan`` every ``cycle_s`` into counts and check the steps.
 
     Parameters
@@ -120,6 +172,7 @@ def build_table(plan, cycle_s: float, counts_per_unit: Sequence[float], hold: in
         raise TaskError(f"can.counts_per_unit: need {J} values (one per joint), got {cpu.size}")
     names = list(names) if names is not None else [j.name for j in plan.joints]
     T = float(plan.total_time)
+    check_table_size(T, cycle_s, hold)
     K = max(1, math.ceil(T / cycle_s - 1e-9))
     t = np.minimum(np.arange(K + 1) * cycle_s, T)
     q = np.atleast_2d(plan.sample(t)[0]).reshape(K + 1, J)
@@ -127,8 +180,10 @@ def build_table(plan, cycle_s: float, counts_per_unit: Sequence[float], hold: in
     big = np.abs(scaled) > INT32_MAX
     if big.any():
         k, j = map(int, np.argwhere(big)[0])
-        raise TaskError(f"can.counts_per_unit[{j}]: joint {names[j]} setpoint {q[k, j]:g} at t = {t[k]:g} s is "
-                        f"{scaled[k, j]:.0f} counts, outside int32")
+        raise TaskError(
+            f"can.counts_per_unit[{j}]: joint {names[j]} setpoint {q[k, j]:g} at t = {t[k]:g} s is "
+            f"{scaled[k, j]:.0f} counts, outside int32"
+        )
     counts = scaled.astype(np.int32)
     if hold > 0:
         counts = np.vstack([counts, np.repeat(counts[-1:], hold, axis=0)])
@@ -148,11 +203,13 @@ def build_table(plan, cycle_s: float, counts_per_unit: Sequence[float], hold: in
             raise VerificationError(
                 f"setpoint table: joint {j + 1} ({names[j]}) step {k} -> {k + 1} (t = {k * cycle_s:.6g} s) is "
                 f"{d1[k, j]} counts per {cycle_s * 1e3:g} ms cycle = {v:.6g} /s, over v_max {jt.v_max:g} /s "
-                f"beyond rounding")
+                f"beyond rounding"
+            )
         if max2[j] > lim2:
             k = int(np.argmax(np.abs(d2[:, j]))) + 1
             a = d2[k - 1, j] / cpu[j] / cycle_s**2
             raise VerificationError(
                 f"setpoint table: joint {j + 1} ({names[j]}) second difference at step {k} (t = {k * cycle_s:.6g} s) "
-                f"is {d2[k - 1, j]} counts = {a:.6g} /s^2, over a_max {jt.a_max:g} /s^2 beyond rounding")
+                f"is {d2[k - 1, j]} counts = {a:.6g} /s^2, over a_max {jt.a_max:g} /s^2 beyond rounding"
+            )
     return SetpointTable(counts, cpu, float(cycle_s), K + 1, max1, max2)
