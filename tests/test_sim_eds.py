@@ -210,19 +210,26 @@ def test_foreign_drives_end_to_end_load_estimate_equals_the_frame_log(channel, t
 
     task = load_task(SHORT_TASK)
     plan = plan_from_times(task, (0.69, 0.9, 0.78))
-    cyc = 0.020  # timing is not what this test is about: a slow cycle rides through host stalls
+    cyc = 0.010  # timing is not what this test is about
     log = tmp_path / "frames.blf"
     opts = options_from_task(
-        task, interface="virtual", channel=channel, bitrate=0, cycle_s=cyc, eds=FOREIGN, log_path=str(log)
+        task,
+        interface="virtual",
+        channel=channel,
+        bitrate=0,
+        cycle_s=cyc,
+        eds=FOREIGN,
+        log_path=str(log),
+        ride_through_s=0.1,  # as the demo: drives on this host freeze with it
     )
     check_eds(FOREIGN, 1)
     prep = prepare(plan, opts, task_bitrate=task.can.bitrate)
-    factor = max(10.0, sim_sync_timeout_factor(cyc))
+    factor = max(sim_sync_timeout_factor(cyc), prep.timeouts.drive_sync_timeout_s / cyc)
     with start_drives(
         {"interface": "virtual", "channel": channel},
         list(opts.nodes),
         cyc,
-        list(opts.counts_per_unit),
+        [a.counts_per_unit for a in opts.axes],
         [float(x) for x in task.waypoints[0]],
         eds=FOREIGN,
         heartbeat_ms=task.can.heartbeat_ms,
@@ -237,19 +244,24 @@ def test_foreign_drives_end_to_end_load_estimate_equals_the_frame_log(channel, t
     assert disabled == {n: ["0x1401", "0x1402", "0x1801", "0x1802"] for n in NODES}
     frames = list(can.LogReader(str(log)))
     cycles = _per_cycle(frames)
-    streaming = [c for c in cycles if sum(1 for f in c if 0x201 <= f.arbitration_id <= 0x204) == 4]
+    streaming = [c for c in cycles if sum(1 for f in c if 0x201 <= f.arbitration_id <= 0x204) == 4][5:-5]
     assert len(streaming) > 100
+    # the window: whole cycles of the streaming phase; a TPDO belongs to the cycle of the SYNC before it
+    t0, t1 = streaming[0][0].timestamp, streaming[-1][-1].timestamp
+    window = [f for f in frames if t0 <= f.timestamp <= t1]
+    n = len(streaming)
+    count = {cob: sum(1 for f in window if f.arbitration_id == cob) for cob in {f.arbitration_id for f in window}}
+    assert count.pop(0x80) == n
+    for node in NODES:
+        assert count.pop(0x200 + node) == n  # RPDO1, sent by the executor
+        assert abs(count.pop(0x180 + node) - n) <= 1  # TPDO1: one per SYNC (one may fall outside the window)
+    tpdo_others = {hex(cob): k for cob, k in count.items() if 0x181 <= cob <= 0x57F}
+    assert tpdo_others == {}  # TPDO2/TPDO3 (0x280+n, 0x380+n) stay off
+    observed = sum(busload.frame_bits(len(f.data)) for f in window if f.arbitration_id <= 0x57F) / n
     est = prep.load_at_task_bitrate
     hb_bits = (len(NODES) + 1) * busload.frame_bits(1) * cyc / (task.can.heartbeat_ms * 1e-3)
-    cyclic = {0x80} | {base + n for base in (0x180, 0x200, 0x280, 0x380, 0x300, 0x400) for n in NODES}
-    for c in streaming[5:-5]:  # the first and last cycles of the phase may straddle
-        ids = sorted(f.arbitration_id for f in c if f.arbitration_id in cyclic)
-        assert ids == sorted([0x80] + [0x180 + n for n in NODES] + [0x200 + n for n in NODES]), ids
-        bits = sum(busload.frame_bits(len(f.data)) for f in c if f.arbitration_id in cyclic)
-        assert bits == pytest.approx(est.bits_per_cycle - hb_bits)
-    # heartbeats: drives and executor, one each per heartbeat period, over the streaming window
-    t0, t1 = streaming[0][0].timestamp, streaming[-1][0].timestamp
-    hb = [f for f in frames if 0x701 <= f.arbitration_id <= 0x77F and t0 <= f.timestamp < t1]
+    assert observed == pytest.approx(est.bits_per_cycle - hb_bits, abs=len(NODES) * busload.frame_bits(6) / n)
+    # heartbeats: drives and executor, one each per heartbeat period
+    hb = sum(k for cob, k in count.items() if 0x701 <= cob <= 0x77F)
     expected = (len(NODES) + 1) * (t1 - t0) / (task.can.heartbeat_ms * 1e-3)
-    assert abs(len(hb) - expected) <= len(NODES) + 1 + 0.05 * expected
-    assert sum(1 for f in frames if (f.arbitration_id & 0x780) in (0x280, 0x380) and t0 <= f.timestamp) == 0
+    assert abs(hb - expected) <= len(NODES) + 1 + 0.05 * expected
