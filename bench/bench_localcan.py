@@ -14,7 +14,9 @@ the demo's separate drives process uses).  Prints a Markdown table.
 from __future__ import annotations
 
 import argparse
+import atexit
 import os
+import shutil
 import struct
 import subprocess
 import sys
@@ -133,7 +135,9 @@ def main() -> None:
     ap.add_argument("--frames", type=int, default=20000, help="frames for the cost figures")
     ap.add_argument("--latency", type=int, default=3000, help="frames (1 ms apart) for the latency figures")
     ns = ap.parse_args()
-    os.environ.setdefault("WOODCTL_LOCALCAN_DIR", tempfile.mkdtemp(prefix="lcb"))
+    if "WOODCTL_LOCALCAN_DIR" not in os.environ:
+        os.environ["WOODCTL_LOCALCAN_DIR"] = tempfile.mkdtemp(prefix="lcb")
+        atexit.register(shutil.rmtree, os.environ["WOODCTL_LOCALCAN_DIR"], True)
     print("| bus | send, µs/frame | recv, µs/frame | latency p50 | p99 | max (µs) |")
     print("|---|---|---|---|---|---|")
     for kind, label in (

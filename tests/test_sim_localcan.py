@@ -370,3 +370,41 @@ def test_absolute_channel_directory(base):
     finally:
         a.shutdown()
         b.shutdown()
+
+
+def test_the_last_participant_removes_the_channel_directory(base):
+    a, b = LocalCanBus("tidy"), LocalCanBus("tidy")
+    d = channel_directory("tidy", create=False)
+    a.shutdown()
+    assert os.path.isdir(d)  # b is still there
+    b.shutdown()
+    assert not os.path.exists(d)
+    absolute = os.path.join(base, "mine")
+    c = LocalCanBus(absolute)
+    c.shutdown()
+    assert os.listdir(absolute) == [".join.lock"]  # a directory the caller named stays
+
+
+def test_joining_and_leaving_concurrently(base):
+    """Participants come and go from 8 threads: no join fails while the last one to leave removes the
+    channel directory and the next one creates it again; at the end it is gone."""
+    import threading
+
+    errors: list[BaseException] = []
+
+    def churn(k: int) -> None:
+        try:
+            for _ in range(25):
+                bus = LocalCanBus("churn")
+                bus.send(frame(0x100 + k))
+                bus.shutdown()
+        except BaseException as exc:  # reported below
+            errors.append(exc)
+
+    threads = [threading.Thread(target=churn, args=(k,)) for k in range(8)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join(60)
+    assert errors == []
+    assert not os.path.exists(channel_directory("churn", create=False))

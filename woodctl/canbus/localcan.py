@@ -66,12 +66,18 @@ def base_directory() -> str:
 
 def _private_dir(path: str, channel: str) -> None:
     """Create ``path`` (mode 0700) if missing; refuse it unless it is our own directory, closed to group and other."""
-    with contextlib.suppress(FileExistsError):
-        os.mkdir(path, 0o700)
-    try:
-        st = os.lstat(path)
-    except OSError as exc:
-        raise CanInitializationError(f"localcan channel {channel!r}: {path}: {exc.strerror or exc}") from None
+    for _ in range(100):  # a last participant may remove the directory between mkdir and lstat
+        with contextlib.suppress(FileExistsError):
+            os.mkdir(path, 0o700)
+        try:
+            st = os.lstat(path)
+            break
+        except FileNotFoundError:
+            continue
+        except OSError as exc:
+            raise CanInitializationError(f"localcan channel {channel!r}: {path}: {exc.strerror or exc}") from None
+    else:
+        raise CanInitializationError(f"localcan channel {channel!r}: {path} keeps disappearing")
     if not stat.S_ISDIR(st.st_mode):
         raise CanInitializationError(f"localcan channel {channel!r}: {path} is not a directory (a symlink or file)")
     if st.st_uid != os.geteuid():
@@ -170,21 +176,47 @@ class LocalCanBus(can.BusABC):
 
     # ------------------------------------------------------------------ joining
 
-    def _join(self) -> socket.socket:
-        """Bind and listen, then connect to every participant already there (under the directory's lock)."""
-        lock_fd = os.open(os.path.join(self.directory, ".join.lock"), os.O_RDWR | os.O_CREAT, 0o600)
-        try:
-            deadline = time.monotonic() + _JOIN_TIMEOUT_S
+    def _lock(self, timeout_s: float, create: bool = True) -> int | None:
+        """The channel directory's join lock, taken (an fd; closing it releases the lock), or None when absent.
+
+        A directory its last participant removed while we waited is created again (``create``).
+        """
+        lock_path = os.path.join(self.directory, ".join.lock")
+        deadline = time.monotonic() + timeout_s
+        while True:
+            if create:
+                channel_directory(self.channel)
+            try:
+                fd = os.open(lock_path, os.O_RDWR | (os.O_CREAT if create else 0), 0o600)
+            except FileNotFoundError:
+                if create:
+                    continue
+                return None
             while True:
                 try:
-                    fcntl.flock(lock_fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+                    fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
                     break
                 except BlockingIOError:
                     if time.monotonic() > deadline:
+                        os.close(fd)
                         raise CanInitializationError(
-                            f"localcan channel {self.channel!r}: the join lock stays taken for {_JOIN_TIMEOUT_S:g} s"
+                            f"localcan channel {self.channel!r}: the join lock stays taken for {timeout_s:g} s"
                         ) from None
                     time.sleep(0.001)
+            try:
+                if os.path.samestat(os.fstat(fd), os.stat(lock_path)):
+                    return fd
+            except FileNotFoundError:
+                pass
+            os.close(fd)  # the lock file was removed with its directory meanwhile
+            if not create:
+                return None
+
+    def _join(self) -> socket.socket:
+        """Bind and listen, then connect to every participant already there (under the directory's lock)."""
+        lock_fd = self._lock(_JOIN_TIMEOUT_S)
+        assert lock_fd is not None
+        try:
             listener = socket.socket(socket.AF_UNIX, socket.SOCK_SEQPACKET)
             listener.bind(self.path)
             os.chmod(self.path, 0o600)
@@ -197,6 +229,21 @@ class LocalCanBus(can.BusABC):
             return listener
         finally:
             os.close(lock_fd)  # releases the flock
+
+    def _leave_directory(self) -> None:
+        """Remove a named channel's directory when this was its last participant (under the join lock)."""
+        if os.path.isabs(self.channel):
+            return  # a directory the caller named is the caller's
+        with contextlib.suppress(OSError, CanInitializationError):
+            fd = self._lock(0.5, create=False)
+            if fd is None:
+                return
+            try:
+                if not any(e.endswith(".sock") for e in os.listdir(self.directory)):
+                    os.unlink(os.path.join(self.directory, ".join.lock"))
+                    os.rmdir(self.directory)
+            finally:
+                os.close(fd)
 
     def _connect(self, path: str, name: str) -> None:
         sock = socket.socket(socket.AF_UNIX, socket.SOCK_SEQPACKET)
@@ -370,6 +417,7 @@ class LocalCanBus(can.BusABC):
             listener.close()
             with contextlib.suppress(OSError):
                 os.unlink(self.path)
+            self._leave_directory()
         if self._own is not None:
             for s in self._own:
                 s.close()
