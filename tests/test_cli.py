@@ -1,4 +1,4 @@
-"""The woodctl command: exit codes and one-line errors (DESIGN 3.3)."""
+"""The woodctl command: exit codes and one-line errors (docs/design.md, section 4.4)."""
 
 import json
 import subprocess

@@ -1,7 +1,7 @@
 """Swarm planning of the 3-5-3 timing problem against the exact optimum.
 
 References: the synchronized optimum 7.4756 s and the per-joint optima
-7.2401, 7.1906, 6.8804, 6.8672 s (independent exact checker, issue text; the
+7.2401, 7.1906, 6.8804, 6.8672 s (an independent exact checker; the
 IPOPT reference in test_reference.py reproduces them), the paper's
 "before optimization" plan (15 s) and its Table 5 times.
 """

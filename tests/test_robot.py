@@ -53,3 +53,39 @@ def test_ik_unreachable_position_out_of_range():
     T = forward_kinematics(PAPER_CHAIN, np.array([1.4, 0.5, 0.3, 0.2]))  # d1 = 1.4 > 1.0
     with pytest.raises(TaskError, match="joint 1"):
         ik_woodworking(T, ranges=RANGES)
+
+
+@pytest.mark.parametrize("q3, q4, r3, r4", [
+    (4.0, 0.5, (0.0, 2 * np.pi), (-np.pi, np.pi)),          # the reported case: 4.0 rad inside [0, 2 pi]
+    (0.3, 5.9, (-np.pi, np.pi), (0.0, 2 * np.pi)),
+    (-4.5, -0.2, (-2 * np.pi, 0.0), (-np.pi, 0.1)),
+    (7.0, 1.0, (6.0, 8.0), (0.0, 3.0)),                     # two turns away from atan2's value
+])
+def test_ik_takes_the_2pi_equivalent_inside_the_range(q3, q4, r3, r4):
+    q = np.array([0.4, 0.9, q3, q4])
+    T = forward_kinematics(PAPER_CHAIN, q)
+    ranges = [(0.0, 1.0), (0.0, 1.5), r3, r4]
+    q2 = ik_woodworking(T, PAPER_CHAIN, ranges=ranges)
+    np.testing.assert_allclose(q2, q, atol=1e-10)
+    np.testing.assert_allclose(forward_kinematics(PAPER_CHAIN, q2), T, atol=1e-12)
+
+
+def test_ik_refuses_an_angle_with_no_equivalent_in_range():
+    T = forward_kinematics(PAPER_CHAIN, np.array([0.4, 0.9, 2.0, 0.1]))
+    with pytest.raises(TaskError, match=r"joint 3 would be 2 \(nor any 2 pi-equivalent\) outside range \[0.5, 1\]"):
+        ik_woodworking(T, PAPER_CHAIN, ranges=[(0.0, 1.0), (0.0, 1.5), (0.5, 1.0), (-np.pi, np.pi)])
+
+
+def test_task_pose_with_a_0_to_2pi_range(tmp_path):
+    import tomllib
+
+    from woodctl.task import DEFAULT_TASK, task_from_dict
+
+    d = tomllib.loads(DEFAULT_TASK.read_text())
+    d["robot"]["joints"][2]["range"] = [0.0, 2 * np.pi]
+    wp = np.array([[0.8, 1.2, 3.141, 0.0], [0.578, 0.868, 4.0, 1.047], [0.688, 0.567, 5.5, 1.771],
+                   [0.459, 0.964, 2.355, 0.754]])
+    del d["task"]["waypoints"]
+    d["task"]["waypoints_pose"] = [forward_kinematics(PAPER_CHAIN, q).tolist() for q in wp]
+    t = task_from_dict(d, source="t.toml")
+    np.testing.assert_allclose(t.waypoints, wp, atol=1e-9)

@@ -1,7 +1,7 @@
 """The woodctl error hierarchy.
 
 Every error the package raises on purpose derives from :class:`WoodctlError`
-and carries the process exit code of DESIGN.md 3.3 in ``exit_code``.  Each
+and carries the process exit code (docs/design.md, section 4.4) in ``exit_code``.  Each
 subclass also derives from the builtin exception a Python caller would expect
 (``ValueError`` for bad input, ``RuntimeError`` for run-time faults), so
 ``except ValueError`` keeps working for library users.

@@ -1,58 +1,26 @@
-"""Modified D-H chains, forward kinematics and the woodworking manipulator's IK.
+"""Modified D-H chains, forward kinematics and the woodworking manipulator's analytic IK (numpy only).
 
-Convention (Craig's modified D-H, the paper's equation (1))::
-
-    ^{i-1}A_i = RotX(alpha_{i-1}) · TransX(a_{i-1}) · RotZ(theta_i) · TransZ(d_i)
-
-              = [[ cθ,     -sθ,     0,    a_{i-1}     ],
-                 [ sθ cα,   cθ cα, -sα,  -sα d_i      ],
-                 [ sθ sα,   cθ sα,  cα,   cα d_i      ],
-                 [ 0,       0,      0,    1           ]]
-
-(the paper prints ``d_{i-1}`` in the last column: a typo; it is ``d_i``).  The
-whole chain is ``T = T_0 · A_1 · ... · A_n · T_tool`` with ``T_0`` a
-translation ``z`` along the base z axis and ``T_tool`` a translation ``y``
-along the tool y axis (equation (2)).
-
-For the woodworking manipulator of Table 1 (joint 1, 2 prismatic with
-θ = -π/2, +π/2; joint 3, 4 revolute; α = 0, -π/2, -π/2, +π/2; a = 0;
-d3 = 672 mm, d4 = 286.5 mm) the product works out to::
-
-    p_x = d2 + d4 C3 + y S3 S4
-    p_y = d3 + y C4
-    p_z = d1 + z - d4 S3 + y C3 S4
-
-    R = [[ -S3 C4,  S3 S4,  C3 ],
-         [  S4,     C4,     0  ],
-         [ -C3 C4,  C3 S4, -S3 ]]
-
-The positions agree with the paper's printed p_x, p_y, p_z term for term, and
-so do rows 1 and 3 of R; the extracted row 2 (printed ``S3, C4, 0``) is
-garbled — it is ``S4, C4, 0`` (checked numerically in the tests against the
-chain product).  The inverse (the paper's equation (3)) is then::
-
-    θ3 = atan2(-r33, r13)
-    θ4 = atan2(r21, r22)        (the paper prints atan2(-r11, r12), which equals
-                                 atan2(S3 C4, S3 S4): right only up to the sign of
-                                 S3 and a quarter turn; row 2 gives θ4 directly)
-    d1 = p_z - z - y C3 S4 + d4 S3
-    d2 = p_x - d4 C3 - y S3 S4
-
-A pose is reachable when the re-computed forward kinematics reproduces it
-(the structure above has two fixed entries, r23 = 0 and p_y = d3 + y C4) and
-the joint values lie in their ranges.
+Craig's modified D-H convention (the paper's equation (1)),
+``T = T_0 · A_1 · ... · A_n · T_tool`` (its equation (2)), and the closed-form
+inverse of the 4-axis woodworking chain of the paper's Table 1 (its equation
+(3), with two of its printed typos corrected).  A pose is reachable when the
+re-computed forward kinematics reproduces it and the joint values, rotary
+joints taken at their 2 pi-equivalent inside the range, lie in their ranges.
+Derivation and the corrections: ``docs/robot.md``.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Sequence
 
 import numpy as np
 
 from .errors import TaskError
+from .tolerance import RANGE_TOL
 
-__all__ = ["MDHJoint", "mdh_transform", "forward_kinematics", "ik_woodworking", "PAPER_CHAIN"]
+__all__ = ["MDHJoint", "mdh_transform", "forward_kinematics", "ik_woodworking", "wrap_into_range", "PAPER_CHAIN"]
 
 
 @dataclass(frozen=True)
@@ -193,6 +161,38 @@ def ik_woodworking(
         )
     if ranges is not None:
         for i, (lo, hi) in enumerate(ranges):
-            if not (lo - 1e-12 <= q[i] <= hi + 1e-12):
-                raise TaskError(f"{label}: unreachable pose, joint {i + 1} would be {q[i]:.6g} outside range [{lo}, {hi}]")
+            if chain[i].type == "revolute":
+                q[i] = wrap_into_range(q[i], lo, hi)
+            tol = RANGE_TOL * max(1.0, hi - lo)
+            if not (lo - tol <= q[i] <= hi + tol):
+                turn = " (nor any 2 pi-equivalent)" if chain[i].type == "revolute" else ""
+                raise TaskError(f"{label}: unreachable pose, joint {i + 1} would be {q[i]:.6g}{turn} outside range "
+                                f"[{lo:g}, {hi:g}]")
     return q
+
+
+def wrap_into_range(theta: float, lo: float, hi: float) -> float:
+    """The 2 pi-equivalent of angle ``theta`` inside ``[lo, hi]`` nearest to ``theta`` (``theta`` when none is).
+
+    Parameters
+    ----------
+    theta : float
+        Angle, rad.
+    lo, hi : float
+        The joint's range, rad.
+
+    Returns
+    -------
+    float
+        ``theta + 2 pi k`` with the smallest ``|k|`` that lies in the range
+        (to ``RANGE_TOL``), or ``theta`` unchanged when no ``k`` does.
+    """
+    tol = RANGE_TOL * max(1.0, hi - lo)
+    if lo - tol <= theta <= hi + tol:
+        return float(theta)
+    two_pi = 2.0 * math.pi
+    k_lo, k_hi = math.ceil((lo - tol - theta) / two_pi), math.floor((hi + tol - theta) / two_pi)
+    if k_lo > k_hi:
+        return float(theta)
+    k = min(range(k_lo, k_hi + 1), key=abs)
+    return float(theta + two_pi * k)

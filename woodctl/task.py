@@ -1,4 +1,4 @@
-"""Task files (DESIGN 3.1): loading and every input check.
+"""Task files (docs/design.md, section 4.1): loading and every input check.
 
 A task is a robot (MDH joints with ranges and drive limits), a list of path
 points (joint space, or poses turned into joint space by IK), segment-time
@@ -434,7 +434,7 @@ def load_task(path: str | Path | None = None) -> Task:
     Parameters
     ----------
     path : str or Path, optional
-        TOML file (DESIGN 3.1).
+        TOML file (docs/design.md, section 4.1).
 
     Returns
     -------

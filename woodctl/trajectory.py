@@ -85,6 +85,11 @@ class VerificationReport:
         """True when no exact peak exceeds its limit and no joint leaves its range."""
         return not self.violations
 
+    @property
+    def finite(self) -> bool:
+        """True when every peak and position extreme is a finite number (no overflowing coefficients)."""
+        return bool(np.all(np.isfinite(self.peaks)) and np.all(np.isfinite(self.position)))
+
 
 def _excess(joints: Sequence[JointLimits], pk: np.ndarray, pos: np.ndarray) -> list[LimitExcess]:
     """Every limit of ``joints`` that the peaks ``pk`` (J, 3) or the positions ``pos`` (J, 2) exceed."""
@@ -105,7 +110,7 @@ def _excess(joints: Sequence[JointLimits], pk: np.ndarray, pos: np.ndarray) -> l
 
 @dataclass
 class Plan:
-    """A planned trajectory (DESIGN 3.2 / 3.4).
+    """A planned trajectory (the plan file and the Python API: docs/design.md, sections 4.2 and 4.5).
 
     Attributes
     ----------
@@ -209,7 +214,8 @@ class Plan:
     @property
     def peaks(self) -> list[dict[str, float]]:
         """Exact peaks per joint as ``[{velocity, acceleration, jerk, position_min, position_max}]``."""
-        return _peaks_dicts(self.pp.peaks(3), self.pp.position_range())
+        with np.errstate(all="ignore"):
+            return _peaks_dicts(self.pp.peaks(3), self.pp.position_range())
 
     @property
     def feasible(self) -> bool:

@@ -27,6 +27,7 @@ from typing import Any, Sequence, TextIO
 
 import numpy as np
 
+from .._io import check_writable, write_text
 from ..errors import UsageError
 from ..methods import COORDS, SWARM_METHODS
 
@@ -250,15 +251,17 @@ def _fmt(v: float) -> str:
     return "0" if v == 0 else f"{v:.4e}"
 
 
-def write_csv(path: str, results: Sequence[PairResult]) -> None:
-    with open(path, "w", encoding="utf-8", newline="") as fh:
-        fh.write("function,algorithm,mean,best,std\n")
-        for r in results:
-            mean, best, std = r.stats
-            fh.write(f"{r.function},{r.algorithm},{mean!r},{best!r},{std!r}\n")
+def write_csv(path: str, results: Sequence[PairResult], flag: str = "--out") -> None:
+    """``function,algorithm,mean,best,std`` per pair, written atomically."""
+    lines = ["function,algorithm,mean,best,std"]
+    for r in results:
+        mean, best, std = r.stats
+        lines.append(f"{r.function},{r.algorithm},{mean!r},{best!r},{std!r}")
+    write_text(path, "\n".join(lines) + "\n", flag)
 
 
-def write_markdown(path: str, results: Sequence[PairResult], cfg: Config) -> None:
+def write_markdown(path: str, results: Sequence[PairResult], cfg: Config, flag: str = "--out") -> None:
+    """The paper's Table 3 layout, ours beside the paper's in each cell, written atomically."""
     by = {(r.function, r.algorithm): r for r in results}
     algs = [a for a in cfg.algorithms]
     lines = [
@@ -280,47 +283,19 @@ def write_markdown(path: str, results: Sequence[PairResult], cfg: Config) -> Non
                 cells.append(f"{_fmt(ours)} ({_fmt(paper[k])})" if paper else _fmt(ours))
             lines.append(f"| {f if k == 0 else ''} | {name} | " + " | ".join(cells) + " |")
     lines.append("")
-    with open(path, "w", encoding="utf-8") as fh:
-        fh.write("\n".join(lines))
+    write_text(path, "\n".join(lines), flag)
 
 
-def write_convergence(path: str, results: Sequence[PairResult], cfg: Config) -> None:
-    """Figure 9: median best-so-far vs iteration, log y, one panel per function."""
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    from matplotlib.ticker import FixedLocator, NullLocator
+def write_convergence(path: str, results: Sequence[PairResult], cfg: Config, flag: str = "--out") -> None:
+    """Figure 9: median best-so-far vs iteration, log y, one panel per function (:func:`woodctl.plot.plot_convergence`)."""
+    from .. import plot
 
     by = {(r.function, r.algorithm): r for r in results}
-    nf = len(cfg.functions)
-    ncol = min(4, nf)
-    nrow = math.ceil(nf / ncol)
-    floor = 1e-300
-    fig, axes = plt.subplots(nrow, ncol, figsize=(4.2 * ncol, 3.3 * nrow), squeeze=False)
-    it = np.arange(cfg.iters + 1)
-    for ax, f in zip(axes.flat, cfg.functions):
-        ys = [np.maximum(by[(f, a)].median, floor) for a in cfg.algorithms]
-        for a, y in zip(cfg.algorithms, ys):
-            ax.semilogy(it, y, label=LABELS[a], lw=1.3)
-        lo = math.floor(math.log10(min(float(y.min()) for y in ys)))
-        hi = math.ceil(math.log10(max(float(y.max()) for y in ys)))
-        step = next((s for s in (1, 2, 5, 10, 20, 25, 50, 100) if (hi - lo) / s <= 6), 100)
-        ax.set_ylim(10.0 ** lo, 10.0 ** hi)
-        ax.yaxis.set_major_locator(FixedLocator([10.0 ** k for k in range(lo, hi + 1) if k % step == 0]))
-        ax.set_title(f"{f} ({BENCH_TITLES.get(f, '')})", fontsize=9)
-        ax.set_xlabel("iteration", fontsize=8)
-        ax.yaxis.set_minor_locator(NullLocator())     # the range can span 300 decades
-        ax.tick_params(labelsize=7)
-        ax.grid(True, which="major", alpha=0.3)
-    for ax in list(axes.flat)[nf:]:
-        ax.set_visible(False)
-    axes.flat[0].set_ylabel("best fitness (median over runs)", fontsize=8)
-    axes.flat[0].legend(fontsize=7)
-    fig.suptitle(f"Median best-so-far over {cfg.runs} runs (D = {cfg.dim}, N = {cfg.particles}); "
-                 f"zeros drawn at {floor:g}", fontsize=10)
-    fig.subplots_adjust(left=0.06, right=0.99, bottom=0.09, top=0.88, wspace=0.28, hspace=0.42)
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
+    medians = {f: {LABELS[a]: by[(f, a)].median for a in cfg.algorithms} for f in cfg.functions}
+    fig = plot.plot_convergence(medians, BENCH_TITLES,
+                                f"Median best-so-far over {cfg.runs} runs (D = {cfg.dim}, N = {cfg.particles}); "
+                                f"zeros drawn at 1e-300")
+    plot.save_figure(fig, path, dpi=100, flag=flag)
 
 
 def summary(results: Sequence[PairResult], cfg: Config) -> str:
@@ -369,6 +344,9 @@ def run(ns: argparse.Namespace) -> int:
         os.makedirs(cfg.out, exist_ok=True)
     except OSError as exc:
         raise UsageError(f"--out {cfg.out!r}: cannot create the directory ({exc.strerror or exc})") from None
+    paths = [os.path.join(cfg.out, name) for name in ("table3.csv", "table3.md", "convergence.png")]
+    for path in paths:
+        check_writable(path, "--out")
     t0 = time.perf_counter()
     progress = Progress(len(cfg.functions) * len(cfg.algorithms))
     try:
@@ -376,15 +354,10 @@ def run(ns: argparse.Namespace) -> int:
     finally:
         progress.close()
     elapsed = time.perf_counter() - t0
-    csv_path = os.path.join(cfg.out, "table3.csv")
-    md_path = os.path.join(cfg.out, "table3.md")
-    png_path = os.path.join(cfg.out, "convergence.png")
-    try:
-        write_csv(csv_path, results)
-        write_markdown(md_path, results, cfg)
-        write_convergence(png_path, results, cfg)
-    except OSError as exc:
-        raise UsageError(f"--out {cfg.out!r}: cannot write the results ({exc.strerror or exc})") from None
+    csv_path, md_path, png_path = paths
+    write_csv(csv_path, results)
+    write_markdown(md_path, results, cfg)
+    write_convergence(png_path, results, cfg)
     print(summary(results, cfg))
     print(f"{len(results)} pairs in {elapsed:.1f} s with {cfg.workers} worker(s); "
           f"wrote {csv_path}, {md_path}, {png_path}")

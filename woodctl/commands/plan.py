@@ -9,9 +9,6 @@ from ..methods import CONSTRAINTS, COORDS, METHODS, MODES
 from ..task import DEFAULT_PATIENCE, MAX_ITERATIONS, MAX_PARTICLES
 from ._common import bounded_int, nonneg_int, parse_floats, positive_int, table
 
-#: Largest ``--jerk-intervals`` (the motion time changes by 0.1-0.3 % from K = 20 to 400: docs/results.md).
-MAX_JERK_INTERVALS = 1000
-
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     """Register the flags of ``woodctl plan``."""
@@ -35,7 +32,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="coordinates of the swarm update (native = the paper's literal form)")
     p.add_argument("--jerk-scale", type=float, default=None, metavar="S",
                    help="--method jerk: j_max = S * a_max for every joint (overrides the task's j_max)")
-    p.add_argument("--jerk-intervals", type=positive_int("--jerk-intervals", MAX_JERK_INTERVALS), default=None, metavar="K",
+    p.add_argument("--jerk-intervals", type=positive_int("--jerk-intervals"), default=None, metavar="K",
                    help="--method jerk: constant-jerk intervals per segment")
     p.add_argument("--out", metavar="PLAN", help="write the plan file (woodctl.plan/1 JSON)")
 

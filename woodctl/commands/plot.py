@@ -4,6 +4,9 @@ from __future__ import annotations
 
 import argparse
 
+#: Figure formats ``--out`` may name.
+FORMATS = (".png", ".pdf", ".svg")
+
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     """Register the flags of ``woodctl plot``."""
@@ -15,28 +18,27 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(ns: argparse.Namespace) -> int:
-    """Write the figure; exit 0."""
+    """Write the figure (atomically); exit 0."""
     import pathlib
 
+    from .._io import check_writable
     from ..errors import TaskError, UsageError
     from ..trajectory import Plan
     from ..task import load_task
 
-    p = Plan.from_json(ns.plan)
     out = pathlib.Path(ns.out)
-    if out.suffix.lower() not in (".png", ".pdf", ".svg"):
-        raise UsageError(f"--out: use a .png, .pdf or .svg file name, got {ns.out!r}")
-    if not out.parent.exists():
-        raise UsageError(f"--out: folder {str(out.parent)!r} does not exist")
+    if out.suffix.lower() not in FORMATS:
+        raise UsageError(f"--out: use a {', '.join(FORMATS)} file name, got {ns.out!r}")
+    check_writable(out, "--out")
+    p = Plan.from_json(ns.plan)
+    task = load_task(ns.task) if (ns.cartesian or ns.task) else None
+    if task is not None and task.n_joints != p.n_joints:
+        raise TaskError(f"{task.source}: robot.joints: {task.n_joints} joints, plan {ns.plan} has {p.n_joints}")
+    if not p.verify().finite:
+        raise TaskError(f"{ns.plan}: coefficients: the trajectory overflows (non-finite values); nothing to plot")
     from .. import plot
 
-    if ns.cartesian:
-        task = load_task(ns.task)
-        if task.n_joints != p.n_joints:
-            raise TaskError(f"{task.source}: robot.joints: {task.n_joints} joints, plan {ns.plan} has {p.n_joints}")
-        fig = plot.plot_cartesian(p, task)
-    else:
-        fig = plot.plot_plan(p)
-    fig.savefig(out, dpi=120)
+    fig = plot.plot_cartesian(p, task) if ns.cartesian else plot.plot_plan(p)
+    plot.save_figure(fig, out, dpi=120, flag="--out")
     print(f"wrote {out}")
     return 0

@@ -88,48 +88,17 @@ class _Work353:
 class Peaks353:
     """Fast exact ``|v|``/``|a|`` peaks of the rest-to-rest 3-5-3 spline for fixed path points.
 
-    The hot path of the swarm objectives.  With ``rho1 = t2/t1`` and
-    ``rho3 = t2/t3``, the normalized quintic ``n(u)`` (``u = tau/t2``) of the
-    middle segment has coefficients that are *linear* in the basis
-    ``phi = (1, rho1, rho3, rho1^2, rho3^2)``:
-
-    ``b1 = 3 D1 rho1``, ``b2 = 3 D1 rho1^2``, ``d = D2 - b1 - b2``,
-    ``e = 3 D3 rho3 - 3 D1 rho1 - 6 D1 rho1^2``, ``f = -6 D1 rho1^2 - 6 D3 rho3^2``,
-    ``c3 = 10d - 4e + f/2``, ``c4 = -15d + 7e - f``, ``c5 = 6d - 3e + f/2``
-
-    (``D_k`` the joint's displacement over segment k).  The cubic segments'
-    ``|v|`` and ``|a|`` are monotone and peak at the junctions, which are the
-    quintic's end points ``u = 0, 1``; so the trajectory's peaks are the
-    quintic's over ``[0, 1]`` including end points:
-    ``v_peak = max |n'(u)| / t2`` over ``u`` in {0, 1, roots of n''} and
-    ``a_peak = max |n''(u)| / t2^2`` over ``u`` in {0, 1, roots of n'''}.
-
-    How a call is organised (about 45 numpy calls for the whole batch, no
-    Python loop over candidates or joints):
-
-    * **one matrix product** gives, for every joint and candidate time, every
-      number the rest needs that is linear in ``phi``: the Horner
-      coefficients of ``n'`` and ``n''`` already replicated once per root
-      candidate (so the evaluation runs on flat contiguous arrays, no
-      broadcasting), the end-point values ``n'(0), n'(1), n''(0), n''(1)``,
-      and the numerators of the monic acceleration cubic;
-    * the acceleration cubic ``n''`` is solved in closed form in depressed
-      form ``x = u + b/3``: Cardano (the cancellation-free variant
-      ``w = cbrt(h + sign(h) sqrt(disc))``, ``x = w + m^2/w``) for its one real
-      root when ``disc > 0``, and the trigonometric form ``2 m cos(theta)``,
-      ``-m cos(theta) +- sqrt(3) m sin(theta)`` for three real roots; the
-      critical points of ``n''`` (the roots of the jerk) are exactly
-      ``x = +-m`` of the same depressed cubic, so the acceleration
-      candidates cost one negation;
-    * candidates that do not exist are NaN; the clip to ``[0, 1]`` uses
-      ``fmin``/``fmax``, which map NaN to the end point ``u = 1``, so every
-      candidate is a point of ``[0, 1]``: extra ones are harmless for a
-      maximum, and the evaluation is NaN-free;
-    * near-degenerate candidates (the cubic's top coefficient nearly vanishes
-      against the others, ``|b/3|`` or ``|c/3| > 1e3`` of the monic cubic),
-      where the closed forms lose digits, are recomputed for those candidate
-      times only with the general companion-root solver
-      (:func:`poly_abs_max`, Newton-polished).
+    The hot path of the swarm objectives.  The cubic segments' ``|v|`` and
+    ``|a|`` peak at the junctions, which are the quintic's ends, so the peaks
+    are the quintic's over ``u in [0, 1]``: at the ends and at the roots of its
+    second derivative (velocity) and third derivative (acceleration).  One
+    matrix product per batch gives every coefficient the root search needs
+    (they are linear in the time-ratio basis); the acceleration cubic is solved
+    in closed form (Cardano without cancellation, or the trigonometric form,
+    whose derivative's roots come with it), and near-degenerate candidates go
+    to the general companion-root solver (:func:`poly_abs_max`).  About 45
+    numpy calls per batch, no Python loop over candidates or joints.  The
+    derivation and the layout of the coefficient matrix: ``docs/spline.md``.
 
     Not re-entrant across threads for the same instance and batch size
     (scratch arrays are reused); every returned array is fresh.
@@ -140,7 +109,10 @@ class Peaks353:
     v_max, a_max : ndarray, shape (J,), optional
         When given, the call returns peak/limit ratios instead of peaks (the
         limits are folded into the coefficient matrix: no extra work).
-    """
+    lower : float, optional
+        The lower bound of the segment times, folded into :meth:`scale`.
+    
+"""
 
     #: monic-cubic coefficient size above which a candidate goes to the general solver
     DEGENERATE = 1e3

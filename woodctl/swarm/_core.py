@@ -17,8 +17,9 @@ from typing import Any, Callable
 import numpy as np
 
 from ..errors import UsageError
+from .stopping import StallRule
 
-__all__ = ["SwarmResult", "Method", "SwarmState", "StallRule", "run", "make_seed_sequence"]
+__all__ = ["SwarmResult", "Method", "SwarmState", "run", "make_seed_sequence"]
 
 
 #: Target size (bytes) of one block of pre-drawn uniform numbers.
@@ -317,40 +318,6 @@ class GoldenSection:
         return max(int(n), 1)
 
 
-# --------------------------------------------------------------------------- stopping
-class StallRule:
-    """Stop when no run's best improved by more than ``tol`` for ``patience`` iterations.
-
-    An improvement counts when the best drops more than ``tol`` below the
-    best at the run's last counted improvement; the rule fires at the end of
-    an iteration in which every run has gone ``patience`` iterations without
-    one.  It changes nothing before it fires: the iterations run are those of
-    the fixed-count run.
-    """
-
-    def __init__(self, patience: int, tol: float):
-        self.patience, self.tol = int(patience), float(tol)
-        self.ref = np.empty(0)
-        self.last = np.empty(0, dtype=np.int64)
-
-    def start(self, Gf: np.ndarray) -> None:
-        self.ref = Gf.copy()
-        self.last = np.zeros(Gf.size, dtype=np.int64)
-
-    def stalled(self, it: int, Gf: np.ndarray) -> bool:
-        """Update with the bests after iteration ``it``; True when every run has stalled."""
-        if Gf.size == 1:                              # plain floats: cheaper
-            if float(Gf[0]) < float(self.ref[0]) - self.tol:
-                self.ref[0] = Gf[0]
-                self.last[0] = it
-            return it - int(self.last[0]) >= self.patience
-        imp = Gf < self.ref - self.tol
-        if imp.any():
-            self.ref[imp] = Gf[imp]
-            self.last[imp] = it
-        return bool(np.all(it - self.last >= self.patience))
-
-
 # --------------------------------------------------------------------------- seeding
 def make_seed_sequence(seed: Any) -> np.random.SeedSequence:
     """A SeedSequence from an int, a SeedSequence or a Generator (which is advanced)."""
@@ -417,55 +384,49 @@ def _nan_to_inf(F: np.ndarray) -> np.ndarray:
     return np.where(np.isnan(F), np.inf, F)
 
 
-def run(method: Method, objective: Callable[[np.ndarray], Any], lower: np.ndarray, upper: np.ndarray,
-        R: int, N: int, T: int, ss: np.random.SeedSequence, coords: str, params: dict[str, Any],
-        stop: "StallRule | None" = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Run ``R`` batched optimisations; return ``(x (R, D), f (R,), history (R, T'+1))``.
+class _Coords:
+    """The coordinates the update runs in: native ``z = x``, or centered ``x = mid + half z``, ``z in [-1, 1]``.
 
-    ``T' = T`` unless ``stop`` ends the run earlier (every run stalled).
+    Box values are scalars when the box is the same in every dimension (cheaper broadcasting, same values).
     """
-    D = lower.size
-    # children derived without ss.spawn(), which would advance ss: the same
-    # SeedSequence passed twice gives the same result
-    init_ss, step_ss, gold_ss = (np.random.SeedSequence(ss.entropy, spawn_key=tuple(ss.spawn_key) + (k,),
-                                                        pool_size=ss.pool_size) for k in range(3))
-    init_rng = np.random.Generator(np.random.PCG64(init_ss))
-    step_rng = np.random.Generator(np.random.PCG64(step_ss))
 
-    # Internal coordinates z: native -> z = x; centered -> x = mid + half * z, z in [-1, 1].
-    if coords == "native":
-        lo_i, hi_i = lower.copy(), upper.copy()
-        mid = half = None
-    else:
-        lo_i, hi_i = np.full(D, -1.0), np.full(D, 1.0)
-        mid, half = 0.5 * (lower + upper), 0.5 * (upper - lower)
-        if not mid.any():
-            mid = None
-    # scalars when the box is the same in every dimension (cheaper broadcasting, same values)
-    lo, hi = _uniform(lo_i), _uniform(hi_i)
-    up_x, lo_x = _uniform(upper), _uniform(lower)
-    if half is not None:
-        half = _uniform(half)
-        mid = None if mid is None else _uniform(mid)
+    def __init__(self, lower: np.ndarray, upper: np.ndarray, coords: str):
+        D = lower.size
+        self.lower, self.upper = lower, upper
+        if coords == "native":
+            self.lo_i, self.hi_i = lower.copy(), upper.copy()
+            mid = half = None
+        else:
+            self.lo_i, self.hi_i = np.full(D, -1.0), np.full(D, 1.0)
+            mid, half = 0.5 * (lower + upper), 0.5 * (upper - lower)
+            if not mid.any():
+                mid = None
+        self.lo, self.hi = _uniform(self.lo_i), _uniform(self.hi_i)
+        self.up_x, self.lo_x = _uniform(upper), _uniform(lower)
+        self.half = None if half is None else _uniform(half)
+        self.mid = None if mid is None else _uniform(mid)
 
-    st = SwarmState(R, N, D, T, lo, hi, params)
-    if method.uses_velocity:
-        vmax = params["vmax_frac"] * (hi_i - lo_i)
-        st.vmax = vmax[0] if np.all(vmax == vmax[0]) else vmax
-    method.init_positions(st, init_rng)
-    if method.uses_velocity:
-        method.init_velocity(st, init_rng)
-    np.minimum(st.Z, hi, out=st.Z)
-    np.maximum(st.Z, lo, out=st.Z)
+    def problem_point(self, G: np.ndarray) -> np.ndarray:
+        """Points ``G`` (R, D) of the update's coordinates in the problem's (a new array)."""
+        if self.half is None:
+            return G.copy()
+        gx = G * self.half
+        return np.clip(gx + self.mid, self.lower, self.upper) if self.mid is not None else gx
 
-    if mid is None and half is None:
-        xbuf = st.Z
-    else:
-        xbuf = np.empty_like(st.Z)
+
+def _evaluator(objective: Callable[[np.ndarray], Any], st: SwarmState, cs: _Coords
+               ) -> Callable[[np.ndarray | None], np.ndarray]:
+    """``evaluate(threshold)``: the objective at the current positions (problem coordinates), shape (R, N).
+
+    With a lazy objective (``objective.refine``), the bound is made exact where it is below ``threshold``
+    (everywhere for None).
+    """
+    R, N = st.R, st.N
+    xbuf = st.Z if (cs.mid is None and cs.half is None) else np.empty_like(st.Z)
     xview = xbuf.view()
     xview.flags.writeable = False
-
     refine = getattr(objective, "refine", None)
+    half, mid, up_x, lo_x = cs.half, cs.mid, cs.up_x, cs.lo_x
 
     def evaluate(threshold: np.ndarray | None = None) -> np.ndarray:
         if xbuf is not st.Z:
@@ -481,8 +442,23 @@ def run(method: Method, objective: Callable[[np.ndarray], Any], lower: np.ndarra
                 refine(xview, F, need)
         return F
 
-    rows = np.arange(R)
-    F = evaluate()
+    return evaluate
+
+
+def _start(method: Method, st: SwarmState, cs: _Coords, init_rng: np.random.Generator,
+           evaluate: Callable[[np.ndarray | None], np.ndarray]) -> None:
+    """Initial positions (and velocities), clamped; their values; personal and global bests."""
+    params = st.params
+    if method.uses_velocity:
+        vmax = params["vmax_frac"] * (cs.hi_i - cs.lo_i)
+        st.vmax = vmax[0] if np.all(vmax == vmax[0]) else vmax
+    method.init_positions(st, init_rng)
+    if method.uses_velocity:
+        method.init_velocity(st, init_rng)
+    np.minimum(st.Z, cs.hi, out=st.Z)
+    np.maximum(st.Z, cs.lo, out=st.Z)
+    rows = np.arange(st.R)
+    F = evaluate(None)
     if np.isnan(F).any():
         F = _nan_to_inf(F)
     if method.uses_pbest:
@@ -491,26 +467,59 @@ def run(method: Method, objective: Callable[[np.ndarray], Any], lower: np.ndarra
     i = F.argmin(axis=1)
     st.Gf[:] = F[rows, i]
     st.G[:, 0, :] = st.Z[rows, i, :]
+
+
+def _golden(st: SwarmState, gold_rng: np.random.Generator) -> GoldenSection:
+    """The golden-section state of Gold-SA / GoldS-PSO, and its first coefficients in ``st``."""
+    gold = GoldenSection(st.R, st.N, gold_rng, st.params.get("a0", -math.pi), st.params.get("b0", math.pi))
+    if st.R == 1:                                    # plain floats: cheaper than (1, 1, 1) broadcasting
+        st.x1, st.x2 = gold.coefficients_one()
+    else:
+        x1, x2 = gold.coefficients()
+        st.x1[:, 0, 0] = x1
+        st.x2[:, 0, 0] = x2
+    return gold
+
+
+def _narrow_batch(gold: GoldenSection, st: SwarmState, F: np.ndarray, prev: np.ndarray) -> None:
+    """Golden-section narrowing for R > 1 runs: point n improved when it beats everything before it."""
+    Gf, N = st.Gf, st.N
+    prev[:, 0] = Gf
+    if N > 1:
+        np.minimum.accumulate(F[:, :-1], axis=1, out=prev[:, 1:])
+        np.minimum(prev[:, 1:], Gf[:, None], out=prev[:, 1:])
+    gold.narrow(F < prev)
+    x1, x2 = gold.coefficients()
+    st.x1[:, 0, 0] = x1
+    st.x2[:, 0, 0] = x2
+
+
+def run(method: Method, objective: Callable[[np.ndarray], Any], lower: np.ndarray, upper: np.ndarray,
+        R: int, N: int, T: int, ss: np.random.SeedSequence, coords: str, params: dict[str, Any],
+        stop: StallRule | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Run ``R`` batched optimisations; return ``(x (R, D), f (R,), history (R, T'+1))``.
+
+    ``T' = T`` unless ``stop`` ends the run earlier (every run stalled).
+    """
+    # children derived without ss.spawn(), which would advance ss: the same
+    # SeedSequence passed twice gives the same result
+    init_ss, step_ss, gold_ss = (np.random.SeedSequence(ss.entropy, spawn_key=tuple(ss.spawn_key) + (k,),
+                                                        pool_size=ss.pool_size) for k in range(3))
+    cs = _Coords(lower, upper, coords)
+    lo, hi = cs.lo, cs.hi
+    st = SwarmState(R, N, lower.size, T, lo, hi, params)
+    evaluate = _evaluator(objective, st, cs)
+    _start(method, st, cs, np.random.Generator(np.random.PCG64(init_ss)), evaluate)
     hist = np.empty((R, T + 1))
     hist[:, 0] = st.Gf
-
     if stop is not None:
         stop.start(st.Gf)
-    gold = None
-    if method.uses_golden:
-        gold = GoldenSection(R, N, np.random.Generator(np.random.PCG64(gold_ss)),
-                             params.get("a0", -math.pi), params.get("b0", math.pi))
-        if R == 1:                                   # plain floats: cheaper than (1, 1, 1) broadcasting
-            st.x1, st.x2 = gold.coefficients_one()
-        else:
-            x1, x2 = gold.coefficients()
-            st.x1[:, 0, 0] = x1
-            st.x2[:, 0, 0] = x2
-
+    gold = _golden(st, np.random.Generator(np.random.PCG64(gold_ss))) if method.uses_golden else None
     blocks = None
     if T > 0:
-        blocks = _RandomBlocks(step_rng, method.random_shape(st), T, method.prepared_shape(st),
-                               lambda drawn, out: method.prepare_block(st, drawn, out))
+        blocks = _RandomBlocks(np.random.Generator(np.random.PCG64(step_ss)), method.random_shape(st), T,
+                               method.prepared_shape(st), lambda drawn, out: method.prepare_block(st, drawn, out))
+    rows = np.arange(R)
     prev = np.empty((R, N))
     prev1, imp1 = prev[0], np.empty(N, dtype=bool)
     better = np.empty((R, N), dtype=bool)
@@ -531,12 +540,7 @@ def run(method: Method, objective: Callable[[np.ndarray], Any], lower: np.ndarra
                 f = F[0]
                 i0 = int(f.argmin())
                 fmin = float(f[i0])
-        else:
-            if np.isnan(F).any():
-                F = _nan_to_inf(F)
-        if gold is not None:
-            # improved[r, n]: point n beats the best of everything evaluated before it
-            if one:
+            if gold is not None:                     # improved[n]: point n beats everything evaluated before it
                 if fmin < Gf[0]:
                     prev1[0] = Gf[0]
                     prev1[1:] = f[:-1]
@@ -546,15 +550,11 @@ def run(method: Method, objective: Callable[[np.ndarray], Any], lower: np.ndarra
                 else:                                # nothing beat the best so far
                     gold.narrow_one(None, N)
                 st.x1, st.x2 = gold.coefficients_one()
-            else:
-                prev[:, 0] = Gf
-                if N > 1:
-                    np.minimum.accumulate(F[:, :-1], axis=1, out=prev[:, 1:])
-                    np.minimum(prev[:, 1:], Gf[:, None], out=prev[:, 1:])
-                gold.narrow(F < prev)
-                x1, x2 = gold.coefficients()
-                st.x1[:, 0, 0] = x1
-                st.x2[:, 0, 0] = x2
+        else:
+            if np.isnan(F).any():
+                F = _nan_to_inf(F)
+            if gold is not None:
+                _narrow_batch(gold, st, F, prev)
         if method.uses_pbest:                        # eq. (19)
             np.less(F, st.Pf, out=better)
             if better.any():
@@ -567,21 +567,13 @@ def run(method: Method, objective: Callable[[np.ndarray], Any], lower: np.ndarra
             hist[0, it] = Gf[0]
         else:
             i = F.argmin(axis=1)
-            fmin = F[rows, i]
-            imp = fmin < Gf
+            fmin_r = F[rows, i]
+            imp = fmin_r < Gf
             if imp.any():
-                Gf[imp] = fmin[imp]
+                Gf[imp] = fmin_r[imp]
                 G[imp, 0, :] = Z[rows[imp], i[imp], :]
             hist[:, it] = Gf
         if stop is not None and stop.stalled(it, Gf):
             hist = hist[:, :it + 1]
             break
-
-    gx = st.G[:, 0, :]
-    if half is not None:
-        gx = gx * half
-        if mid is not None:
-            gx = np.clip(gx + mid, lower, upper)
-    else:
-        gx = gx.copy()
-    return gx, st.Gf.copy(), hist
+    return cs.problem_point(st.G[:, 0, :]), st.Gf.copy(), hist

@@ -10,7 +10,8 @@ import numpy as np
 
 from ..errors import UsageError
 from ..methods import COORDS, SWARM_METHODS
-from ._core import Method, StallRule, SwarmResult, make_seed_sequence, run
+from ._core import Method, SwarmResult, make_seed_sequence, run
+from .stopping import StallRule
 from .goldsa import GoldSA
 from .goldspso import GoldSPSO
 from .pso import CFPSO, BasicPSO
@@ -138,7 +139,7 @@ def minimize(objective: Callable[[np.ndarray], Any], lower: Any, upper: Any, met
         Dimension when ``lower`` and ``upper`` are both scalars.
     patience : int, optional (keyword)
         Stop early once no run's best has improved by more than ``stall_tol``
-        for this many iterations (:class:`~woodctl.swarm._core.StallRule`);
+        for this many iterations (:class:`~woodctl.swarm.stopping.StallRule`);
         None (default) runs every iteration.  ``history`` then ends at the
         iteration the rule fired.
     stall_tol : float (keyword)

@@ -1,34 +1,11 @@
-"""Benchmark functions F1–F8 of the paper's Table 2, batched.
+"""Benchmark functions F1-F8 of the paper's Table 2, batched (numpy only).
 
-The table in the extracted paper text is garbled (``|x_i^2|`` for ``|x_i|``,
-missing floors, a broken F8), so the functions follow the standard
-definitions of Yao, Liu & Lin, "Evolutionary programming made faster",
-IEEE Trans. Evol. Comput. 3(2), 1999 (their f1, f2, f4, f6, f7, f10, f11,
-f13), which is where the paper's ranges and optima come from.
-
-Every function takes ``x`` of shape ``(..., N, D)`` (any number of leading
-batch axes: runs, particles) and returns the values, shape ``(..., N)``.
-Inner loops use ``x*x`` instead of float powers, and each trigonometric
-function is evaluated once per call.
-
-=====  ==================  ==============  ===========================
-name   function            range           minimum
-=====  ==================  ==============  ===========================
-F1     sphere              [-100, 100]^D   0 at x = 0
-F2     Schwefel 2.22       [-10, 10]^D     0 at x = 0
-F3     Schwefel 2.21       [-100, 100]^D   0 at x = 0
-F4     step                [-100, 100]^D   0 for x in [-0.5, 0.5)^D
-F5     quartic with noise  [-1.28, 1.28]^D 0 + noise (U[0, 1)) at x = 0
-F6     Ackley              [-32, 32]^D     0 at x = 0 (4.44e-16 in floats)
-F7     Griewank            [-600, 600]^D   0 at x = 0
-F8     penalized no. 2     [-50, 50]^D     0 at x = 1
-=====  ==================  ==============  ===========================
-
-Ackley in floating point: ``-20 - e + 20 + e`` evaluates to
-``4.440892098500626e-16`` with IEEE ``e`` (``numpy.e == numpy.exp(1.0)``).
-MATLAB's ``exp(1)`` is one ulp above ``e``, which turns the same expression
-into ``8.881784197001252e-16``: the value the paper (and many others) report
-as Ackley's attained optimum.
+The standard definitions of Yao, Liu & Lin, "Evolutionary programming made
+faster", IEEE Trans. Evol. Comput. 3(2), 1999, where the paper's ranges and
+optima come from (its extracted table is garbled).  Every function takes
+``x`` of shape ``(..., N, D)`` and returns ``(..., N)``.  The table of
+functions, ranges and optima, and Ackley's floating-point optimum:
+``docs/swarm.md``.
 """
 
 from __future__ import annotations
