@@ -23,7 +23,7 @@ from ..methods import MODES
 from ..spline import check_four_points, junction_states, peaks_353, quintic_normalized, real_roots_cubic
 from ..spline.range353 import Range353
 from ..tolerance import REL_TOL, TIME_TOL
-from ._casadi import CACHE as _CACHE, IPOPT_BASE as _IPOPT_BASE, OK_STATUS as _OK, ca
+from ._casadi import CACHE as _CACHE, IPOPT_BASE as _IPOPT_BASE, OK_STATUS as _OK, ca, interruptible, ipopt_call, nlpsol
 from .ipopt353_screen import SCREEN_LOG, SCREEN_N, screen_353
 
 __all__ = ["ReferenceResult", "RefinementPoints", "solve_353", "ratios_353", "U_GRID", "SCREEN_N", "SCREEN_LOG",
@@ -245,15 +245,9 @@ def _solver_353(J: int) -> tuple[Any, float]:
     nlp = {"x": x, "p": p, "f": x[0] + x[1] + x[2], "g": ca.vertcat(*g)}
     opts = dict(_IPOPT_BASE)
     opts.update({"ipopt.tol": 1e-11, "ipopt.max_iter": 200})
-    solver = ca.nlpsol("woodctl_353", "ipopt", nlp, opts)
+    solver = nlpsol("woodctl_353", nlp, opts)
     _CACHE[key] = solver
     return solver, time.perf_counter() - t0
-
-
-def _ipopt(solver: Any, **args: Any) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
-    """One IPOPT solve: flat float outputs and the solver's statistics."""
-    r = solver(**args)
-    return {k: np.asarray(v, float).ravel() for k, v in r.items()}, solver.stats()
 
 
 # ---------------------------------------------------------------------------
@@ -428,7 +422,7 @@ def _solve_start(solver: Any, pbase: np.ndarray, pr: _Problem, rc: Range353, lbt
     status = "not run"
     for rnd in range(1, MAX_ROUNDS + 1):
         args = ref.bounds(pbase, x, lbt, ubt)
-        r, st = _ipopt(solver, **args)
+        r, st = ipopt_call(solver, **args)
         iters += int(st.get("iter_count", 0))
         solves += 1
         status = st.get("return_status", "unknown")
@@ -547,6 +541,8 @@ def solve_353(task: Any, mode: str = "sync") -> ReferenceResult:
         Unknown mode.
     InfeasibleError
         No start gives an exact-feasible optimum (names the joint and the limit or range end).
+    Interrupted
+        (exit 130) SIGINT or SIGTERM during the solve; IPOPT stops at its next iteration.
     """
     if mode not in MODES:
         raise UsageError(f"--mode: must be one of {', '.join(MODES)}, got {mode!r}")
@@ -555,7 +551,11 @@ def solve_353(task: Any, mode: str = "sync") -> ReferenceResult:
     t0 = time.perf_counter()
     J = wp.shape[1]
     groups = [list(range(J))] if mode == "sync" else [[j] for j in range(J)]
-    probs = [_solve_problem(_problem(task, g, wp, lo, hi)) for g in groups]
+    probs = []
+    with interruptible("3-5-3 reference (IPOPT)") as mon:          # SIGINT/SIGTERM: exit 130, nothing returned
+        for k, g in enumerate(groups):
+            mon.stage = "synchronized" if mode == "sync" else f"joint {k + 1}/{J}"
+            probs.append(_solve_problem(_problem(task, g, wp, lo, hi)))
     setup = sum(p.setup for p in probs)
     info = {
         "starts": [p.starts for p in probs],
