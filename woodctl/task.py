@@ -18,7 +18,8 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
-from .errors import TaskError
+from ._input import TOML_STRINGS, check_nesting, read_capped
+from .errors import TaskError, one_line
 from .robot import MDHJoint, ik_woodworking
 
 __all__ = ["Joint", "Task", "CanConfig", "OptimizerConfig", "load_task", "task_from_dict", "DEFAULT_TASK", "MAX_PARTICLES",
@@ -34,6 +35,12 @@ MAX_PARTICLES = 100_000
 MAX_ITERATIONS = 10_000_000
 #: Default patience of the swarm's stopping rule (``[optimizer] patience``; docs/timing.md).
 DEFAULT_PATIENCE = 30
+#: Largest task file read, bytes (docs/inputs.md).
+MAX_TASK_BYTES = 4 << 20
+#: Deepest nesting of arrays and inline tables in a task file (a pose list is 3 deep).
+MAX_TASK_NESTING = 32
+#: Largest executor cycle ``[can] cycle_ms``, ms.
+MAX_CYCLE_MS = 1000.0
 
 
 @dataclass(frozen=True)
@@ -305,7 +312,23 @@ def _parse_joint(ctx: _Ctx, tbl: Any, i: int) -> Joint:
     )
 
 
-def _parse_can(ctx: _Ctx, tbl: Any, joints: Sequence[Joint]) -> CanConfig:
+def _eds_path(ctx: _Ctx, eds: Any, base_dir: Path | None) -> str | None:
+    """``[can] eds`` resolved against the task file's folder; it must be an existing regular file."""
+    if eds is None:
+        return None
+    if not isinstance(eds, str) or not eds.strip():
+        raise ctx.fail("can.eds", f"must be a path string, got {_short(eds)}")
+    p = Path(eds).expanduser()
+    if not p.is_absolute():
+        p = (base_dir or Path.cwd()) / p
+    if not p.exists():
+        raise ctx.fail("can.eds", f"{str(p)!r} does not exist (a relative path is taken from the task file's folder)")
+    if not p.is_file():
+        raise ctx.fail("can.eds", f"{str(p)!r} is not a regular file")
+    return str(p)
+
+
+def _parse_can(ctx: _Ctx, tbl: Any, joints: Sequence[Joint], base_dir: Path | None = None) -> CanConfig:
     where = "can"
     if not isinstance(tbl, dict):
         raise ctx.fail(where, f"must be a table, got {_short(tbl)}")
@@ -318,6 +341,8 @@ def _parse_can(ctx: _Ctx, tbl: Any, joints: Sequence[Joint]) -> CanConfig:
     if len(set(nodes)) != n:
         raise ctx.fail("can.nodes", f"node ids must be distinct, got {nodes!r}")
     cycle = ctx.number(tbl, "cycle_ms", where, default=2.0, positive=True)
+    if cycle > MAX_CYCLE_MS:
+        raise ctx.fail("can.cycle_ms", f"must be at most {MAX_CYCLE_MS:g} ms, got {cycle:.6g}")
     default_cpu = [1e6 if j.type == "prismatic" else 2**20 / (2 * math.pi) for j in joints]
     default_fe = [0.01 if j.type == "prismatic" else 0.02 for j in joints]
     default_tol = [1e-3 if j.type == "prismatic" else 2e-3 for j in joints]
@@ -325,9 +350,7 @@ def _parse_can(ctx: _Ctx, tbl: Any, joints: Sequence[Joint]) -> CanConfig:
     hbt = ctx.integer(tbl, "heartbeat_timeout_ms", where, 3 * hb, lo=1, hi=65535)
     if hbt <= hb:
         raise ctx.fail("can.heartbeat_timeout_ms", f"must be > heartbeat_ms ({hb}), got {hbt}")
-    eds = tbl.get("eds")
-    if eds is not None and not isinstance(eds, str):
-        raise ctx.fail("can.eds", f"must be a path string, got {eds!r}")
+    eds = _eds_path(ctx, tbl.get("eds"), base_dir)
     return CanConfig(
         interface=ctx.string(tbl, "interface", where, default="virtual"),
         channel=str(tbl.get("channel", "woodctl")),
@@ -343,8 +366,18 @@ def _parse_can(ctx: _Ctx, tbl: Any, joints: Sequence[Joint]) -> CanConfig:
     )
 
 
-def task_from_dict(data: Mapping[str, Any], source: str = "<task>") -> Task:
+def task_from_dict(data: Mapping[str, Any], source: str = "<task>", base_dir: str | Path | None = None) -> Task:
     """Validate a parsed TOML document and build a :class:`Task`.
+
+    Parameters
+    ----------
+    data : mapping
+        The parsed document.
+    source : str
+        Names the file in messages.
+    base_dir : path-like, optional
+        Folder that relative paths in the document (``[can] eds``) are taken
+        from: the task file's (default: the working directory).
 
     Raises
     ------
@@ -414,7 +447,7 @@ def task_from_dict(data: Mapping[str, Any], source: str = "<task>") -> Task:
         seed=ctx.integer(opt_raw, "seed", "optimizer", 1, lo=0, hi=2**63 - 1),
         patience=ctx.integer(opt_raw, "patience", "optimizer", DEFAULT_PATIENCE, lo=0, hi=MAX_ITERATIONS),
     )
-    can = _parse_can(ctx, data.get("can", {}), joints)
+    can = _parse_can(ctx, data.get("can", {}), joints, None if base_dir is None else Path(base_dir))
     return Task(
         name=str(robot.get("name", "robot")),
         joints=joints,
@@ -443,21 +476,20 @@ def load_task(path: str | Path | None = None) -> Task:
     Raises
     ------
     TaskError
-        Missing or unreadable file, malformed TOML, or any invalid field.
+        Missing or unreadable file, longer than ``MAX_TASK_BYTES`` or nested
+        deeper than ``MAX_TASK_NESTING``, malformed TOML, or any invalid field.
     """
     p = Path(path) if path is not None else DEFAULT_TASK
+    raw = read_capped(p, MAX_TASK_BYTES, "task file")
     try:
-        text = p.read_bytes()
-    except FileNotFoundError:
-        raise TaskError(f"{p}: file not found") from None
-    except IsADirectoryError:
-        raise TaskError(f"{p}: is a directory, expected a task file") from None
-    except OSError as exc:
-        raise TaskError(f"{p}: cannot read ({exc.strerror})") from None
-    try:
-        data = tomllib.loads(text.decode("utf-8"))
+        text = raw.decode("utf-8")
     except UnicodeDecodeError:
         raise TaskError(f"{p}: not a UTF-8 text file") from None
+    check_nesting(text, TOML_STRINGS, MAX_TASK_NESTING, str(p))
+    try:
+        data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
-        raise TaskError(f"{p}: malformed TOML ({exc})") from None
-    return task_from_dict(data, source=str(p))
+        raise TaskError(f"{p}: malformed TOML ({one_line(exc)})") from None
+    except RecursionError:
+        raise TaskError(f"{p}: malformed TOML (nested too deeply)") from None
+    return task_from_dict(data, source=str(p), base_dir=p.parent)

@@ -18,6 +18,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
+from ._input import JSON_STRINGS, check_nesting, read_capped
 from ._io import write_text
 from .errors import LimitExcess, TaskError
 from .methods import METHODS, PLAN_MODES
@@ -28,6 +29,10 @@ __all__ = ["Plan", "JointLimits", "VerificationReport", "FORMAT", "REL_TOL", "RA
            "limits_of"]
 
 FORMAT = "woodctl.plan/1"
+#: Largest plan file read, bytes (a 256-point jerk plan is a few MB; docs/inputs.md).
+MAX_PLAN_BYTES = 64 << 20
+#: Deepest nesting of a plan file (the coefficients are 3 deep, ``info`` a few more).
+MAX_PLAN_NESTING = 64
 
 
 @dataclass(frozen=True)
@@ -346,18 +351,20 @@ class Plan:
 
     @classmethod
     def from_json(cls, path: str | Path) -> "Plan":
-        """Read and validate a plan file."""
+        """Read and validate a plan file (at most ``MAX_PLAN_BYTES``, nested at most ``MAX_PLAN_NESTING`` deep)."""
         p = Path(path)
+        raw = read_capped(p, MAX_PLAN_BYTES, "plan file")
         try:
-            text = p.read_text()
-        except FileNotFoundError:
-            raise TaskError(f"{p}: file not found") from None
-        except (OSError, UnicodeDecodeError) as exc:
-            raise TaskError(f"{p}: cannot read ({exc})") from None
+            text = raw.decode("utf-8")
+        except UnicodeDecodeError:
+            raise TaskError(f"{p}: not a UTF-8 text file") from None
+        check_nesting(text, JSON_STRINGS, MAX_PLAN_NESTING, str(p))
         try:
             d = json.loads(text)
         except json.JSONDecodeError as exc:
             raise TaskError(f"{p}: malformed JSON ({exc.msg} at line {exc.lineno})") from None
+        except RecursionError:
+            raise TaskError(f"{p}: malformed JSON (nested too deeply)") from None
         return cls.from_dict(d, source=str(p))
 
 
