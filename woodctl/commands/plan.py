@@ -44,7 +44,7 @@ def run(ns: argparse.Namespace) -> int:
     from ..planner import plan
     from ..task import load_task
 
-    if ns.out:
+    if ns.out is not None:
         check_writable(ns.out, "--out")
     task = load_task(ns.task)
     times = parse_floats(ns.times, "--times", 3) if ns.times is not None else None
@@ -67,7 +67,7 @@ def run(ns: argparse.Namespace) -> int:
     print(f"feasible (exact, polynomial roots): {'yes' if rep.feasible else 'NO'}")
     for v in rep.violations:
         print(f"  violation: {v}")
-    if ns.out:
+    if ns.out is not None:
         p.to_json(ns.out, flag="--out")
         print(f"wrote {ns.out}")
     if not rep.feasible:
