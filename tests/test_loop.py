@@ -212,7 +212,7 @@ def test_send_error_is_a_fault_not_an_exception(rig):
 
 def test_fault_in_cycle_k_gives_quick_stop_controlwords_at_k_plus_1(rig):
     from woodctl.sim.faults import parse_inject
-    r = rig(PLAN, injections=[parse_inject("emcy:node=2:at=0.05")])
+    r = rig(PLAN, injections=[parse_inject("emcy:node=2:at=0.25")])       # at the plan's top speed
     res = r.run()
     first = res.faults[0]
     assert first.kind == FaultKind.EMCY and first.node == 2
@@ -224,6 +224,13 @@ def test_fault_in_cycle_k_gives_quick_stop_controlwords_at_k_plus_1(rig):
     assert res.exit_reason == "fault" and res.stop_latency_s is not None
     assert all(s in (State.SWITCH_ON_DISABLED,) for s in res.final_states), res.final_states
     assert Phase.STOP in r.phases and Phase.STOP_DISABLE in r.phases and r.phases[-1] is Phase.DONE
+    # the drives are disabled only at standstill, and the tracking history goes on through the stop ramp
+    h = res.history
+    t_fault = (k - r.logic.k_stream0) * r.cycle_s
+    act = h["actual_counts"][h["t"] > t_fault]
+    steps = abs(act[1:] - act[:-1]).max(axis=1)
+    assert (steps[:3] > 0).all() and (steps[-8:] == 0).all(), steps
+    assert res.standstill_s is not None and res.standstill_s >= res.stop_latency_s
 
 
 def test_drive_without_tpdos_is_read_and_reset_by_sdo(rig):

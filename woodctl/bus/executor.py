@@ -347,7 +347,13 @@ def execute(prep: Prepared, on_ready: Callable[[], None] | None = None) -> RunOu
     error: BaseException | None = None
     with SignalCatcher() as sig:
         session = BusSession(
-            o.interface, o.channel, o.bitrate, o.nodes, o.log_path, probes=o.realtime, bus_kwargs=o.bus_kwargs,
+            o.interface,
+            o.channel,
+            o.bitrate,
+            o.nodes,
+            o.log_path,
+            probes=o.realtime,
+            bus_kwargs=o.bus_kwargs,
             log_flag=o.log_flag,
         )
         with session as s:
@@ -408,6 +414,7 @@ def _loop_info(info: dict[str, Any], res: LoopResult) -> None:
     info["send_errors"] = res.send_errors
     info["t0_monotonic_ns"] = res.t0_ns
     info["first_fault_cycle"] = res.first_fault_cycle
+    info["standstill_s"] = res.standstill_s
     info["freeze_probes"] = res.probe_cpus
     info["stalls"] = [
         {

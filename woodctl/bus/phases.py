@@ -44,6 +44,8 @@ SETTLE_CONSECUTIVE = 10
 #: Read the statusword of a drive without TPDOs by SDO every this many cycles (stop phases).
 SDO_POLL_CYCLES = 10
 _STOPPED = frozenset({State.QUICK_STOP_ACTIVE, State.SWITCH_ON_DISABLED, State.FAULT})
+#: the controlled stop disables the drives once every axis has stood still for this many cycles
+STANDSTILL_CYCLES = 10
 _CW = cia402.CONTROLWORD
 
 
@@ -70,6 +72,7 @@ class LoopResult:
     t0_ns: int = 0
     stalls: list[Stall] = field(default_factory=list)
     first_fault_cycle: int | None = None
+    standstill_s: float | None = None  # first fault to every axis standing still
     probe_cpus: list[int] = field(default_factory=list)
     lateness_ns: Any = None  # array('q') per cycle: wake-up minus deadline
     cpu_ns: Any = None  # array('q') per cycle: the loop thread's CPU time
@@ -140,6 +143,8 @@ class LoopLogic:
         self.preroll: list[list[int]] = []
         self.settle_ok = 0
         self.stopped_ns: int | None = None
+        self.still_cycles = 0
+        self.last_pos = [0] * n
         self.sigint_sent = False
         self.rpdo_on = False
         self.stall_request_ms = 0.0  # a master-stall injection due: the driver sleeps this long
@@ -401,16 +406,32 @@ class LoopLogic:
             self._enter(Phase.DONE, k)
 
     def _stop(self, k: int, now_ns: int) -> None:
+        """QUICK_STOP to every axis; disable only once every axis stands still (or the time is up)."""
         self._cw_all(State.QUICK_STOP_ACTIVE)
         self._poll_blind(k, resets=False)
-        states = self.tr.states
+        tr = self.tr
+        states = tr.states
         all_stopped = all(s in _STOPPED for s in states)
         if all_stopped and self.stopped_ns is None:
             self.stopped_ns = now_ns
-        if all_stopped or self._elapsed(k) > self.to.quick_stop_s:
+        still = all_stopped and all(self._standing(i) for i in range(self.n))
+        self.still_cycles = self.still_cycles + 1 if still else 0
+        if self.still_cycles == 1:
+            self.res.standstill_s = (now_ns - (self.faults.first_ns or now_ns)) / 1e9
+        if self.still_cycles >= STANDSTILL_CYCLES or self._elapsed(k) > self.to.quick_stop_s:
             self.res.unconfirmed_nodes = [self.nodes[i] for i, s in enumerate(states) if s not in _STOPPED]
             self.res.stop_states = {self.nodes[i]: (s.name if s else "UNKNOWN") for i, s in enumerate(states)}
             self._enter(Phase.STOP_DISABLE, k)
+
+    def _standing(self, i: int) -> bool:
+        """Axis ``i`` stands still: its position unchanged since the last cycle, and, in QUICK_STOP_ACTIVE,
+        the statusword's bit 10 (target reached: the quick-stop ramp is over) set."""
+        tr = self.tr
+        moved = tr.pos[i] != self.last_pos[i]
+        self.last_pos[i] = tr.pos[i]
+        if tr.states[i] is State.QUICK_STOP_ACTIVE and not tr.sw[i] & cia402.SW_TARGET_REACHED:
+            return False
+        return not moved
 
     def _stop_disable(self, k: int, now_ns: int) -> None:
         self._cw_all(State.SWITCH_ON_DISABLED)

@@ -105,6 +105,7 @@ class TpdoTracker:
     def set_state(self, i: int, sw: int) -> None:
         """State of axis ``i`` from a statusword read another way (SDO), when its TPDOs stopped."""
         if not self.fresh[i]:
+            self.sw[i] = sw
             try:
                 self.states[i] = cia402.decode_statusword(sw)
             except cia402.InvalidStatusword:
