@@ -7,8 +7,9 @@ separate process (no shared GIL) pinned to that CPU at the highest
 SCHED_FIFO priority, sleeping 1 ms at a time and reporting every wake-up at
 least 0.5 ms late through a pipe; only the host (or the kernel) can delay it.
 A missed deadline of the loop is ``host`` when the probe on the loop's own
-CPU was late at the same time (that CPU did not run), ``own`` otherwise
-(:meth:`HostWatch.attribute`; docs/executor.md).  Without SCHED_FIFO no probe
+CPU was late at the same time (that CPU did not run), ``cpu`` when the
+loop's thread waited in the run queue (another task of its priority ran),
+``own`` otherwise (:meth:`HostWatch.attribute`; docs/executor.md).  Without SCHED_FIFO no probe
 runs and only the steal time of /proc/stat attributes.
 ``python -m woodctl.bus.hostwatch CPU`` is the probe (standard library only).
 """
@@ -134,6 +135,15 @@ class FreezeProbe:
             self.proc.stdout.close()
 
 
+def read_wait_ns() -> int:
+    """Run-queue wait of the calling thread so far (``/proc/thread-self/schedstat``), ns; 0 where unknown."""
+    try:
+        with open("/proc/thread-self/schedstat") as f:
+            return int(f.read().split()[1])
+    except (OSError, ValueError, IndexError):
+        return 0
+
+
 def read_steal_ms() -> list[float]:
     """Steal time per CPU from /proc/stat (ms, 10 ms resolution); [] where unknown."""
     try:
@@ -160,6 +170,7 @@ class Stall:
     cpus: int = 0  # CPUs whose probe stalled at the same time
     steal_ms: float = 0.0  # steal time of the loop's CPU around it (10 ms resolution)
     probe_ms: float = 0.0  # the loop CPU's probe stall overlapping it
+    wait_ms: float = 0.0  # the loop thread's run-queue wait around it (its CPU ran something else)
 
     def describe(self) -> str:
         """``host freeze of 120 ms (2 CPUs, steal 0 ms)`` or ``stall in this process ...``."""
@@ -167,6 +178,11 @@ class Stall:
             return (
                 f"host freeze of {self.ms:.0f} ms ({self.cpus} CPU{'s' if self.cpus != 1 else ''} stalled, "
                 f"steal {self.steal_ms:.0f} ms)"
+            )
+        if self.cause == "cpu":
+            return (
+                f"stall of {self.ms:.0f} ms: its CPU ran another task at the loop's priority or higher "
+                f"(run-queue wait {self.wait_ms:.0f} ms)"
             )
         if self.cause == "own":
             return f"stall of {self.ms:.0f} ms in this process (its CPU ran; steal {self.steal_ms:.0f} ms)"
@@ -194,10 +210,14 @@ class HostWatch:
         self._pending: list[tuple[Stall, int, int, list[float]]] = []
         self._steal = read_steal_ms()
         self._steal_ns = time.perf_counter_ns()
+        self._wait = read_wait_ns()
 
     def event(self, deadline_ns: int, wake_ns: int) -> Stall:
-        """A missed deadline (rare; allocates): attributed by :meth:`tick` a few ms later."""
+        """A missed deadline (rare; allocates; called on the loop's thread): attributed a few ms later."""
         st = Stall((wake_ns - self.t0_ns) / 1e9, (wake_ns - deadline_ns) / 1e6)
+        wait = read_wait_ns()
+        st.wait_ms = max(0, wait - self._wait) / 1e6
+        self._wait = wait
         self.stalls.append(st)
         self._pending.append((st, deadline_ns, wake_ns, self._steal))
         return st
@@ -208,6 +228,7 @@ class HostWatch:
             self._attribute_due(now_ns)
         elif now_ns - self._steal_ns >= 100_000_000:
             self._steal, self._steal_ns = read_steal_ms(), now_ns
+            self._wait = read_wait_ns()
             for p in self.probes:
                 p.poll()
 
@@ -238,7 +259,7 @@ class HostWatch:
         st.cpus = sum(1 for v in late.values() if v >= half)
         st.probe_ms = late.get(cpu, 0.0) if cpu is not None else 0.0
         if cpu is not None and cpu in late:
-            st.cause = "host" if st.probe_ms >= half else "own"
+            st.cause = "host" if st.probe_ms >= half else ("cpu" if st.wait_ms >= half else "own")
         else:
             st.cause = "host" if st.steal_ms >= half or st.cpus > 0 else "unknown"
 

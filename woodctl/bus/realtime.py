@@ -20,7 +20,7 @@ import threading
 from collections.abc import Sequence
 from typing import Any
 
-__all__ = ["RealtimeSetup", "LOOP_PRIORITY", "HELPER_PRIORITY_BELOW", "SWITCH_INTERVAL_S"]
+__all__ = ["RealtimeSetup", "pin_process", "LOOP_PRIORITY", "HELPER_PRIORITY_BELOW", "SWITCH_INTERVAL_S"]
 
 #: SCHED_FIFO priority of the loop thread.
 LOOP_PRIORITY = 50
@@ -166,11 +166,33 @@ class RealtimeSetup:
         if self._gc_was:
             gc.enable()
 
+    @staticmethod
+    def other_cpus() -> set[int]:
+        """The CPUs the loop does not take (the last one is the loop's); all of them on a one-CPU machine."""
+        cpus = sorted(os.sched_getaffinity(0))
+        return set(cpus[:-1]) or set(cpus)
+
     @property
     def loop_cpu(self) -> int | None:
         """The CPU the loop runs on (None when not pinned)."""
         aff = self.report.get("affinity")
         return aff[0] if aff else None
+
+
+def pin_process(pid: int, cpus: set[int]) -> int:
+    """Pin every thread of process ``pid`` to ``cpus`` (threads it starts later inherit it); returns how many."""
+    n = 0
+    try:
+        tids = [int(t) for t in os.listdir(f"/proc/{pid}/task")]
+    except OSError:
+        return 0
+    for tid in tids:
+        try:
+            os.sched_setaffinity(tid, cpus)
+            n += 1
+        except OSError:
+            pass
+    return n
 
 
 def other_threads() -> list[str]:

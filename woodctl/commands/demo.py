@@ -20,6 +20,7 @@ strict limits of real drives.
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import time
 from collections.abc import Sequence
@@ -28,6 +29,8 @@ from typing import Any
 
 from .stream import _bitrate, _cycle_ms
 
+#: SCHED_FIFO priority of the simulated drives' process (below the executor's loop, 50, and receive thread, 40)
+DRIVES_RT_PRIORITY = 30
 #: the simulated drives run in the executor's process: their threads get SCHED_FIFO this far below the loop
 #: (below the receive thread), so a busy machine cannot preempt one that holds the GIL
 IN_PROCESS_DRIVES_FIFO_BELOW = 20
@@ -67,6 +70,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "the load at the task's bit rate is still printed)",
     )
     p.add_argument("--no-realtime", action="store_true", help="do not ask for SCHED_FIFO / CPU affinity")
+    p.add_argument(
+        "--in-process-drives",
+        action="store_true",
+        help="run the simulated drives in the executor's process on python-can's virtual bus (the "
+        "layout before localcan; for comparison)",
+    )
 
 
 def check_outputs(ns: argparse.Namespace) -> Path | None:
@@ -101,7 +110,7 @@ def split_injections(specs: Sequence[str]) -> tuple[list, list[tuple[float, floa
 def demo_options(
     task: Any, ns: argparse.Namespace, injections: Sequence, stalls: Sequence[tuple[float, float]], out_dir: Path | None
 ) -> Any:
-    """Stream options of the demo: virtual bus, ride-through limits, heartbeat timeouts that survive a freeze."""
+    """Stream options of the demo: the drives' bus, ride-through limits, heartbeat timeouts that survive a freeze."""
     from ..bus.config import DEMO_FREEZE_S, ride_through_heartbeat_ms
     from ..bus.executor import options_from_task
 
@@ -110,8 +119,8 @@ def demo_options(
     hbt = max(task.can.heartbeat_timeout_ms, ride_through_heartbeat_ms(task.can.heartbeat_ms, cycle_s, DEMO_FREEZE_S))
     return options_from_task(
         task,
-        interface="virtual",
-        channel=f"woodctl-demo-{time.time_ns()}",
+        interface="virtual" if ns.in_process_drives else "localcan",
+        channel=f"woodctl-demo-{os.getpid()}-{time.time_ns()}",
         bitrate=0 if ns.bitrate is None else ns.bitrate,
         cycle_s=cycle_s,
         cycle_flag="--cycle-ms" if ns.cycle_ms is not None else None,
@@ -122,8 +131,8 @@ def demo_options(
         sigint_at=min(sigint) if sigint else None,
         master_stalls=tuple(stalls),
         realtime=not ns.no_realtime,
-        others_fifo_below=IN_PROCESS_DRIVES_FIFO_BELOW,
-        others_fifo_named=IN_PROCESS_DRIVE_THREADS,
+        others_fifo_below=IN_PROCESS_DRIVES_FIFO_BELOW if ns.in_process_drives else None,
+        others_fifo_named=IN_PROCESS_DRIVE_THREADS if ns.in_process_drives else (),
     )
 
 
@@ -220,19 +229,41 @@ def _write_outputs(
 def start_sim(
     opts: Any, initial_positions: Sequence[float], injections: Sequence, heartbeat_ms: int, sync_timeout_factor: float
 ) -> Any:
-    """The simulated drives on the executor's virtual channel."""
-    from ..sim.rig import start_drives
+    """The simulated drives: their own process on ``localcan`` (as real drives are separate devices), pinned
+    away from the loop's CPU at SCHED_FIFO below the executor's threads; or, for ``virtual``, in this process."""
+    cpu = [a.counts_per_unit for a in opts.axes]
+    init = [float(x) for x in initial_positions]
+    if opts.interface == "virtual":
+        from ..sim.rig import start_drives
 
-    return start_drives(
-        {"interface": "virtual", "channel": opts.channel},
+        return start_drives(
+            {"interface": "virtual", "channel": opts.channel},
+            opts.nodes,
+            opts.cycle_s,
+            cpu,
+            initial_positions=init,
+            faults=[f for f in injections if f.on_drive],
+            heartbeat_ms=heartbeat_ms,
+            sync_timeout_factor=sync_timeout_factor,
+        )
+    from ..bus.realtime import RealtimeSetup, pin_process
+    from ..sim.rig import DrivesProcess
+
+    drives = DrivesProcess(
+        opts.interface,
+        opts.channel,
         opts.nodes,
         opts.cycle_s,
-        [a.counts_per_unit for a in opts.axes],
-        initial_positions=[float(x) for x in initial_positions],
-        faults=[f for f in injections if f.on_drive],
+        cpu,
+        init,
+        injections,
         heartbeat_ms=heartbeat_ms,
         sync_timeout_factor=sync_timeout_factor,
+        rt_priority=DRIVES_RT_PRIORITY if opts.realtime else 0,
     )
+    if opts.realtime:
+        pin_process(drives.pid, RealtimeSetup.other_cpus())
+    return drives
 
 
 def print_planned_vs_tracked(prep: Any, report: dict[str, Any]) -> None:
