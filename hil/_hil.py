@@ -2,10 +2,10 @@
 
 Two buses (the ``rig`` fixture is parametrized by them):
 
-* ``virtual`` -- python-can's in-process virtual bus, drives in this process
-  (:func:`woodctl.sim.drive.start_drives`).  Always runs.
-* ``socketcan`` -- SocketCAN ``vcan0``, drives in their own process
-  (``python -m woodctl.sim``), executor in this one.  Marked
+* ``localcan`` -- the drives in their own process (``python -m woodctl.sim``,
+  :class:`woodctl.sim.rig.DrivesProcess`) on :mod:`woodctl.canbus.localcan`,
+  a private Unix-socket bus, as the demo runs them.  Always runs.
+* ``socketcan`` -- the same on SocketCAN ``vcan0``.  Marked
   ``@pytest.mark.socketcan``; skipped unless ``/sys/class/net/vcan0`` exists
   (``make hil-vcan`` boots a VM that has it).
 
@@ -16,10 +16,8 @@ functional checks (exit codes, final states, log completeness) stay.
 The simulated drives run on the executor's host, so both sides get the
 demo's ride-through limits (:func:`woodctl.bus.config.ride_through_timeouts`):
 host freezes up to ``FREEZE_S`` (100 ms; 1 s in the emulated VM) stop
-nothing.  They are carried by the stream options; nothing is patched.  The
-sim's CLI has no SYNC-timeout flag yet, so the separate process is started
-through a two-line wrapper that sets ``cia402.SYNC_TIMEOUT_FACTOR`` before
-``woodctl.sim.drive`` is imported (its default argument).
+nothing.  They are carried by the stream options and the drives' flags;
+nothing is patched.
 
 No test repeats a run.  A timing assertion becomes an expected failure only
 when the control loop (:class:`ControlLoop`: a freeze probe per CPU, run
@@ -31,9 +29,6 @@ from __future__ import annotations
 
 import os
 import pathlib
-import select
-import signal
-import subprocess
 import sys
 import time
 from typing import Any, Sequence
@@ -93,8 +88,6 @@ def full_plan(paper_task):
     return p
 
 
-#: simulated drives in the executor's process: their threads run SCHED_FIFO this far below the loop (as the demo's)
-from woodctl.commands.demo import IN_PROCESS_DRIVE_THREADS, IN_PROCESS_DRIVES_FIFO_BELOW  # noqa: E402
 #: host freezes the rig rides through (both sides), s: the demo's 100 ms; 1 s under emulation
 FREEZE_S = 1.0 if VM else 0.100
 
@@ -147,108 +140,69 @@ class ControlLoop:
                 f"{100 * self.late_fraction(cpu):.2f} % of wake-ups >= 0.5 ms late")
 
 
-class SimProcess:
-    """``python -m woodctl.sim`` on vcan0 in its own process (via the SYNC-timeout wrapper)."""
-
-    def __init__(self, task_path: pathlib.Path, cyc: float, inject: Sequence[str] = (), nodes: str = "1-4",
-                 channel: str = "vcan0", initial: Sequence[float] | None = None):
-        wrapper = ("import runpy, sys; import woodctl.bus.cia402 as c; c.SYNC_TIMEOUT_FACTOR = float(sys.argv[1]); "
-                   "sys.argv = ['woodctl.sim'] + sys.argv[2:]; runpy.run_module('woodctl.sim', run_name='__main__')")
-        args = [PY, "-c", wrapper, repr(sim_factor(cyc)), "--interface", "socketcan", "--channel", channel,
-                "--nodes", nodes, "--task", str(task_path), "--cycle-ms", f"{cyc * 1e3:g}"]
-        for spec in inject:
-            args += ["--inject", spec]
-        if initial is not None:
-            args += ["--initial", ",".join(repr(float(x)) for x in initial)]
-        self.proc = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT)
-        deadline = time.monotonic() + SIM_READY_TIMEOUT_S
-        line = ""
-        while time.monotonic() < deadline:
-            r, _, _ = select.select([self.proc.stdout], [], [], 1.0)
-            if r:
-                line = self.proc.stdout.readline()
-                break
-            if self.proc.poll() is not None:
-                break
-        if not line.startswith("ready"):
-            err = self.stop()
-            raise RuntimeError(f"simulated drives did not start: {line!r} {err}")
-        self.ready_line = line.strip()
-
-    def stop(self) -> str:
-        if self.proc.poll() is None:
-            self.proc.send_signal(signal.SIGTERM)
-            try:
-                self.proc.wait(timeout=60)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait()
-        return (self.proc.stderr.read() or "").strip() if self.proc.stderr else ""
+def start_drives_process(bus: str, task, cyc: float, injections: Sequence = (), initial: Sequence[float] | None = None,
+                         channel: str = "vcan0"):
+    """Simulated drives in their own process (``python -m woodctl.sim``) on ``localcan`` or SocketCAN vcan0, with
+    the ride-through SYNC timeout, SCHED_FIFO 30 and pinned away from the loop's CPU (as the demo does)."""
+    from woodctl.bus.realtime import RealtimeSetup, pin_process
+    from woodctl.commands.demo import DRIVES_RT_PRIORITY
+    from woodctl.sim.rig import DrivesProcess
+    c = task.can
+    init = list(task.waypoints[0]) if initial is None else list(initial)
+    d = DrivesProcess("localcan" if bus == "localcan" else "socketcan", channel, c.nodes or range(1, task.n_joints + 1),
+                      cyc, list(c.counts_per_unit), [float(x) for x in init], injections, heartbeat_ms=c.heartbeat_ms,
+                      sync_timeout_factor=sim_factor(cyc, c.heartbeat_ms), rt_priority=DRIVES_RT_PRIORITY,
+                      ready_timeout_s=SIM_READY_TIMEOUT_S)
+    pin_process(d.pid, RealtimeSetup.other_cpus())
+    return d
 
 
 class Rig:
-    """Executor + simulated drives on one bus kind; ``run()`` streams a plan and returns the outcome."""
+    """Executor + simulated drives in their own process on one bus kind; ``run()`` streams a plan.
+
+    ``localcan``: the drives' process on a private Unix-socket bus (always runs); ``socketcan``: on vcan0.
+    """
 
     def __init__(self, bus: str, tmp_path: pathlib.Path):
         self.bus = bus
         self.tmp = tmp_path
-        self._sims: list[SimProcess] = []
 
     def options(self, task, cyc: float, log: bool = True, **kw: Any):
         from woodctl.bus.executor import options_from_task
-        if self.bus == "virtual":
-            iface, chan, bitrate = "virtual", f"hil-{time.time_ns()}", 0
+        if self.bus == "localcan":
+            iface, chan = "localcan", f"hil-{os.getpid()}-{time.time_ns()}"
         else:
-            iface, chan, bitrate = "socketcan", "vcan0", 0
+            iface, chan = "socketcan", "vcan0"
         kw.setdefault("heartbeat_timeout_ms", rig_heartbeat_timeout_ms(task, cyc))
         kw.setdefault("ride_through_s", FREEZE_S)
-        if self.bus == "virtual":
-            kw.setdefault("others_fifo_below", IN_PROCESS_DRIVES_FIFO_BELOW)
-            kw.setdefault("others_fifo_named", IN_PROCESS_DRIVE_THREADS)
-        return options_from_task(task, interface=iface, channel=chan, bitrate=bitrate, cycle_s=cyc,
+        return options_from_task(task, interface=iface, channel=chan, bitrate=0, cycle_s=cyc,
                                  log_path=str(self.tmp / "frames.blf") if log else None, **kw)
 
     def run(self, plan, task, task_path: pathlib.Path, cyc: float, inject: Sequence[str] = (),
             initial: Sequence[float] | None = None, log: bool = True, **kw: Any):
-        """Stream ``plan``; returns (RunOutcome or exception, drive states after the run (virtual) or None)."""
+        """Stream ``plan``; returns (RunOutcome or exception, None)."""
         from woodctl.bus.executor import execute, prepare
         from woodctl.commands.demo import split_injections
-        faults, stalls = split_injections(list(inject))
-        sigint = [f.at for f in faults if f.kind == "sigint"]
+        injections, stalls = split_injections(list(inject))
+        sigint = [f.at for f in injections if f.kind == "sigint"]
         opts = self.options(task, cyc, log=log, sigint_at=min(sigint) if sigint else None, master_stalls=tuple(stalls),
                             **kw)
         prep = prepare(plan, opts, task_bitrate=task.can.bitrate)
-        init = list(task.waypoints[0]) if initial is None else list(initial)
-        if self.bus == "virtual":
-            from woodctl.sim.drive import start_drives
-            drives = start_drives({"interface": "virtual", "channel": opts.channel}, opts.nodes, cyc,
-                                  [a.counts_per_unit for a in opts.axes], initial_positions=init,
-                                  faults=[f for f in faults if f.on_drive], heartbeat_ms=task.can.heartbeat_ms,
-                                  sync_timeout_factor=prep.timeouts.drive_sync_timeout_s / cyc)
+        with start_drives_process(self.bus, task, cyc, injections, initial, channel=opts.channel):
             try:
-                try:
-                    out = execute(prep)
-                except Exception as exc:  # refusals are part of what the tests check
-                    out = exc
-                time.sleep(3 * cyc)
-                states = {n: s.name for n, s in drives.states().items()}
-            finally:
-                drives.stop()
-            return out, states
-        sim = SimProcess(task_path, cyc, [f.spec() for f in faults if f.on_drive], initial=initial)
-        self._sims.append(sim)
-        try:
-            out = execute(prep)
-        except Exception as exc:
-            out = exc
+                out = execute(prep)
+            except Exception as exc:  # refusals are part of what the tests check
+                out = exc
         return out, None
 
     def close(self) -> None:
-        for s in self._sims:
-            s.stop()
+        pass
 
 
-@pytest.fixture(params=["virtual", socketcan_param])
+localcan_param = "localcan"
+
+
+@pytest.fixture(params=[localcan_param, socketcan_param])
 def rig(request, tmp_path):
     r = Rig(request.param, tmp_path)
     yield r

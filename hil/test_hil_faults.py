@@ -5,7 +5,7 @@ faults: 1 s after the drive entered OPERATION_ENABLED, counted in SYNCs;
 sigint and master-stall: 1 s after streaming starts).  Checked: exit code
 (4, or 130 for a signal), the fault in the report with node, time and kind,
 every drive's final state QUICK_STOP_ACTIVE or SWITCH_ON_DISABLED (in the
-report and, on the virtual bus, in the drives themselves), the stop
+report), the stop
 latency, the quick stop in the very next cycle, and a complete frame log.
 The rig rides through host freezes up to ``FREEZE_S``: a drive fault must
 outlast it to be one (``tpdo-drop`` drops 100 TPDOs: 200 ms at 2 ms).
@@ -35,10 +35,6 @@ CASES = [
 @pytest.mark.parametrize("spec,code,kinds,node", CASES, ids=[c[0].split(":")[0] + ("-code" if "code=" in c[0] else "")
                                                              for c in CASES])
 def test_fault_injection_controlled_stop(rig, short_plan, short_task, spec, code, kinds, node):
-    if "code=" in spec:
-        from woodctl.sim import faults
-        if "code" not in str(getattr(faults, "_KEYS", {}).get("emcy", "")):
-            pytest.skip("this build's simulated drives take no EMCY code")
     cyc = cycle_s(2.0)
     out, states = rig.run(short_plan, short_task, SHORT_TASK, cyc, inject=[spec])
     assert not isinstance(out, Exception), out

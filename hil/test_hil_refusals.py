@@ -4,7 +4,7 @@
   naming the axis and the distance, nothing enabled.
 * An overloaded bus and a plan over its limits: exit 2 / exit 1 and not a
   single frame on the bus (a second bus on the channel listens).
-* SIGTERM to a running ``woodctl demo`` (virtual) or ``woodctl stream``
+* SIGTERM to a running ``woodctl demo`` (localcan) or ``woodctl stream``
   (vcan0): exit 130 after a controlled stop, report and log complete.
 """
 
@@ -18,7 +18,8 @@ import time
 
 import pytest
 
-from _hil import (FREEZE_S, HAS_VCAN, PAPER_TASK, PY, ROOT, SHORT_TASK, VM, SimProcess, assert_log_complete, cycle_s,
+from _hil import (FREEZE_S, HAS_VCAN, PAPER_TASK, PY, ROOT, SHORT_TASK, VM, assert_log_complete, cycle_s,
+                  start_drives_process,
                   socketcan_param)
 
 
@@ -133,14 +134,14 @@ def test_sigterm_demo_is_a_controlled_stop(tmp_path):
 
 @pytest.mark.socketcan
 @pytest.mark.skipif(not HAS_VCAN, reason="no SocketCAN interface vcan0 (make hil-vcan provides one)")
-def test_sigterm_stream_on_vcan0(full_plan, tmp_path):
+def test_sigterm_stream_on_vcan0(full_plan, paper_task, tmp_path):
     """``woodctl stream`` as its own process against drives in another: SIGTERM -> 130 after a stop."""
     cyc = cycle_s(2.0)
     plan_path = tmp_path / "plan.json"
     full_plan.to_json(plan_path)                       # 7.5 s: long enough to be interrupted while streaming
     rep = tmp_path / "report.json"
     log = tmp_path / "frames.blf"
-    sim = SimProcess(PAPER_TASK, cyc)
+    sim = start_drives_process("socketcan", paper_task, cyc)
     try:
         # the drives here are simulated on this host: ride through its freezes as the rig does
         proc = subprocess.Popen([PY, "-m", "woodctl.cli", "stream", str(plan_path), "--task", str(PAPER_TASK),

@@ -1,7 +1,7 @@
-"""HIL: plans streamed to simulated CiA 402 drives and tracked (virtual bus always, vcan0 when present).
+"""HIL: plans streamed to simulated CiA 402 drives and tracked (localcan always, vcan0 when present).
 
 Timing requirements (zero missed cycles, lateness p99 <= 100 us, CPU per
-cycle reported) are asserted on the virtual bus outside the VM only, in the
+cycle reported) are asserted on localcan outside the VM only, in the
 full-plan tests; the other tests check functional outcomes.  No run is
 repeated.  A control loop runs during each full-plan test
 (:class:`_hil.ControlLoop`); a timing requirement not met becomes an
@@ -70,7 +70,7 @@ def _stream_full(rig, full_plan, paper_task, cyc):
 
 
 def test_full_plan_streamed_and_tracked(rig, full_plan, paper_task, capsys):
-    """The default plan (GoldS-PSO, sync) at 2 ms: tracked, settled, logged; timing on the virtual bus."""
+    """The default plan (GoldS-PSO, sync) at 2 ms: tracked, settled, logged; timing on localcan."""
     cyc = cycle_s(2.0)
     out, states, ctl = _stream_full(rig, full_plan, paper_task, cyc)
     r = out.report
@@ -80,17 +80,17 @@ def test_full_plan_streamed_and_tracked(rig, full_plan, paper_task, capsys):
     assert syncs == r["cycles"]
     if states is not None:
         assert set(states.values()) == {"SWITCH_ON_DISABLED"}
-    if rig.bus == "virtual" and not VM:
+    if rig.bus == "localcan" and not VM:
         with capsys.disabled():
             _assert_timing(r, ctl)
 
 
 def test_full_plan_at_1ms(full_plan, paper_task, tmp_path, capsys):
-    """The default plan at 1 ms on the virtual bus (bit-rate check off: the virtual bus has none)."""
+    """The default plan at 1 ms on localcan (no bit rate: no load check)."""
     from _hil import Rig
     if VM:
         pytest.skip("1 ms cycles are not meaningful in the emulated VM")
-    rig = Rig("virtual", tmp_path)
+    rig = Rig("localcan", tmp_path)
     out, _, ctl = _stream_full(rig, full_plan, paper_task, 1e-3)
     r = out.report
     _check_tracking(r)

@@ -79,7 +79,7 @@ class Rig:
 
     def __init__(self, channel, plan, nodes=(1, 2), drive_nodes=None, cycle_s=2e-3, timeouts=None, injections=(),
                  initial=None, sync_factor=None, hb_timeout_ms=10**6, master_stalls=()):
-        from woodctl.sim.drive import start_drives
+        from woodctl.sim.rig import start_drives
         self.t_ns = 1_000_000_000_000
         self.cycle_s = cycle_s
         self.table = build_table(plan, cycle_s, [CPU] * len(nodes))

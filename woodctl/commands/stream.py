@@ -210,10 +210,8 @@ def check_eds(opts) -> None:
     """The drives' EDS (``can.eds``) exists, parses and has what bring-up writes (exit 2 otherwise)."""
     if not opts.eds:
         return
-    try:
-        from ..bus.eds import check_eds as _check
-    except ImportError:  # the EDS checker is not in this build
-        return
+    from ..bus.eds import check_eds as _check
+
     for node in opts.nodes:
         _check(opts.eds, node)
 
