@@ -178,7 +178,8 @@ def test_cycle_message_names_the_field_and_a_short_value(plan_file, tmp_path, ca
     task.write_text((ROOT / "examples" / "paper.toml").read_text().replace("cycle_ms = 2.0", "cycle_ms = 1e6"))
     code, out, err = _stream([plan_file, "--task", task, "--interface", "virtual", "--channel", "x", "--dry-run",
                               "--bitrate", "0"], capsys)
-    assert code == 2 and "can.cycle_ms: 1e+06 ms" in err and "--cycle-ms" not in err and len(err) < 200, err
+    # refused where the task is loaded (woodctl.task caps can.cycle_ms), naming the field and a short value
+    assert code == 2 and "can.cycle_ms" in err and "1e+06" in err and "--cycle-ms" not in err and len(err) < 200, err
 
 
 @pytest.mark.parametrize("flag,value", [("--report", "{tmp}"), ("--report", "{tmp}/missing/r.json"),

@@ -222,7 +222,7 @@ def test_foreign_drives_end_to_end_load_estimate_equals_the_frame_log(channel, t
         {"interface": "virtual", "channel": channel},
         list(opts.nodes),
         cyc,
-        list(opts.counts_per_unit),
+        [a.counts_per_unit for a in opts.axes],
         [float(x) for x in task.waypoints[0]],
         eds=FOREIGN,
         heartbeat_ms=task.can.heartbeat_ms,
