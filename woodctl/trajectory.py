@@ -18,6 +18,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
+from ._input import JSON_STRINGS, check_nesting, read_capped
 from ._io import write_text
 from .errors import LimitExcess, TaskError
 from .methods import METHODS, PLAN_MODES
@@ -28,6 +29,10 @@ __all__ = ["Plan", "JointLimits", "VerificationReport", "FORMAT", "REL_TOL", "RA
            "limits_of"]
 
 FORMAT = "woodctl.plan/1"
+#: Largest plan file read, bytes (a 256-point jerk plan is a few MB; docs/inputs.md).
+MAX_PLAN_BYTES = 64 << 20
+#: Deepest nesting of a plan file (the coefficients are 3 deep, ``info`` a few more).
+MAX_PLAN_NESTING = 64
 
 
 @dataclass(frozen=True)
@@ -85,6 +90,11 @@ class VerificationReport:
         """True when no exact peak exceeds its limit and no joint leaves its range."""
         return not self.violations
 
+    @property
+    def finite(self) -> bool:
+        """True when every peak and position extreme is a finite number (no overflowing coefficients)."""
+        return bool(np.all(np.isfinite(self.peaks)) and np.all(np.isfinite(self.position)))
+
 
 def _excess(joints: Sequence[JointLimits], pk: np.ndarray, pos: np.ndarray) -> list[LimitExcess]:
     """Every limit of ``joints`` that the peaks ``pk`` (J, 3) or the positions ``pos`` (J, 2) exceed."""
@@ -105,7 +115,7 @@ def _excess(joints: Sequence[JointLimits], pk: np.ndarray, pos: np.ndarray) -> l
 
 @dataclass
 class Plan:
-    """A planned trajectory (DESIGN 3.2 / 3.4).
+    """A planned trajectory (the plan file and the Python API: docs/design.md, sections 4.2 and 4.5).
 
     Attributes
     ----------
@@ -209,7 +219,8 @@ class Plan:
     @property
     def peaks(self) -> list[dict[str, float]]:
         """Exact peaks per joint as ``[{velocity, acceleration, jerk, position_min, position_max}]``."""
-        return _peaks_dicts(self.pp.peaks(3), self.pp.position_range())
+        with np.errstate(all="ignore"):
+            return _peaks_dicts(self.pp.peaks(3), self.pp.position_range())
 
     @property
     def feasible(self) -> bool:
@@ -340,18 +351,20 @@ class Plan:
 
     @classmethod
     def from_json(cls, path: str | Path) -> "Plan":
-        """Read and validate a plan file."""
+        """Read and validate a plan file (at most ``MAX_PLAN_BYTES``, nested at most ``MAX_PLAN_NESTING`` deep)."""
         p = Path(path)
+        raw = read_capped(p, MAX_PLAN_BYTES, "plan file")
         try:
-            text = p.read_text()
-        except FileNotFoundError:
-            raise TaskError(f"{p}: file not found") from None
-        except (OSError, UnicodeDecodeError) as exc:
-            raise TaskError(f"{p}: cannot read ({exc})") from None
+            text = raw.decode("utf-8")
+        except UnicodeDecodeError:
+            raise TaskError(f"{p}: not a UTF-8 text file") from None
+        check_nesting(text, JSON_STRINGS, MAX_PLAN_NESTING, str(p))
         try:
             d = json.loads(text)
         except json.JSONDecodeError as exc:
             raise TaskError(f"{p}: malformed JSON ({exc.msg} at line {exc.lineno})") from None
+        except RecursionError:
+            raise TaskError(f"{p}: malformed JSON (nested too deeply)") from None
         return cls.from_dict(d, source=str(p))
 
 

@@ -9,9 +9,6 @@ from ..methods import CONSTRAINTS, COORDS, METHODS, MODES
 from ..task import DEFAULT_PATIENCE, MAX_ITERATIONS, MAX_PARTICLES
 from ._common import bounded_int, nonneg_int, parse_floats, positive_int, table
 
-#: Largest ``--jerk-intervals`` (the motion time changes by 0.1-0.3 % from K = 20 to 400: docs/results.md).
-MAX_JERK_INTERVALS = 1000
-
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     """Register the flags of ``woodctl plan``."""
@@ -35,7 +32,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="coordinates of the swarm update (native = the paper's literal form)")
     p.add_argument("--jerk-scale", type=float, default=None, metavar="S",
                    help="--method jerk: j_max = S * a_max for every joint (overrides the task's j_max)")
-    p.add_argument("--jerk-intervals", type=positive_int("--jerk-intervals", MAX_JERK_INTERVALS), default=None, metavar="K",
+    p.add_argument("--jerk-intervals", type=positive_int("--jerk-intervals"), default=None, metavar="K",
                    help="--method jerk: constant-jerk intervals per segment")
     p.add_argument("--out", metavar="PLAN", help="write the plan file (woodctl.plan/1 JSON)")
 
@@ -47,7 +44,7 @@ def run(ns: argparse.Namespace) -> int:
     from ..planner import plan
     from ..task import load_task
 
-    if ns.out:
+    if ns.out is not None:
         check_writable(ns.out, "--out")
     task = load_task(ns.task)
     times = parse_floats(ns.times, "--times", 3) if ns.times is not None else None
@@ -70,7 +67,7 @@ def run(ns: argparse.Namespace) -> int:
     print(f"feasible (exact, polynomial roots): {'yes' if rep.feasible else 'NO'}")
     for v in rep.violations:
         print(f"  violation: {v}")
-    if ns.out:
+    if ns.out is not None:
         p.to_json(ns.out, flag="--out")
         print(f"wrote {ns.out}")
     if not rep.feasible:
