@@ -2,6 +2,7 @@
 
     woodctl-quiet .venv/bin/python bench/bench_localcan.py [--frames 20000] [--latency 3000]
 
+Also the round trip the executor sees (SYNC to the fourth TPDO of four drives, 1 ms cycles).
 Cost: CPU time per ``send`` (one receiver) and per ``recv`` of a frame that
 is already queued.  Latency: a sender paced at 1 ms puts ``perf_counter_ns``
 (CLOCK_MONOTONIC, one clock for every process) in the frame; the receiver,
@@ -23,6 +24,7 @@ import sys
 import tempfile
 import threading
 import time
+from typing import Any
 
 import can
 
@@ -122,6 +124,70 @@ def latency_processes(n: int) -> list[int]:
     return [int(x) for x in out.split()]
 
 
+def round_trip(kind: str, seconds: float, rt_priority: int = 0) -> tuple[list[float], int]:
+    """SYNC + four RPDOs every 1 ms to four simulated drives; µs from each SYNC to its fourth TPDO.
+
+    ``kind`` "virtual": the drives in this process; "localcan": in their own (``DrivesProcess``).
+    Returns the round trips and the number of cycles whose TPDOs came after the next SYNC.
+    """
+    from woodctl.bus import cia402 as c4
+
+    chan = f"bench-rtt-{os.getpid()}-{kind}"
+    if kind == "localcan":
+        from woodctl.sim.rig import DrivesProcess
+
+        drives: Any = DrivesProcess(
+            "localcan", chan, [1, 2, 3, 4], 1e-3, heartbeat_ms=0, sync_timeout_factor=100, rt_priority=rt_priority
+        )
+    else:
+        from woodctl.sim.rig import start_drives
+
+        drives = start_drives(
+            {"interface": "virtual", "channel": chan}, [1, 2, 3, 4], 1e-3, heartbeat_ms=0, sync_timeout_factor=100
+        )
+    bus = _bus(kind, chan)
+    current, sent, done = [0], {}, {}
+    stop = threading.Event()
+
+    def rx() -> None:
+        count: dict[int, int] = {}
+        while not stop.is_set():
+            m = bus.recv(0.05)
+            if m is not None and 0x181 <= m.arbitration_id <= 0x184:
+                k = current[0]
+                count[k] = count.get(k, 0) + 1
+                if count[k] == 4:
+                    done[k] = time.perf_counter_ns()
+
+    frames = [can.Message(arbitration_id=0x80, is_extended_id=False)] + [
+        can.Message(arbitration_id=0x200 + n, data=c4.pack_rpdo(0, 0), is_extended_id=False) for n in (1, 2, 3, 4)
+    ]
+    try:
+        bus.send(can.Message(arbitration_id=0, data=[1, 0], is_extended_id=False))  # NMT start
+        time.sleep(0.2)
+        th = threading.Thread(target=rx, daemon=True)
+        th.start()
+        n = int(seconds * 1000)
+        t = time.perf_counter_ns()
+        for k in range(n):
+            t += 1_000_000
+            while (left := t - time.perf_counter_ns()) > 200_000:
+                time.sleep((left - 200_000) * 1e-9)
+            while time.perf_counter_ns() < t:
+                pass
+            current[0] = k
+            sent[k] = time.perf_counter_ns()
+            for f in frames:
+                bus.send(f)
+        time.sleep(0.1)
+        stop.set()
+        th.join()
+    finally:
+        drives.stop()
+        bus.shutdown()
+    return [(done[k] - sent[k]) / 1e3 for k in done], n - len(done)
+
+
 def _pct(values: list[int]) -> str:
     v = sorted(values)
     if not v:
@@ -134,6 +200,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--frames", type=int, default=20000, help="frames for the cost figures")
     ap.add_argument("--latency", type=int, default=3000, help="frames (1 ms apart) for the latency figures")
+    ap.add_argument("--round-trip-s", type=float, default=20.0, help="seconds of 1 ms cycles per round-trip row")
     ns = ap.parse_args()
     if "WOODCTL_LOCALCAN_DIR" not in os.environ:
         os.environ["WOODCTL_LOCALCAN_DIR"] = tempfile.mkdtemp(prefix="lcb")
@@ -148,6 +215,16 @@ def main() -> None:
         s, r = cost(kind, ns.frames)
         print(f"| {label} | {s:.2f} | {r:.2f} | {_pct(latency_threads(kind, ns.latency))} |")
     print(f"| localcan (two processes) | | | {_pct(latency_processes(ns.latency))} |")
+    print()
+    print("| drives | SYNC -> 4th TPDO p50 | p99 | max (µs) | cycles whose TPDOs came after the next SYNC |")
+    print("|---|---|---|---|---|")
+    for kind, prio, label in (
+        ("virtual", 0, "same process, virtual"),
+        ("localcan", 0, "own process, localcan"),
+        ("localcan", 30, "own process, localcan, SCHED_FIFO 30"),
+    ):
+        rtt, late = round_trip(kind, ns.round_trip_s, prio)
+        print(f"| {label} | {_pct([int(x * 1e3) for x in rtt])} | {late} of {int(ns.round_trip_s * 1000)} |")
 
 
 if __name__ == "__main__":
