@@ -111,7 +111,7 @@ def test_reference_returns_data_and_never_imports_the_plan_side(graph):
 #: Files the planning engineer owns (their sizes and docstrings are checked here; make lint checks all).
 PLANNING = ["__init__.py", "planner.py", "trajectory.py", "timing.py", "task.py", "robot.py", "errors.py",
             "tolerance.py", "methods.py", "_io.py", "_input.py", "reference/ipopt353.py",
-            "reference/ipopt353_screen.py", "commands/plan.py", "commands/verify.py", "commands/plot.py",
+            "reference/ipopt353_exact.py", "commands/plan.py", "commands/verify.py", "commands/plot.py",
             "commands/bench.py", "commands/_common.py", "cli.py"]
 
 

@@ -12,7 +12,7 @@ from woodctl.errors import UsageError
 from woodctl.swarm import (METHODS, SwarmResult, circle_map, circle_sequence, constriction, default_params,
                            minimize, s_curve_inertia)
 from woodctl.methods import SWARM_METHODS
-from woodctl.swarm._core import TAU, GoldenSection
+from woodctl.swarm.golden import TAU, GoldenSection
 
 
 def quadratic(c, w=None):

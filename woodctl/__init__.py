@@ -14,23 +14,37 @@ from __future__ import annotations
 
 from typing import Any
 
-from .errors import (BusError, InfeasibleError, Interrupted, TaskError, UsageError, VerificationError,
-                     WoodctlError)
+from .errors import BusError, InfeasibleError, Interrupted, TaskError, UsageError, VerificationError, WoodctlError
 
 __version__ = "0.1.0"
 
-__all__ = ["load_task", "plan", "Plan", "Task", "WoodctlError", "TaskError", "UsageError",
-           "VerificationError", "InfeasibleError", "BusError", "Interrupted", "__version__"]
+__all__ = [
+    "load_task",
+    "plan",
+    "Plan",
+    "Task",
+    "WoodctlError",
+    "TaskError",
+    "UsageError",
+    "VerificationError",
+    "InfeasibleError",
+    "BusError",
+    "Interrupted",
+    "__version__",
+]
 
 
 def __getattr__(name: str) -> Any:
     if name in ("load_task", "Task"):
         from . import task as _t
+
         return getattr(_t, name)
     if name == "plan":
         from .planner import plan as _plan
+
         return _plan
     if name == "Plan":
         from .trajectory import Plan as _P
+
         return _P
     raise AttributeError(f"module 'woodctl' has no attribute {name!r}")

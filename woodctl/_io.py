@@ -14,8 +14,9 @@ from __future__ import annotations
 import contextlib
 import os
 import tempfile
+from collections.abc import Iterator
 from pathlib import Path
-from typing import IO, Any, Iterator
+from typing import IO, Any
 
 from .errors import UsageError
 
@@ -102,8 +103,7 @@ def atomic_output(path: str | os.PathLike[str], flag: str, binary: bool = False)
         os.replace(tmp, p)
         done = True
     except OSError as exc:
-        raise UsageError(f"{flag}: cannot write {str(p)!r} ({exc.strerror or exc}); nothing was written") \
-            from None
+        raise UsageError(f"{flag}: cannot write {str(p)!r} ({exc.strerror or exc}); nothing was written") from None
     finally:
         if not done:
             with contextlib.suppress(OSError):

@@ -14,7 +14,7 @@ import importlib
 import signal
 import sys
 import threading
-from typing import Sequence
+from collections.abc import Sequence
 
 from . import __version__
 from .errors import WoodctlError, one_line
@@ -59,7 +59,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``woodctl`` console script; returns the exit code."""
     args = list(sys.argv[1:] if argv is None else argv)
     if threading.current_thread() is threading.main_thread() and argv is None:
-        signal.signal(signal.SIGTERM, _sigterm)   # the executor installs its own while it streams
+        signal.signal(signal.SIGTERM, _sigterm)  # the executor installs its own while it streams
     command = next((a for a in args if not a.startswith("-")), None)
     if command not in COMMANDS:
         command = None if not args or args[0] in ("-h", "--help") else command

@@ -43,7 +43,7 @@ class VerificationError(WoodctlError):
 
     exit_code = 1
 
-    def __init__(self, message: str, excess: "tuple[LimitExcess, ...]" = ()):
+    def __init__(self, message: str, excess: tuple[LimitExcess, ...] = ()):
         super().__init__(message)
         self.excess = tuple(excess)
 
@@ -125,17 +125,23 @@ class LimitExcess:
         u = self.unit + suffix
         head = f"joint {self.joint + 1} ({self.name})"
         if self.limit == "range_min":
-            return (f"{head} position goes down to {self.value:.6g} {self.unit}, below its range's lower end "
-                    f"{self.bound:.6g} {self.unit} (by {self.overshoot:.3g} {self.unit})")
+            return (
+                f"{head} position goes down to {self.value:.6g} {self.unit}, below its range's lower end "
+                f"{self.bound:.6g} {self.unit} (by {self.overshoot:.3g} {self.unit})"
+            )
         if self.limit == "range_max":
-            return (f"{head} position goes up to {self.value:.6g} {self.unit}, above its range's upper end "
-                    f"{self.bound:.6g} {self.unit} (by {self.overshoot:.3g} {self.unit})")
-        return (f"{head} {qty} peak {self.value:.6g} {u} exceeds limit {self.bound:.6g} {u} "
-                f"({100 * (self.ratio - 1):.3g} % over)")
+            return (
+                f"{head} position goes up to {self.value:.6g} {self.unit}, above its range's upper end "
+                f"{self.bound:.6g} {self.unit} (by {self.overshoot:.3g} {self.unit})"
+            )
+        return (
+            f"{head} {qty} peak {self.value:.6g} {u} exceeds limit {self.bound:.6g} {u} "
+            f"({100 * (self.ratio - 1):.3g} % over)"
+        )
 
     __str__ = describe
 
 
-def one_line(text: str) -> str:
+def one_line(text: object) -> str:
     """Collapse a message to a single line (for stderr)."""
     return " ".join(str(text).split())

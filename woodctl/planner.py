@@ -11,17 +11,19 @@ from __future__ import annotations
 
 import math
 import time
-from typing import Any, Sequence
+from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 
 from .errors import InfeasibleError, UsageError
-from .tolerance import TIME_TOL
-from .trajectory import Plan, limits_of
+from .methods import CONSTRAINTS, COORDS, METHODS, MODES
 from .spline import PiecewisePolynomial, check_four_points, coeffs_353
 from .task import MAX_ITERATIONS, MAX_PARTICLES, Task
-from .methods import CONSTRAINTS, COORDS, METHODS, MODES
-from .timing import TimingProblem, combine_max, polish as _polish
+from .timing import TimingProblem, combine_max
+from .timing import polish as _polish
+from .tolerance import TIME_TOL
+from .trajectory import Plan, limits_of
 
 __all__ = ["plan", "plan_from_times", "plan_ipopt", "plan_jerk", "timing_problem", "swarm_memory_bytes", "MEMORY_LIMIT"]
 
@@ -33,13 +35,26 @@ STALL_TOL = 1e-9
 
 def timing_problem(task: Task, constraints: str = "scale") -> TimingProblem:
     """The 3-5-3 timing problem of a task (all joints, their limits and travel ranges)."""
-    return TimingProblem(check_four_points(task.waypoints, task.source), task.v_max, task.a_max,
-                         task.segment_time_bounds, constraints, [j.name for j in task.joints],
-                         [j.unit for j in task.joints], np.array([j.range for j in task.joints], dtype=float))
+    return TimingProblem(
+        check_four_points(task.waypoints, task.source),
+        task.v_max,
+        task.a_max,
+        task.segment_time_bounds,
+        constraints,
+        [j.name for j in task.joints],
+        [j.unit for j in task.joints],
+        np.array([j.range for j in task.joints], dtype=float),
+    )
 
 
-def plan_from_times(task: Task, times: Sequence[float], method: str = "fixed", mode: str = "fixed",
-                    per_joint: list[dict[str, Any]] | None = None, info: dict[str, Any] | None = None) -> Plan:
+def plan_from_times(
+    task: Task,
+    times: Sequence[float] | np.ndarray,
+    method: str = "fixed",
+    mode: str = "fixed",
+    per_joint: list[dict[str, Any]] | None = None,
+    info: dict[str, Any] | None = None,
+) -> Plan:
     """The 3-5-3 plan of a task for given segment times.
 
     Parameters
@@ -55,8 +70,16 @@ def plan_from_times(task: Task, times: Sequence[float], method: str = "fixed", m
         raise UsageError(f"--times: need three positive segment times, got {list(np.atleast_1d(t))}")
     C = coeffs_353(t, wp)  # (J, 3, 6)
     breaks = np.concatenate([[0.0], np.cumsum(t)])
-    return Plan(PiecewisePolynomial(breaks, C), limits_of(task.joints), wp.copy(), breaks,
-                method=method, mode=mode, per_joint=per_joint, info=info or {})
+    return Plan(
+        PiecewisePolynomial(breaks, C),
+        limits_of(task.joints),
+        wp.copy(),
+        breaks,
+        method=method,
+        mode=mode,
+        per_joint=per_joint,
+        info=info or {},
+    )
 
 
 def _check_times(task: Task, times: Sequence[float]) -> list[float]:
@@ -67,17 +90,20 @@ def _check_times(task: Task, times: Sequence[float]) -> list[float]:
         raise UsageError(f"--times: need three positive segment times, got {t}")
     bad = [x for x in t if not lo * (1 - TIME_TOL) <= x <= hi * (1 + TIME_TOL)]
     if bad:
-        raise UsageError(f"--times: {bad[0]:g} s is outside task.segment_time_bounds [{lo:g}, {hi:g}] s "
-                         f"of {task.source}")
+        raise UsageError(
+            f"--times: {bad[0]:g} s is outside task.segment_time_bounds [{lo:g}, {hi:g}] s of {task.source}"
+        )
     return t
 
 
 def _swarm_settings(task: Task, seed: Any, particles: Any, iterations: Any) -> tuple[int, int, int]:
     """Seed, particles and iterations (flags over the task's ``[optimizer]``), checked and capped."""
     vals = []
-    for flag, v, default, lo, hi in (("--seed", seed, task.optimizer.seed, 0, None),
-                                     ("--particles", particles, task.optimizer.particles, 2, MAX_PARTICLES),
-                                     ("--iterations", iterations, task.optimizer.iterations, 1, MAX_ITERATIONS)):
+    for flag, v, default, lo, hi in (
+        ("--seed", seed, task.optimizer.seed, 0, None),
+        ("--particles", particles, task.optimizer.particles, 2, MAX_PARTICLES),
+        ("--iterations", iterations, task.optimizer.iterations, 1, MAX_ITERATIONS),
+    ):
         v = default if v is None else v
         if isinstance(v, bool) or not isinstance(v, (int, np.integer)):
             raise UsageError(f"{flag}: must be an integer, got {v!r}")
@@ -87,8 +113,10 @@ def _swarm_settings(task: Task, seed: Any, particles: Any, iterations: Any) -> t
     seed_, n, T = vals
     need = swarm_memory_bytes(n, T, task.n_joints)
     if need > MEMORY_LIMIT:
-        raise UsageError(f"--particles: {n} particles x {T} iterations need about {need / 2**30:.1f} GiB "
-                         f"(limit {MEMORY_LIMIT / 2**30:.0f} GiB)")
+        raise UsageError(
+            f"--particles: {n} particles x {T} iterations need about {need / 2**30:.1f} GiB "
+            f"(limit {MEMORY_LIMIT / 2**30:.0f} GiB)"
+        )
     return seed_, n, T
 
 
@@ -107,9 +135,19 @@ def _swarm(objective: Any, prob: TimingProblem, method: str, info: dict[str, Any
     """The swarm run of a planning call (its settings in ``info``); records the iterations run."""
     from .swarm import minimize  # numpy-only package
 
-    res = minimize(objective, np.full(3, prob.lo), np.full(3, prob.hi), method=method, particles=info["particles"],
-                   iterations=info["iterations"], seed=info["seed"], runs=runs, coords=info["coords"],
-                   patience=info["patience"] or None, stall_tol=STALL_TOL)
+    res = minimize(
+        objective,
+        np.full(3, prob.lo),
+        np.full(3, prob.hi),
+        method=method,
+        particles=info["particles"],
+        iterations=info["iterations"],
+        seed=info["seed"],
+        runs=runs,
+        coords=info["coords"],
+        patience=info["patience"] or None,
+        stall_tol=STALL_TOL,
+    )
     info["iterations_run"] = int(np.shape(res.history)[-1] - 1)
     return res
 
@@ -202,8 +240,15 @@ def plan(
     patience = task.optimizer.patience if patience is None else patience
     if isinstance(patience, bool) or not isinstance(patience, (int, np.integer)) or patience < 0:
         raise UsageError(f"--patience: must be an integer >= 0, got {patience!r}")
-    info: dict[str, Any] = {"constraints": constraints, "polish": polish, "coords": coords, "seed": seed,
-                            "particles": particles, "iterations": iterations, "patience": int(patience)}
+    info: dict[str, Any] = {
+        "constraints": constraints,
+        "polish": polish,
+        "coords": coords,
+        "seed": seed,
+        "particles": particles,
+        "iterations": iterations,
+        "patience": int(patience),
+    }
     run = _plan_sync if mode == "sync" else _plan_per_joint
     return run(task, timing_problem(task, constraints), method, info)
 
@@ -245,8 +290,14 @@ def _plan_per_joint(task: Task, prob: TimingProblem, method: str, info: dict[str
         if not bool(sp.feasible(t)):
             raise sp.infeasible_error(t)
         all_t.append(t)
-        per_joint.append({"name": sp.names[0], "segment_times": t.tolist(), "total_time": float(t.sum()),
-                          "history": hist[j].tolist()})
+        per_joint.append(
+            {
+                "name": sp.names[0],
+                "segment_times": t.tolist(),
+                "total_time": float(t.sum()),
+                "history": hist[j].tolist(),
+            }
+        )
     combined = combine_max(np.array(all_t))
     _check_combination(prob, combined, "the per-joint swarm optima")
     info.update(evaluations=evals, seconds=time.perf_counter() - t0, combination="max over joints per segment")
@@ -259,7 +310,8 @@ def _check_combination(prob: TimingProblem, combined: np.ndarray, what: str) -> 
     if e is not None:
         raise InfeasibleError(
             f"{what} combined the paper's way (max per segment, {', '.join(f'{x:.4g}' for x in combined)} s) "
-            f"break a limit: {e.describe()} (use --mode sync)")
+            f"break a limit: {e.describe()} (use --mode sync)"
+        )
 
 
 def plan_ipopt(task: Task, mode: str = "sync") -> Plan:
@@ -298,10 +350,12 @@ def plan_ipopt(task: Task, mode: str = "sync") -> Plan:
     info["combination_max_ratio"] = float(R.max())
     _check_combination(prob, comb, "the per-joint IPOPT optima")
     info["combination_feasible"] = True
-    info["local_optima"] = [[{"segment_times": t.tolist(), "total_time": tot} for t, tot in opt]
-                            for opt in res.local_optima]
-    per_joint = [{"segment_times": res.times[j].tolist(), "total_time": float(res.totals[j])}
-                 for j in range(res.times.shape[0])]
+    info["local_optima"] = [
+        [{"segment_times": t.tolist(), "total_time": tot} for t, tot in opt] for opt in res.local_optima
+    ]
+    per_joint = [
+        {"segment_times": res.times[j].tolist(), "total_time": float(res.totals[j])} for j in range(res.times.shape[0])
+    ]
     return plan_from_times(task, comb, "ipopt", "per-joint", per_joint=per_joint, info=info)
 
 
@@ -328,11 +382,21 @@ def plan_jerk(task: Task, K: int = 20, jerk_scale: float | None = None, warm_sta
     from .reference import solve_jerk
 
     if jerk_scale is not None:
-        if isinstance(jerk_scale, bool) or not isinstance(jerk_scale, (int, float)) or not math.isfinite(
-                jerk_scale) or jerk_scale <= 0:
+        if (
+            isinstance(jerk_scale, bool)
+            or not isinstance(jerk_scale, (int, float))
+            or not math.isfinite(jerk_scale)
+            or jerk_scale <= 0
+        ):
             raise UsageError(f"--jerk-scale: must be a finite number > 0, got {jerk_scale!r}")
         task = task.with_jerk_scale(float(jerk_scale))
     sol = solve_jerk(task, K=K, warm_start=warm_start)
-    return Plan(PiecewisePolynomial(sol.breaks, sol.coeffs), limits_of(task.joints),
-                np.asarray(task.waypoints, float).copy(), sol.waypoint_times, method="jerk", mode="sync",
-                info=sol.info)
+    return Plan(
+        PiecewisePolynomial(sol.breaks, sol.coeffs),
+        limits_of(task.joints),
+        np.asarray(task.waypoints, float).copy(),
+        sol.waypoint_times,
+        method="jerk",
+        mode="sync",
+        info=sol.info,
+    )

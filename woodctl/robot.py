@@ -12,10 +12,11 @@ Derivation and the corrections: ``docs/robot.md``.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Sequence
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from .errors import TaskError
 from .tolerance import RANGE_TOL
@@ -48,7 +49,7 @@ PAPER_CHAIN: tuple[MDHJoint, ...] = (
 )
 
 
-def mdh_transform(theta: np.ndarray, d: np.ndarray, alpha: float, a: float) -> np.ndarray:
+def mdh_transform(theta: ArrayLike, d: ArrayLike, alpha: float, a: float) -> np.ndarray:
     """Modified D-H link transform, batched over ``theta``/``d``.
 
     Parameters
@@ -156,9 +157,7 @@ def ik_woodworking(
     q = np.array([d1 - chain[0].d, d2 - chain[1].d, th3 - chain[2].theta, th4 - chain[3].theta])
     err = np.abs(forward_kinematics(chain, q, base_offset, tool_offset) - T).max()
     if err > tol:
-        raise TaskError(
-            f"{label}: unreachable pose (no joint values reproduce it; closest differs by {err:.3g})"
-        )
+        raise TaskError(f"{label}: unreachable pose (no joint values reproduce it; closest differs by {err:.3g})")
     if ranges is not None:
         for i, (lo, hi) in enumerate(ranges):
             if chain[i].type == "revolute":
@@ -166,8 +165,9 @@ def ik_woodworking(
             tol = RANGE_TOL * max(1.0, hi - lo)
             if not (lo - tol <= q[i] <= hi + tol):
                 turn = " (nor any 2 pi-equivalent)" if chain[i].type == "revolute" else ""
-                raise TaskError(f"{label}: unreachable pose, joint {i + 1} would be {q[i]:.6g}{turn} outside range "
-                                f"[{lo:g}, {hi:g}]")
+                raise TaskError(
+                    f"{label}: unreachable pose, joint {i + 1} would be {q[i]:.6g}{turn} outside range [{lo:g}, {hi:g}]"
+                )
     return q
 
 

@@ -12,9 +12,10 @@ from __future__ import annotations
 
 import math
 import tomllib
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Any, Mapping, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -22,8 +23,17 @@ from ._input import TOML_STRINGS, check_nesting, read_capped
 from .errors import TaskError, one_line
 from .robot import MDHJoint, ik_woodworking
 
-__all__ = ["Joint", "Task", "CanConfig", "OptimizerConfig", "load_task", "task_from_dict", "DEFAULT_TASK", "MAX_PARTICLES",
-           "MAX_ITERATIONS"]
+__all__ = [
+    "Joint",
+    "Task",
+    "CanConfig",
+    "OptimizerConfig",
+    "load_task",
+    "task_from_dict",
+    "DEFAULT_TASK",
+    "MAX_PARTICLES",
+    "MAX_ITERATIONS",
+]
 
 #: The embedded default task (the paper's), shipped inside the package.
 DEFAULT_TASK = Path(__file__).with_name("data") / "paper.toml"
@@ -175,7 +185,7 @@ class Task:
         """The MDH chain."""
         return tuple(j.mdh for j in self.joints)
 
-    def with_jerk_scale(self, scale: float) -> "Task":
+    def with_jerk_scale(self, scale: float) -> Task:
         """A copy with ``j_max = scale * a_max`` for every joint."""
         return replace(self, joints=tuple(replace(j, j_max=scale * j.a_max) for j in self.joints))
 
@@ -184,6 +194,7 @@ class Task:
 # validation helpers
 # ---------------------------------------------------------------------------
 
+
 class _Ctx:
     def __init__(self, source: str):
         self.source = source
@@ -191,8 +202,16 @@ class _Ctx:
     def fail(self, field_name: str, msg: str) -> TaskError:
         return TaskError(f"{self.source}: {field_name}: {msg}")
 
-    def number(self, tbl: Mapping[str, Any], key: str, where: str, *, default: Any = ..., positive: bool = False,
-               nonneg: bool = False) -> float:
+    def number(
+        self,
+        tbl: Mapping[str, Any],
+        key: str,
+        where: str,
+        *,
+        default: Any = ...,
+        positive: bool = False,
+        nonneg: bool = False,
+    ) -> float:
         name = f"{where}.{key}" if where else key
         if key not in tbl:
             if default is ...:
@@ -210,7 +229,9 @@ class _Ctx:
             raise self.fail(name, f"must be >= 0, got {v!r}")
         return v
 
-    def integer(self, tbl: Mapping[str, Any], key: str, where: str, default: int, lo: int = 1, hi: int | None = None) -> int:
+    def integer(
+        self, tbl: Mapping[str, Any], key: str, where: str, default: int, lo: int = 1, hi: int | None = None
+    ) -> int:
         name = f"{where}.{key}"
         if key not in tbl:
             return default
@@ -249,8 +270,9 @@ class _Ctx:
             raise self.fail(name, f"rows must have {ncols} values (one per joint), got {m.shape[1]}")
         return m
 
-    def per_joint(self, tbl: Mapping[str, Any], key: str, where: str, n: int, default: Sequence[float],
-                  positive: bool = True) -> tuple[float, ...]:
+    def per_joint(
+        self, tbl: Mapping[str, Any], key: str, where: str, n: int, default: Sequence[float], positive: bool = True
+    ) -> tuple[float, ...]:
         name = f"{where}.{key}"
         if key not in tbl:
             return tuple(float(x) for x in default)
@@ -292,8 +314,11 @@ def _parse_joint(ctx: _Ctx, tbl: Any, i: int) -> Joint:
     rng = tbl.get("range")
     if rng is None:
         raise ctx.fail(f"{where}.range", "missing")
-    if (not isinstance(rng, list) or len(rng) != 2
-            or any(isinstance(x, bool) or not isinstance(x, (int, float)) or not math.isfinite(float(x)) for x in rng)):
+    if (
+        not isinstance(rng, list)
+        or len(rng) != 2
+        or any(isinstance(x, bool) or not isinstance(x, (int, float)) or not math.isfinite(float(x)) for x in rng)
+    ):
         raise ctx.fail(f"{where}.range", f"must be [lower, upper] with finite numbers, got {_short(rng)}")
     if not rng[0] < rng[1]:
         raise ctx.fail(f"{where}.range", f"lower must be < upper, got {rng!r}")
@@ -335,8 +360,11 @@ def _parse_can(ctx: _Ctx, tbl: Any, joints: Sequence[Joint], base_dir: Path | No
     _check_keys(ctx, tbl, {f.name for f in CanConfig.__dataclass_fields__.values()}, where)
     n = len(joints)
     nodes = tbl.get("nodes", list(range(1, n + 1)))
-    if (not isinstance(nodes, list) or len(nodes) != n
-            or any(isinstance(x, bool) or not isinstance(x, int) or not 1 <= x <= 127 for x in nodes)):
+    if (
+        not isinstance(nodes, list)
+        or len(nodes) != n
+        or any(isinstance(x, bool) or not isinstance(x, int) or not 1 <= x <= 127 for x in nodes)
+    ):
         raise ctx.fail("can.nodes", f"must be {n} node ids in 1..127 (one per joint), got {_short(nodes)}")
     if len(set(nodes)) != n:
         raise ctx.fail("can.nodes", f"node ids must be distinct, got {nodes!r}")
@@ -363,6 +391,67 @@ def _parse_can(ctx: _Ctx, tbl: Any, joints: Sequence[Joint], base_dir: Path | No
         following_error=ctx.per_joint(tbl, "following_error", where, n, default_fe),
         start_tolerance=ctx.per_joint(tbl, "start_tolerance", where, n, default_tol),
         eds=eds,
+    )
+
+
+def _parse_waypoints(
+    ctx: _Ctx, tsk: Mapping[str, Any], joints: Sequence[Joint], base: float, tool: float
+) -> np.ndarray:
+    """``task.waypoints`` (or ``task.waypoints_pose`` through the IK), checked against the joints' ranges."""
+    n = len(joints)
+    if "waypoints" in tsk and "waypoints_pose" in tsk:
+        raise ctx.fail("task.waypoints_pose", "give either waypoints or waypoints_pose, not both")
+    if "waypoints" in tsk:
+        wp = ctx.matrix(tsk["waypoints"], "task.waypoints", ncols=n)
+    elif "waypoints_pose" in tsk:
+        poses = tsk["waypoints_pose"]
+        if not isinstance(poses, list) or not poses:
+            raise ctx.fail("task.waypoints_pose", f"must be a list of 4x4 matrices, got {_short(poses)}")
+        if n != 4 or [j.type for j in joints] != ["prismatic", "prismatic", "revolute", "revolute"]:
+            raise ctx.fail(
+                "task.waypoints_pose", "analytic IK exists only for the 4-axis woodworking chain (P, P, R, R)"
+            )
+        rows = []
+        for i, P in enumerate(poses):
+            M = ctx.matrix(P, f"task.waypoints_pose[{i}]", ncols=4)
+            if M.shape != (4, 4):
+                raise ctx.fail(f"task.waypoints_pose[{i}]", f"must be 4x4, got {M.shape[0]}x{M.shape[1]}")
+            rows.append(
+                ik_woodworking(
+                    M,
+                    [j.mdh for j in joints],
+                    base,
+                    tool,
+                    [j.range for j in joints],
+                    label=f"{ctx.source}: task.waypoints_pose[{i}] (waypoint {i + 1})",
+                )
+            )
+        wp = np.array(rows)
+    else:
+        raise ctx.fail("task.waypoints", "missing (or give waypoints_pose)")
+    if wp.shape[0] < 2:
+        raise ctx.fail("task.waypoints", f"needs at least 2 path points, got {wp.shape[0]}")
+    for i in range(wp.shape[0]):
+        for k, jt in enumerate(joints):
+            lo, hi = jt.range
+            if not lo <= wp[i, k] <= hi:
+                raise ctx.fail(
+                    f"task.waypoints[{i}][{k}]",
+                    f"joint {jt.name} value {wp[i, k]:g} outside its range [{lo:g}, {hi:g}]",
+                )
+    return wp
+
+
+def _parse_optimizer(ctx: _Ctx, opt_raw: Any) -> OptimizerConfig:
+    """The ``[optimizer]`` table (all optional)."""
+    if not isinstance(opt_raw, dict):
+        raise ctx.fail("optimizer", f"must be a table, got {_short(opt_raw)}")
+    _check_keys(ctx, opt_raw, {"particles", "iterations", "seed", "patience"}, "optimizer")
+    return OptimizerConfig(
+        particles=ctx.integer(opt_raw, "particles", "optimizer", 50, lo=2, hi=MAX_PARTICLES),
+        iterations=ctx.integer(opt_raw, "iterations", "optimizer", 300, lo=1, hi=MAX_ITERATIONS),
+        seed=ctx.integer(opt_raw, "seed", "optimizer", 1, lo=0, hi=2**63 - 1),
+        patience=ctx.integer(opt_raw, "patience", "optimizer", DEFAULT_PATIENCE, lo=0, hi=MAX_ITERATIONS),
     )
 
 
@@ -401,52 +490,18 @@ def task_from_dict(data: Mapping[str, Any], source: str = "<task>", base_dir: st
     if not isinstance(tsk, dict):
         raise ctx.fail("task", "missing table [task]")
     _check_keys(ctx, tsk, {"waypoints", "waypoints_pose", "segment_time_bounds"}, "task")
-    n = len(joints)
-    if "waypoints" in tsk and "waypoints_pose" in tsk:
-        raise ctx.fail("task.waypoints_pose", "give either waypoints or waypoints_pose, not both")
-    if "waypoints" in tsk:
-        wp = ctx.matrix(tsk["waypoints"], "task.waypoints", ncols=n)
-    elif "waypoints_pose" in tsk:
-        poses = tsk["waypoints_pose"]
-        if not isinstance(poses, list) or not poses:
-            raise ctx.fail("task.waypoints_pose", f"must be a list of 4x4 matrices, got {_short(poses)}")
-        if n != 4 or [j.type for j in joints] != ["prismatic", "prismatic", "revolute", "revolute"]:
-            raise ctx.fail("task.waypoints_pose", "analytic IK exists only for the 4-axis woodworking chain (P, P, R, R)")
-        rows = []
-        for i, P in enumerate(poses):
-            M = ctx.matrix(P, f"task.waypoints_pose[{i}]", ncols=4)
-            if M.shape != (4, 4):
-                raise ctx.fail(f"task.waypoints_pose[{i}]", f"must be 4x4, got {M.shape[0]}x{M.shape[1]}")
-            rows.append(ik_woodworking(M, [j.mdh for j in joints], base, tool, [j.range for j in joints],
-                                       label=f"{source}: task.waypoints_pose[{i}] (waypoint {i + 1})"))
-        wp = np.array(rows)
-    else:
-        raise ctx.fail("task.waypoints", "missing (or give waypoints_pose)")
-    if wp.shape[0] < 2:
-        raise ctx.fail("task.waypoints", f"needs at least 2 path points, got {wp.shape[0]}")
-    for i in range(wp.shape[0]):
-        for k, jt in enumerate(joints):
-            lo, hi = jt.range
-            if not lo <= wp[i, k] <= hi:
-                raise ctx.fail(f"task.waypoints[{i}][{k}]",
-                               f"joint {jt.name} value {wp[i, k]:g} outside its range [{lo:g}, {hi:g}]")
+    wp = _parse_waypoints(ctx, tsk, joints, base, tool)
     b = tsk.get("segment_time_bounds", [1.0, 5.0])
-    if (not isinstance(b, list) or len(b) != 2
-            or any(isinstance(x, bool) or not isinstance(x, (int, float)) or not math.isfinite(float(x)) for x in b)):
+    if (
+        not isinstance(b, list)
+        or len(b) != 2
+        or any(isinstance(x, bool) or not isinstance(x, (int, float)) or not math.isfinite(float(x)) for x in b)
+    ):
         raise ctx.fail("task.segment_time_bounds", f"must be [lower, upper] with finite numbers, got {_short(b)}")
     if not 0 < b[0] < b[1]:
         raise ctx.fail("task.segment_time_bounds", f"must satisfy 0 < lower < upper, got {b!r}")
 
-    opt_raw = data.get("optimizer", {})
-    if not isinstance(opt_raw, dict):
-        raise ctx.fail("optimizer", f"must be a table, got {_short(opt_raw)}")
-    _check_keys(ctx, opt_raw, {"particles", "iterations", "seed", "patience"}, "optimizer")
-    opt = OptimizerConfig(
-        particles=ctx.integer(opt_raw, "particles", "optimizer", 50, lo=2, hi=MAX_PARTICLES),
-        iterations=ctx.integer(opt_raw, "iterations", "optimizer", 300, lo=1, hi=MAX_ITERATIONS),
-        seed=ctx.integer(opt_raw, "seed", "optimizer", 1, lo=0, hi=2**63 - 1),
-        patience=ctx.integer(opt_raw, "patience", "optimizer", DEFAULT_PATIENCE, lo=0, hi=MAX_ITERATIONS),
-    )
+    opt = _parse_optimizer(ctx, data.get("optimizer", {}))
     can = _parse_can(ctx, data.get("can", {}), joints, None if base_dir is None else Path(base_dir))
     return Task(
         name=str(robot.get("name", "robot")),

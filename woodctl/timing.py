@@ -13,8 +13,8 @@ Formulations, derivations and the polish: ``docs/timing.md``.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Callable
 
 import numpy as np
 
@@ -163,20 +163,20 @@ class TimingProblem:
     def _evaluate_scale(self, t: np.ndarray) -> np.ndarray:
         """The ``scale`` bound for t of shape (n, 3): nine numpy calls besides the peaks."""
         tT = t.T
-        s = self._ratios.scale_T(tT)                  # max(s*, lo / min t): feasible and inside the lower bound
+        s = self._ratios.scale_T(tT)  # max(s*, lo / min t): feasible and inside the lower bound
         total = np.add(tT[0], tT[1])
         total += tT[2]
         w = np.maximum(tT[0], tT[1])
         np.maximum(w, tT[2], out=w)
-        w *= s                                        # largest scaled time
+        w *= s  # largest scaled time
         total *= s
         out = w > self._hi_tol
-        if out.any():                                 # the ray leaves the box before it becomes feasible
+        if out.any():  # the ray leaves the box before it becomes feasible
             w *= 3.0
             np.copyto(total, w, where=out)
         return total
 
-    def objective(self) -> "LazyObjective":
+    def objective(self) -> LazyObjective:
         """The objective as a bound plus refinement, for :func:`woodctl.swarm.minimize` and :func:`polish`."""
         return LazyObjective([self])
 
@@ -189,12 +189,18 @@ class TimingProblem:
     def worst_excess(self, t: np.ndarray) -> LimitExcess | None:
         """The largest exceeded limit or range end at times ``t`` (3,), or None when feasible."""
         t = np.asarray(t, dtype=float)
-        if self._range is not None and self._range.excess(t) > 0:
+        if self._range is not None and self.ranges is not None and self._range.excess(t) > 0:
             pos = self._range.extremes(t)
             over = np.stack([self.ranges[:, 0] - pos[:, 0], pos[:, 1] - self.ranges[:, 1]], axis=-1)
             j, k = np.unravel_index(int(np.argmax(over / (self.ranges[:, 1:] - self.ranges[:, :1]))), over.shape)
-            return LimitExcess(int(j), self.names[j], ("range_min", "range_max")[k], float(pos[j, k]),
-                               float(self.ranges[j, k]), self.units[j])
+            return LimitExcess(
+                int(j),
+                self.names[j],
+                ("range_min", "range_max")[k],
+                float(pos[j, k]),
+                float(self.ranges[j, k]),
+                self.units[j],
+            )
         r = self.ratios(t)
         if np.all(r <= 1.0 + REL_TOL):
             return None
@@ -216,23 +222,37 @@ class TimingProblem:
             return InfeasibleError(
                 f"no segment times in [{self.lo:g}, {self.hi:g}] s keep the 3-5-3 inside the travel ranges: at the "
                 f"best times found ({', '.join(f'{x:.4g}' for x in t)} s) {e.describe()} (widen "
-                f"robot.joints[{e.joint}].range, change the path points, or use --method jerk)")
+                f"robot.joints[{e.joint}].range, change the path points, or use --method jerk)"
+            )
         t = t * (self.hi / t.max())
         e = self.worst_excess(t)
-        what = f"{e.describe()} (raise task.segment_time_bounds or robot.joints[{e.joint}].{e.limit})" if e else \
-            "the limits are met only outside the box"
+        what = (
+            f"{e.describe()} (raise task.segment_time_bounds or robot.joints[{e.joint}].{e.limit})"
+            if e
+            else "the limits are met only outside the box"
+        )
         return InfeasibleError(
             f"no segment times in [{self.lo:g}, {self.hi:g}] s meet the limits: at the best times found, "
-            f"stretched to the upper bound ({', '.join(f'{x:.4g}' for x in t)} s), {what}")
+            f"stretched to the upper bound ({', '.join(f'{x:.4g}' for x in t)} s), {what}"
+        )
 
-    def per_joint(self) -> list["TimingProblem"]:
+    def per_joint(self) -> list[TimingProblem]:
         """One single-joint problem per joint."""
-        return [TimingProblem(self.waypoints[:, [j]], self.v_max[[j]], self.a_max[[j]], self.bounds,
-                              self.constraints, [self.names[j]], [self.units[j]],
-                              None if self.ranges is None else self.ranges[[j]])
-                for j in range(self.waypoints.shape[1])]
+        return [
+            TimingProblem(
+                self.waypoints[:, [j]],
+                self.v_max[[j]],
+                self.a_max[[j]],
+                self.bounds,
+                self.constraints,
+                [self.names[j]],
+                [self.units[j]],
+                None if self.ranges is None else self.ranges[[j]],
+            )
+            for j in range(self.waypoints.shape[1])
+        ]
 
-    def per_joint_batch(self) -> "LazyObjective":
+    def per_joint_batch(self) -> LazyObjective:
         """Objective for ``runs = J`` swarm runs, run ``r`` optimising joint ``r`` alone: (J, N, 3) → (J, N)."""
         return LazyObjective(self.per_joint())
 
@@ -324,11 +344,13 @@ def polish(
 
         def score(c: np.ndarray, best: float) -> np.ndarray:
             F = lazy(c[None])
-            lazy.refine(c[None], F, F < best)
+            lazy.refine(c[None], F, best > F)
             return F[0]
     else:
+
         def score(c: np.ndarray, best: float) -> np.ndarray:
             return f(c)
+
     x = np.clip(np.asarray(x0, dtype=float), lower, upper)
     D = x.size
     fx = float(score(x[None], np.inf)[0])
@@ -336,19 +358,19 @@ def polish(
     evals = 1
     compass = np.concatenate([np.eye(D), -np.eye(D)])
     K = 2 * D + n_random
-    chunk = 32                                   # random directions drawn this many steps at a time
+    chunk = 32  # random directions drawn this many steps at a time
     dirs = np.empty((0, K, D))
     cand = np.empty((K, D))
     for k in range(max_steps):
         if h < tol:
             break
         j = k % chunk
-        if j == 0:                               # same normal stream as one draw per step
+        if j == 0:  # same normal stream as one draw per step
             r = rng.standard_normal((min(chunk, max_steps - k) * n_random, D))
             r /= np.linalg.norm(r, axis=1, keepdims=True)
             dirs = np.empty((r.shape[0] // n_random, K, D))
             dirs[:, : 2 * D] = compass
-            dirs[:, 2 * D:] = r.reshape(-1, n_random, D)
+            dirs[:, 2 * D :] = r.reshape(-1, n_random, D)
         np.multiply(dirs[j], h, out=cand)
         cand += x
         np.clip(cand, lower, upper, out=cand)

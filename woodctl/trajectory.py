@@ -12,9 +12,10 @@ from __future__ import annotations
 
 import json
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -25,8 +26,7 @@ from .methods import METHODS, PLAN_MODES
 from .spline import PiecewisePolynomial
 from .tolerance import RANGE_TOL, REL_TOL
 
-__all__ = ["Plan", "JointLimits", "VerificationReport", "FORMAT", "REL_TOL", "RANGE_TOL",
-           "limits_of"]
+__all__ = ["Plan", "JointLimits", "VerificationReport", "FORMAT", "REL_TOL", "RANGE_TOL", "limits_of"]
 
 FORMAT = "woodctl.plan/1"
 #: Largest plan file read, bytes (a 256-point jerk plan is a few MB; docs/inputs.md).
@@ -212,8 +212,10 @@ class Plan:
         if len(tnames) != len(names):
             raise TaskError(f"{task.source}: robot.joints: {len(tnames)} joints, plan {self.source} has {len(names)}")
         if tnames != names:
-            raise TaskError(f"{task.source}: robot.joints: names {', '.join(tnames)} differ from plan "
-                            f"{self.source}'s {', '.join(names)}")
+            raise TaskError(
+                f"{task.source}: robot.joints: names {', '.join(tnames)} differ from plan "
+                f"{self.source}'s {', '.join(names)}"
+            )
         return limits_of(task.joints)
 
     @property
@@ -276,7 +278,7 @@ class Plan:
         write_text(path, json.dumps(self.to_dict(), indent=1, default=_json_default) + "\n", flag)
 
     @classmethod
-    def from_dict(cls, d: Any, source: str = "<plan>") -> "Plan":
+    def from_dict(cls, d: Any, source: str = "<plan>") -> Plan:
         """Validate a ``woodctl.plan/1`` document; :class:`TaskError` names the field."""
 
         def fail(fld: str, msg: str) -> TaskError:
@@ -296,7 +298,7 @@ class Plan:
         for i, j in enumerate(joints_raw):
             if not isinstance(j, dict):
                 raise fail(f"joints[{i}]", "must be an object")
-            vals = {}
+            vals: dict[str, float | None] = {}
             for k in ("v_max", "a_max", "j_max"):
                 v = j.get(k)
                 if v is None and k == "j_max":
@@ -307,16 +309,27 @@ class Plan:
                 vals[k] = float(v)
             rng = j.get("range")
             if rng is not None:
-                if (not isinstance(rng, list) or len(rng) != 2
-                        or any(isinstance(x, bool) or not isinstance(x, (int, float)) or not math.isfinite(x)
-                               for x in rng) or not rng[0] < rng[1]):
+                if (
+                    not isinstance(rng, list)
+                    or len(rng) != 2
+                    or any(isinstance(x, bool) or not isinstance(x, (int, float)) or not math.isfinite(x) for x in rng)
+                    or not rng[0] < rng[1]
+                ):
                     raise fail(f"joints[{i}].range", f"must be [lower, upper] with finite lower < upper, got {rng!r}")
                 rng = (float(rng[0]), float(rng[1]))
             unit = j.get("unit", "")
             if unit not in ("", "m", "rad"):
                 raise fail(f"joints[{i}].unit", f"must be 'm' or 'rad', got {unit!r}")
-            joints.append(JointLimits(str(j.get("name", f"J{i + 1}")), vals["v_max"], vals["a_max"], vals["j_max"],
-                                      rng, unit))
+            joints.append(
+                JointLimits(
+                    str(j.get("name", f"J{i + 1}")),
+                    float(vals["v_max"] or 0.0),
+                    float(vals["a_max"] or 0.0),
+                    vals["j_max"],
+                    rng,
+                    unit,
+                )
+            )
         J = len(joints)
 
         def arr(key: str, ndim: int) -> np.ndarray:
@@ -346,11 +359,20 @@ class Plan:
             raise fail("method", f"must be one of {', '.join(METHODS)}, got {method!r}")
         if mode not in PLAN_MODES:
             raise fail("mode", f"must be one of {', '.join(PLAN_MODES)}, got {mode!r}")
-        return cls(PiecewisePolynomial(breaks, coeffs), tuple(joints), wp, wpt, method, mode,
-                   d.get("per_joint"), d.get("info", {}) or {}, source)
+        return cls(
+            PiecewisePolynomial(breaks, coeffs),
+            tuple(joints),
+            wp,
+            wpt,
+            method,
+            mode,
+            d.get("per_joint"),
+            d.get("info", {}) or {},
+            source,
+        )
 
     @classmethod
-    def from_json(cls, path: str | Path) -> "Plan":
+    def from_json(cls, path: str | Path) -> Plan:
         """Read and validate a plan file (at most ``MAX_PLAN_BYTES``, nested at most ``MAX_PLAN_NESTING`` deep)."""
         p = Path(path)
         raw = read_capped(p, MAX_PLAN_BYTES, "plan file")
@@ -378,8 +400,17 @@ def _json_default(o: Any) -> Any:
 
 def limits_of(joints: Sequence[Any]) -> tuple[JointLimits, ...]:
     """JointLimits from task joints (name, v_max, a_max, j_max, range and unit)."""
-    return tuple(JointLimits(j.name, float(j.v_max), float(j.a_max), None if j.j_max is None else float(j.j_max),
-                             (float(j.range[0]), float(j.range[1])), j.unit) for j in joints)
+    return tuple(
+        JointLimits(
+            j.name,
+            float(j.v_max),
+            float(j.a_max),
+            None if j.j_max is None else float(j.j_max),
+            (float(j.range[0]), float(j.range[1])),
+            j.unit,
+        )
+        for j in joints
+    )
 
 
 def _joint_dict(j: JointLimits) -> dict[str, Any]:
@@ -392,5 +423,13 @@ def _joint_dict(j: JointLimits) -> dict[str, Any]:
 
 
 def _peaks_dicts(pk: np.ndarray, pos: np.ndarray) -> list[dict[str, float]]:
-    return [{"velocity": float(p[0]), "acceleration": float(p[1]), "jerk": float(p[2]),
-             "position_min": float(x[0]), "position_max": float(x[1])} for p, x in zip(pk, pos)]
+    return [
+        {
+            "velocity": float(p[0]),
+            "acceleration": float(p[1]),
+            "jerk": float(p[2]),
+            "position_min": float(x[0]),
+            "position_max": float(x[1]),
+        }
+        for p, x in zip(pk, pos, strict=True)
+    ]

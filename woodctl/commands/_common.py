@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 import math
-from typing import Sequence
+from collections.abc import Sequence
 
 from ..errors import UsageError
 
@@ -28,8 +28,10 @@ def bounded_int(flag: str, lo: int, hi: int | None = None):
     def conv(text: str) -> int:
         t = text.strip()
         if len(t) > 30:
-            raise argparse.ArgumentTypeError(f"{flag} must be an integer in [{lo}, {hi if hi is not None else 'inf'}], "
-                                             f"got {t[:20]!r}... ({len(t)} characters)")
+            raise argparse.ArgumentTypeError(
+                f"{flag} must be an integer in [{lo}, {hi if hi is not None else 'inf'}], "
+                f"got {t[:20]!r}... ({len(t)} characters)"
+            )
         try:
             v = int(t)
         except ValueError:
@@ -55,7 +57,7 @@ def table(rows: Sequence[Sequence[object]], header: Sequence[str]) -> str:
     """A plain fixed-width text table."""
     cells = [[str(h) for h in header]] + [[str(c) for c in r] for r in rows]
     widths = [max(len(r[i]) for r in cells) for i in range(len(header))]
-    line = lambda r: "  ".join(c.rjust(w) if i else c.ljust(w) for i, (c, w) in enumerate(zip(r, widths)))  # noqa: E731
+    line = lambda r: "  ".join(c.rjust(w) if i else c.ljust(w) for i, (c, w) in enumerate(zip(r, widths, strict=True)))  # noqa: E731
     out = [line(cells[0]), "  ".join("-" * w for w in widths)]
     out += [line(r) for r in cells[1:]]
     return "\n".join(out)

@@ -21,9 +21,10 @@ import math
 import os
 import sys
 import time
+from collections.abc import Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
-from typing import Any, Sequence, TextIO
+from typing import Any, TextIO
 
 import numpy as np
 
@@ -35,11 +36,17 @@ from ..methods import COORDS, SWARM_METHODS
 ALGORITHMS: tuple[str, ...] = ("pso", "cfpso", "spso", "goldsa", "goldspso")
 assert sorted(ALGORITHMS) == sorted(SWARM_METHODS)
 FUNCTIONS: tuple[str, ...] = ("F1", "F2", "F3", "F4", "F5", "F6", "F7", "F8")
-BENCH_TITLES: dict[str, str] = {"F1": "sphere", "F2": "Schwefel 2.22", "F3": "Schwefel 2.21", "F4": "step",
-                                "F5": "quartic + noise", "F6": "Ackley", "F7": "Griewank",
-                                "F8": "penalized 2"}
-LABELS: dict[str, str] = {"pso": "PSO", "cfpso": "CFPSO", "spso": "SPSO", "goldsa": "Gold-SA",
-                          "goldspso": "GoldS-PSO"}
+BENCH_TITLES: dict[str, str] = {
+    "F1": "sphere",
+    "F2": "Schwefel 2.22",
+    "F3": "Schwefel 2.21",
+    "F4": "step",
+    "F5": "quartic + noise",
+    "F6": "Ackley",
+    "F7": "Griewank",
+    "F8": "penalized 2",
+}
+LABELS: dict[str, str] = {"pso": "PSO", "cfpso": "CFPSO", "spso": "SPSO", "goldsa": "Gold-SA", "goldspso": "GoldS-PSO"}
 
 # The paper's Table 3 (Chen, Zhang & Yi 2023), transcribed from the extracted
 # text: (mean, best, std) per (function, algorithm); D = 30, N = 30,
@@ -109,8 +116,8 @@ class Config:
 class PairResult:
     function: str
     algorithm: str
-    final: np.ndarray     # (runs,) final best values
-    median: np.ndarray    # (iters + 1,) median over runs of the best-so-far value
+    final: np.ndarray  # (runs,) final best values
+    median: np.ndarray  # (iters + 1,) median over runs of the best-so-far value
     seconds: float
 
     @property
@@ -140,10 +147,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--iters", default="1000", help="iterations per run (default 1000)")
     parser.add_argument("--particles", default="30", help="particles per run (default 30)")
     parser.add_argument("--dim", default="30", help="dimensions of F1-F8 (default 30)")
-    parser.add_argument("--algorithms", default=",".join(ALGORITHMS),
-                        help=f"comma-separated subset of {','.join(ALGORITHMS)}")
-    parser.add_argument("--functions", default=",".join(FUNCTIONS),
-                        help=f"comma-separated subset of {','.join(FUNCTIONS)}")
+    parser.add_argument(
+        "--algorithms", default=",".join(ALGORITHMS), help=f"comma-separated subset of {','.join(ALGORITHMS)}"
+    )
+    parser.add_argument(
+        "--functions", default=",".join(FUNCTIONS), help=f"comma-separated subset of {','.join(FUNCTIONS)}"
+    )
     parser.add_argument("--workers", default="1", help="processes to spread the pairs over (default 1)")
     parser.add_argument("--seed", default="1", help="master seed (default 1)")
     parser.add_argument("--coords", default="centered", help="update coordinates: centered or native")
@@ -204,8 +213,9 @@ def pair_seed(seed: int, algorithm: str, function: str) -> np.random.SeedSequenc
     return np.random.SeedSequence(seed, spawn_key=(ALGORITHMS.index(algorithm), FUNCTIONS.index(function)))
 
 
-def run_pair(function: str, algorithm: str, runs: int, iters: int, particles: int, dim: int,
-             seed: int, coords: str = "centered") -> PairResult:
+def run_pair(
+    function: str, algorithm: str, runs: int, iters: int, particles: int, dim: int, seed: int, coords: str = "centered"
+) -> PairResult:
     """Run one (algorithm, function) pair: ``runs`` runs as one batch."""
     from ..swarm import minimize
     from ..swarm.benchmarks import BENCHMARKS, make_objective
@@ -214,10 +224,19 @@ def run_pair(function: str, algorithm: str, runs: int, iters: int, particles: in
     bm = BENCHMARKS[function]
     opt_ss, noise_ss = pair_seed(seed, algorithm, function).spawn(2)
     objective = make_objective(function, np.random.Generator(np.random.PCG64(noise_ss)))
-    res = minimize(objective, bm.lower, bm.upper, method=algorithm, particles=particles,
-                   iterations=iters, seed=opt_ss, runs=runs, coords=coords, dim=dim)
-    return PairResult(function, algorithm, np.asarray(res.f), np.median(res.history, axis=0),
-                      time.perf_counter() - t0)
+    res = minimize(
+        objective,
+        bm.lower,
+        bm.upper,
+        method=algorithm,
+        particles=particles,
+        iterations=iters,
+        seed=opt_ss,
+        runs=runs,
+        coords=coords,
+        dim=dim,
+    )
+    return PairResult(function, algorithm, np.asarray(res.f), np.median(res.history, axis=0), time.perf_counter() - t0)
 
 
 class Progress:
@@ -234,8 +253,9 @@ class Progress:
         el = time.perf_counter() - self.t0
         eta = el / self.done * (self.total - self.done) if self.done else float("nan")
         eta_s = f" eta {eta:5.1f}s" if self.done and self.done < self.total else ""
-        self.stream.write(f"\rbench [{'#' * n}{'.' * (self.width - n)}] {self.done}/{self.total} "
-                          f"{el:6.1f}s{eta_s} {label:<18}")
+        self.stream.write(
+            f"\rbench [{'#' * n}{'.' * (self.width - n)}] {self.done}/{self.total} {el:6.1f}s{eta_s} {label:<18}"
+        )
         self.stream.flush()
 
     def update(self, label: str) -> None:
@@ -263,7 +283,7 @@ def write_csv(path: str, results: Sequence[PairResult], flag: str = "--out") -> 
 def write_markdown(path: str, results: Sequence[PairResult], cfg: Config, flag: str = "--out") -> None:
     """The paper's Table 3 layout, ours beside the paper's in each cell, written atomically."""
     by = {(r.function, r.algorithm): r for r in results}
-    algs = [a for a in cfg.algorithms]
+    algs = list(cfg.algorithms)
     lines = [
         "# Table 3: optimization results of the comparative experiment",
         "",
@@ -287,21 +307,23 @@ def write_markdown(path: str, results: Sequence[PairResult], cfg: Config, flag: 
 
 
 def write_convergence(path: str, results: Sequence[PairResult], cfg: Config, flag: str = "--out") -> None:
-    """Figure 9: median best-so-far vs iteration, log y, one panel per function (:func:`woodctl.plot.plot_convergence`)."""
+    """Figure 9: median best-so-far vs iteration, log y, one panel per function (``plot.plot_convergence``)."""
     from .. import plot
 
     by = {(r.function, r.algorithm): r for r in results}
     medians = {f: {LABELS[a]: by[(f, a)].median for a in cfg.algorithms} for f in cfg.functions}
-    fig = plot.plot_convergence(medians, BENCH_TITLES,
-                                f"Median best-so-far over {cfg.runs} runs (D = {cfg.dim}, N = {cfg.particles}); "
-                                f"zeros drawn at 1e-300")
+    fig = plot.plot_convergence(
+        medians,
+        BENCH_TITLES,
+        f"Median best-so-far over {cfg.runs} runs (D = {cfg.dim}, N = {cfg.particles}); zeros drawn at 1e-300",
+    )
     plot.save_figure(fig, path, dpi=100, flag=flag)
 
 
 def summary(results: Sequence[PairResult], cfg: Config) -> str:
     by = {(r.function, r.algorithm): r for r in results}
     w = 11
-    head = "mean (best) of the final best value over %d runs" % cfg.runs
+    head = f"mean (best) of the final best value over {cfg.runs} runs"
     rows = [head, "function  " + "".join(f"{LABELS[a]:>{2 * w + 1}}" for a in cfg.algorithms)]
     for f in cfg.functions:
         cells = []
@@ -359,6 +381,7 @@ def run(ns: argparse.Namespace) -> int:
     write_markdown(md_path, results, cfg)
     write_convergence(png_path, results, cfg)
     print(summary(results, cfg))
-    print(f"{len(results)} pairs in {elapsed:.1f} s with {cfg.workers} worker(s); "
-          f"wrote {csv_path}, {md_path}, {png_path}")
+    print(
+        f"{len(results)} pairs in {elapsed:.1f} s with {cfg.workers} worker(s); wrote {csv_path}, {md_path}, {png_path}"
+    )
     return 0

@@ -14,26 +14,61 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     """Register the flags of ``woodctl plan``."""
     p.add_argument("task", metavar="TASK", help="task file (TOML)")
     p.add_argument("--method", default="goldspso", choices=METHODS, help="planner (default goldspso)")
-    p.add_argument("--mode", default="sync", choices=MODES,
-                   help="sync: one set of segment times for all joints; per-joint: the paper's way")
-    p.add_argument("--constraints", default="scale", choices=CONSTRAINTS,
-                   help="swarm constraint handling (default scale: exact time scaling)")
+    p.add_argument(
+        "--mode",
+        default="sync",
+        choices=MODES,
+        help="sync: one set of segment times for all joints; per-joint: the paper's way",
+    )
+    p.add_argument(
+        "--constraints",
+        default="scale",
+        choices=CONSTRAINTS,
+        help="swarm constraint handling (default scale: exact time scaling)",
+    )
     p.add_argument("--times", metavar="T1,T2,T3", help="segment times for --method fixed, s")
     p.add_argument("--seed", type=nonneg_int("--seed"), default=None, help="swarm seed (default: the task's)")
-    p.add_argument("--particles", type=bounded_int("--particles", 2, MAX_PARTICLES), default=None,
-                   help=f"swarm population (default: the task's; at most {MAX_PARTICLES})")
-    p.add_argument("--iterations", type=positive_int("--iterations", MAX_ITERATIONS), default=None,
-                   help=f"most swarm iterations (default: the task's; at most {MAX_ITERATIONS})")
-    p.add_argument("--patience", type=nonneg_int("--patience"), default=None, metavar="N",
-                   help="stop the swarm after N iterations without improvement (default: the task's, "
-                        f"{DEFAULT_PATIENCE}); 0 runs every iteration (the paper's fixed count)")
+    p.add_argument(
+        "--particles",
+        type=bounded_int("--particles", 2, MAX_PARTICLES),
+        default=None,
+        help=f"swarm population (default: the task's; at most {MAX_PARTICLES})",
+    )
+    p.add_argument(
+        "--iterations",
+        type=positive_int("--iterations", MAX_ITERATIONS),
+        default=None,
+        help=f"most swarm iterations (default: the task's; at most {MAX_ITERATIONS})",
+    )
+    p.add_argument(
+        "--patience",
+        type=nonneg_int("--patience"),
+        default=None,
+        metavar="N",
+        help="stop the swarm after N iterations without improvement (default: the task's, "
+        f"{DEFAULT_PATIENCE}); 0 runs every iteration (the paper's fixed count)",
+    )
     p.add_argument("--no-polish", action="store_true", help="do not refine the swarm's best (faithful runs)")
-    p.add_argument("--coords", default="centered", choices=COORDS,
-                   help="coordinates of the swarm update (native = the paper's literal form)")
-    p.add_argument("--jerk-scale", type=float, default=None, metavar="S",
-                   help="--method jerk: j_max = S * a_max for every joint (overrides the task's j_max)")
-    p.add_argument("--jerk-intervals", type=positive_int("--jerk-intervals"), default=None, metavar="K",
-                   help="--method jerk: constant-jerk intervals per segment")
+    p.add_argument(
+        "--coords",
+        default="centered",
+        choices=COORDS,
+        help="coordinates of the swarm update (native = the paper's literal form)",
+    )
+    p.add_argument(
+        "--jerk-scale",
+        type=float,
+        default=None,
+        metavar="S",
+        help="--method jerk: j_max = S * a_max for every joint (overrides the task's j_max)",
+    )
+    p.add_argument(
+        "--jerk-intervals",
+        type=positive_int("--jerk-intervals"),
+        default=None,
+        metavar="K",
+        help="--method jerk: constant-jerk intervals per segment",
+    )
     p.add_argument("--out", metavar="PLAN", help="write the plan file (woodctl.plan/1 JSON)")
 
 
@@ -50,14 +85,29 @@ def run(ns: argparse.Namespace) -> int:
     times = parse_floats(ns.times, "--times", 3) if ns.times is not None else None
     if ns.jerk_scale is not None and not ns.jerk_scale > 0:
         raise UsageError(f"--jerk-scale: must be > 0, got {ns.jerk_scale}")
-    p = plan(task, method=ns.method, mode=ns.mode, seed=ns.seed, times=times, constraints=ns.constraints,
-             polish=not ns.no_polish, coords=ns.coords, particles=ns.particles, iterations=ns.iterations,
-             jerk_scale=ns.jerk_scale, jerk_intervals=ns.jerk_intervals, patience=ns.patience)
+    p = plan(
+        task,
+        method=ns.method,
+        mode=ns.mode,
+        seed=ns.seed,
+        times=times,
+        constraints=ns.constraints,
+        polish=not ns.no_polish,
+        coords=ns.coords,
+        particles=ns.particles,
+        iterations=ns.iterations,
+        jerk_scale=ns.jerk_scale,
+        jerk_intervals=ns.jerk_intervals,
+        patience=ns.patience,
+    )
     rep = p.verify()
     print(f"task {task.source}: method {p.method}, mode {p.mode}")
     if p.per_joint:
-        rows = [[f"joint {i + 1} ({r.get('name') or p.joints[i].name})", f"{r['total_time']:.4f}"]
-                + [f"{x:.4f}" for x in r["segment_times"]] for i, r in enumerate(p.per_joint)]
+        rows = [
+            [f"joint {i + 1} ({r.get('name') or p.joints[i].name})", f"{r['total_time']:.4f}"]
+            + [f"{x:.4f}" for x in r["segment_times"]]
+            for i, r in enumerate(p.per_joint)
+        ]
         rows.append(["combined (max per segment)", f"{p.total_time:.4f}"] + [f"{x:.4f}" for x in p.segment_times])
         print(table(rows, ["", "T_total s", "t1 s", "t2 s", "t3 s"]))
     else:
@@ -82,6 +132,15 @@ def peaks_table(rep) -> str:
     for i, j in enumerate(rep.joints):
         pk = rep.peaks[i]
         jl = "-" if j.j_max is None else f"{j.j_max:.4g}"
-        rows.append([f"{i + 1} {j.name}", f"{pk[0]:.5f}", f"{j.v_max:.4g}", f"{pk[1]:.5f}", f"{j.a_max:.4g}",
-                     f"{pk[2]:.4f}", jl])
+        rows.append(
+            [
+                f"{i + 1} {j.name}",
+                f"{pk[0]:.5f}",
+                f"{j.v_max:.4g}",
+                f"{pk[1]:.5f}",
+                f"{j.a_max:.4g}",
+                f"{pk[2]:.4f}",
+                jl,
+            ]
+        )
     return table(rows, ["joint", "max|v|", "v_max", "max|a|", "a_max", "max|j|", "j_max"])

@@ -12,8 +12,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     """Register the flags of ``woodctl plot``."""
     p.add_argument("plan", metavar="PLAN", help="plan file (woodctl.plan/1 JSON)")
     p.add_argument("--out", default="fig.png", help="image file to write (default fig.png)")
-    p.add_argument("--cartesian", action="store_true",
-                   help="plot the end-effector path through the path points via forward kinematics")
+    p.add_argument(
+        "--cartesian",
+        action="store_true",
+        help="plot the end-effector path through the path points via forward kinematics",
+    )
     p.add_argument("--task", metavar="TASK", help="task file with the robot for --cartesian (default: the paper's)")
 
 
@@ -23,8 +26,8 @@ def run(ns: argparse.Namespace) -> int:
 
     from .._io import check_writable
     from ..errors import TaskError, UsageError
-    from ..trajectory import Plan
     from ..task import load_task
+    from ..trajectory import Plan
 
     out = pathlib.Path(ns.out)
     if out.suffix.lower() not in FORMATS:

@@ -17,21 +17,25 @@ def run(ns: argparse.Namespace) -> int:
     import dataclasses
 
     from ..errors import TaskError
-    from ..trajectory import Plan
     from ..task import load_task
+    from ..trajectory import Plan
     from .plan import peaks_table
 
     p = Plan.from_json(ns.plan)
     if ns.task:
         task = load_task(ns.task)
-        joints = p.limits_for(task)           # exit 2 when the task's joints are not the plan's
+        joints = p.limits_for(task)  # exit 2 when the task's joints are not the plan's
         if task.waypoints.shape != p.waypoints.shape:
-            raise TaskError(f"{ns.task}: task.waypoints: {task.waypoints.shape[0]} path points, "
-                            f"plan {ns.plan} has {p.waypoints.shape[0]}")
+            raise TaskError(
+                f"{ns.task}: task.waypoints: {task.waypoints.shape[0]} path points, "
+                f"plan {ns.plan} has {p.waypoints.shape[0]}"
+            )
         p = dataclasses.replace(p, joints=joints, waypoints=task.waypoints)
     rep = p.verify()
-    print(f"plan {ns.plan}: method {p.method}, mode {p.mode}, total {p.total_time:.4f} s, "
-          f"{p.coefficients.shape[1]} pieces")
+    print(
+        f"plan {ns.plan}: method {p.method}, mode {p.mode}, total {p.total_time:.4f} s, "
+        f"{p.coefficients.shape[1]} pieces"
+    )
     print(peaks_table(rep))
     print(f"waypoint error {rep.waypoint_error:.3g}, continuity defect (q, v, a) {rep.continuity_defect:.3g}")
     ok = rep.feasible and rep.waypoint_error <= 1e-6 and rep.continuity_defect <= 1e-6

@@ -14,20 +14,46 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, field
-from typing import Any, Sequence
+from typing import Any
 
 import numpy as np
 
 from ..errors import InfeasibleError, LimitExcess, UsageError
 from ..methods import MODES
-from ..spline import check_four_points, junction_states, peaks_353, quintic_normalized, real_roots_cubic
+from ..spline import check_four_points
 from ..spline.range353 import Range353
-from ..tolerance import REL_TOL, TIME_TOL
-from ._casadi import CACHE as _CACHE, IPOPT_BASE as _IPOPT_BASE, OK_STATUS as _OK, ca, interruptible, ipopt_call, nlpsol
-from .ipopt353_screen import SCREEN_LOG, SCREEN_N, screen_353
+from ..tolerance import REL_TOL
+from ._casadi import CACHE as _CACHE
+from ._casadi import IPOPT_BASE as _IPOPT_BASE
+from ._casadi import OK_STATUS as _OK
+from ._casadi import ca, interruptible, ipopt_call, nlpsol
+from .ipopt353_exact import (
+    SCREEN_LOG,
+    SCREEN_N,
+    Problem353,
+    argmax_quintic,
+    cubic_bounds,
+    nprime,
+    nsecond,
+    nthird,
+    nvalue,
+    quintic_sym,
+    range_over,
+    ratios_353,
+    screen_353,
+    worst_excess,
+)
 
-__all__ = ["ReferenceResult", "RefinementPoints", "solve_353", "ratios_353", "U_GRID", "SCREEN_N", "SCREEN_LOG",
-           "MAX_STARTS"]
+__all__ = [
+    "ReferenceResult",
+    "RefinementPoints",
+    "solve_353",
+    "ratios_353",
+    "U_GRID",
+    "SCREEN_N",
+    "SCREEN_LOG",
+    "MAX_STARTS",
+]
 
 #: Number of fixed interior constraint points ``u_k = k/(U_GRID+1)`` on the quintic.
 U_GRID = 15
@@ -55,6 +81,7 @@ _NTR = sum(N_TRACK)
 # ---------------------------------------------------------------------------
 # results
 # ---------------------------------------------------------------------------
+
 
 @dataclass
 class ReferenceResult:
@@ -106,8 +133,12 @@ class RefinementPoints:
 
     def as_dict(self) -> dict[str, Any]:
         """Plain data for ``ReferenceResult.info``."""
-        return {"velocity": self.velocity, "acceleration": self.acceleration, "position": self.position,
-                "trackers": self.trackers}
+        return {
+            "velocity": self.velocity,
+            "acceleration": self.acceleration,
+            "position": self.position,
+            "trackers": self.trackers,
+        }
 
 
 @dataclass
@@ -145,68 +176,25 @@ class ProblemResult:
         return self.optima[0][1]
 
 
-@dataclass(frozen=True)
-class _Problem:
-    """The data of one problem: path points, limits, ranges and bounds of the joints it covers."""
-
-    joints: list[int]
-    names: list[str]
-    units: list[str]
-    wp: np.ndarray          # (4, J)
-    vmax: np.ndarray        # (J,)
-    amax: np.ndarray        # (J,)
-    ranges: np.ndarray      # (J, 2)
-    lo: float
-    hi: float
-    source: str
-
-    @property
-    def J(self) -> int:
-        return len(self.joints)
-
-
-# ---------------------------------------------------------------------------
 # the NLP
 # ---------------------------------------------------------------------------
+
 
 def _rows_per_joint() -> int:
     """Rows per joint: the grid (velocity, acceleration, position at each u), the extra points, two per tracker."""
     return 3 * U_GRID + 3 * N_EXTRA + 2 * _NTR
 
 
-def _quintic_sym(t: Any, q: Sequence[Any]) -> tuple[Any, ...]:
-    """Normalized quintic coefficients (b1, b2, c3, c4, c5) for symbolic times and path values."""
-    _, _, v0, a0, v1, a1 = junction_states(t[0], t[2], q)
-    return quintic_normalized(t[1], q[1], q[2], v0, a0, v1, a1)
-
-
-def _nprime(c: Sequence[Any], u: Any) -> Any:
-    b1, b2, c3, c4, c5 = c
-    return b1 + u * (2.0 * b2 + u * (3.0 * c3 + u * (4.0 * c4 + u * 5.0 * c5)))
-
-
-def _nsecond(c: Sequence[Any], u: Any) -> Any:
-    _, b2, c3, c4, c5 = c
-    return 2.0 * b2 + u * (6.0 * c3 + u * (12.0 * c4 + u * 20.0 * c5))
-
-
-def _nthird(c: Sequence[Any], u: Any) -> Any:
-    _, _, c3, c4, c5 = c
-    return 6.0 * c3 + u * (24.0 * c4 + u * 60.0 * c5)
-
-
-def _nvalue(c: Sequence[Any], q1: Any, u: Any) -> Any:
-    b1, b2, c3, c4, c5 = c
-    return q1 + u * (b1 + u * (b2 + u * (c3 + u * (c4 + u * c5))))
-
-
 def _joint_rows(t: Any, pj: Any, xs: Any) -> list[Any]:
     """The constraint rows of one joint (see :func:`_solver_353`); ``pj`` its parameters, ``xs`` its trackers."""
-    c = _quintic_sym(t, [pj[0], pj[1], pj[2], pj[3]])
+    c = quintic_sym(t, [pj[0], pj[1], pj[2], pj[3]])
     vs, as_ = pj[4] * t[1], pj[5] * t[1] * t[1]
-    val = [lambda u: _nprime(c, u) / vs, lambda u: _nsecond(c, u) / as_,
-           lambda u: (_nvalue(c, pj[1], u) - pj[6]) / pj[7]]
-    stationary = [lambda u: _nsecond(c, u) / as_, lambda u: _nthird(c, u) / as_, lambda u: _nprime(c, u) / vs]
+    val = [
+        lambda u: nprime(c, u) / vs,
+        lambda u: nsecond(c, u) / as_,
+        lambda u: (nvalue(c, pj[1], u) - pj[6]) / pj[7],
+    ]
+    stationary = [lambda u: nsecond(c, u) / as_, lambda u: nthird(c, u) / as_, lambda u: nprime(c, u) / vs]
     g = [f(float(u)) for u in np.arange(1, U_GRID + 1) / (U_GRID + 1) for f in val]
     for kind in range(3):
         g += [val[kind](pj[8 + kind * N_EXTRA + k]) for k in range(N_EXTRA)]
@@ -241,7 +229,7 @@ def _solver_353(J: int) -> tuple[Any, float]:
     p = ca.SX.sym("p", _NPJ * J)
     g = []
     for j in range(J):
-        g += _joint_rows(x[:3], p[j * _NPJ:(j + 1) * _NPJ], x[3 + j * _NTR:3 + (j + 1) * _NTR])
+        g += _joint_rows(x[:3], p[j * _NPJ : (j + 1) * _NPJ], x[3 + j * _NTR : 3 + (j + 1) * _NTR])
     nlp = {"x": x, "p": p, "f": x[0] + x[1] + x[2], "g": ca.vertcat(*g)}
     opts = dict(_IPOPT_BASE)
     opts.update({"ipopt.tol": 1e-11, "ipopt.max_iter": 200})
@@ -251,73 +239,9 @@ def _solver_353(J: int) -> tuple[Any, float]:
 
 
 # ---------------------------------------------------------------------------
-# exact quantities
-# ---------------------------------------------------------------------------
-
-def ratios_353(times: np.ndarray, wp: np.ndarray, vmax: np.ndarray, amax: np.ndarray) -> np.ndarray:
-    """Exact peak ratios ``(v/v_max, a/a_max)``, shape (..., J, 2)."""
-    pk = peaks_353(times, wp)
-    return pk / np.stack([vmax, amax], axis=-1)
-
-
-def _cubic_bounds(pr: _Problem) -> tuple[np.ndarray, list]:
-    """Exact lower bounds on (t1, t2, t3) from the cubic segments, and the (joint, limit) that sets each."""
-    lb = np.array([pr.lo, pr.lo, pr.lo])
-    why: list = [None, None, None]
-    for seg, (a, b) in ((0, (0, 1)), (2, (2, 3))):
-        d = np.abs(pr.wp[b] - pr.wp[a])
-        for j in range(pr.J):
-            for name, val in (("v_max", 3.0 * d[j] / pr.vmax[j]), ("a_max", math.sqrt(6.0 * d[j] / pr.amax[j]))):
-                if val > lb[seg]:
-                    lb[seg] = val
-                    why[seg] = (j, name)
-    return lb, why
-
-
-def _argmax_quintic(times: np.ndarray, wp: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Normalized locations ``u`` in [0, 1] of the quintic's |v| and |a| maxima, each shape (J,)."""
-    t = np.asarray(times, dtype=float)
-    c = _quintic_sym(t, [wp[0], wp[1], wp[2], wp[3]])
-    b1, b2, c3, c4, c5 = (np.asarray(x, dtype=float) for x in c)
-    r = np.clip(real_roots_cubic(20.0 * c5, 12.0 * c4, 6.0 * c3, 2.0 * b2), 0.0, 1.0)
-    r = np.concatenate([r, np.zeros(r.shape[:-1] + (1,)), np.ones(r.shape[:-1] + (1,))], axis=-1)
-    vals = np.abs(_nprime([x[..., None] for x in (b1, b2, c3, c4, c5)], r))
-    uv = np.take_along_axis(r, vals.argmax(-1)[..., None], -1)[..., 0]
-    # acceleration: roots of n''' = 6 c3 + 24 c4 u + 60 c5 u^2
-    cand = []
-    for j in range(b1.size):
-        rr = np.roots([60.0 * c5[j], 24.0 * c4[j], 6.0 * c3[j]]) if (c5[j] or c4[j]) else np.array([])
-        rr = rr[np.abs(rr.imag) < 1e-12].real if rr.size else rr
-        cand.append(np.concatenate([np.clip(rr, 0.0, 1.0), [0.0, 1.0]]))
-    ua = np.array([c_[np.argmax(np.abs(_nsecond([b1[j], b2[j], c3[j], c4[j], c5[j]], c_)))]
-                   for j, c_ in enumerate(cand)])
-    return uv, ua
-
-
-def _range_over(rc: Range353, pr: _Problem, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Exact overshoot of the quintic below / above each joint's range (<= 0 inside) and where, (J, 2) each."""
-    lo, hi, ulo, uhi = rc.quintic_extremes(t)
-    return np.stack([pr.ranges[:, 0] - lo, hi - pr.ranges[:, 1]], -1), np.stack([ulo, uhi], -1)
-
-
-def _worst_excess(pr: _Problem, rc: Range353, t: np.ndarray) -> LimitExcess:
-    """The largest exceeded range end, else the binding limit (in the scaling law's sense), at times ``t``."""
-    ext = rc.extremes(t)
-    over = np.stack([pr.ranges[:, 0] - ext[:, 0], ext[:, 1] - pr.ranges[:, 1]], -1)
-    if over.max() > 0:
-        jl, k = np.unravel_index(int(np.argmax(over / (pr.ranges[:, 1:] - pr.ranges[:, :1]))), over.shape)
-        return LimitExcess(pr.joints[jl], pr.names[jl], ("range_min", "range_max")[k], float(ext[jl, k]),
-                           float(pr.ranges[jl, k]), pr.units[jl])
-    R = ratios_353(t, pr.wp, pr.vmax, pr.amax)
-    jl, k = np.unravel_index(int(np.argmax(np.stack([R[:, 0], np.sqrt(R[:, 1])], -1))), R.shape)
-    lim = (pr.vmax, pr.amax)[k][jl]
-    return LimitExcess(pr.joints[jl], pr.names[jl], ("v_max", "a_max")[k], float(R[jl, k] * lim), float(lim),
-                       pr.units[jl])
-
-
-# ---------------------------------------------------------------------------
 # exact refinement of one start
 # ---------------------------------------------------------------------------
+
 
 class _Refinement:
     """The refinement state of one start: extra fixed points, trackers, banned trackers, trust regions.
@@ -335,8 +259,8 @@ class _Refinement:
     def __init__(self, J: int):
         self.J = J
         self.extra: list[list[list[float]]] = [[[] for _ in KINDS] for _ in range(J)]
-        self.track = np.zeros((J, _NTR), dtype=bool)          # active trackers (kinds in KINDS order)
-        self.banned = np.zeros((J, _NTR), dtype=bool)         # switched off for restricting the problem
+        self.track = np.zeros((J, _NTR), dtype=bool)  # active trackers (kinds in KINDS order)
+        self.banned = np.zeros((J, _NTR), dtype=bool)  # switched off for restricting the problem
         self.box = np.tile(np.array([0.0, 1.0]), (J, _NTR, 1))
         first = np.cumsum((0,) + N_TRACK)
         self.kind_ids = [list(range(first[k], first[k + 1])) for k in range(len(KINDS))]
@@ -352,9 +276,9 @@ class _Refinement:
             for kind in range(len(KINDS)):
                 pts = self.extra[j][kind]
                 off = j * _NPJ + 8 + kind * N_EXTRA
-                p[off:off + N_EXTRA] = pts + [0.5] * (N_EXTRA - len(pts))
+                p[off : off + N_EXTRA] = pts + [0.5] * (N_EXTRA - len(pts))
                 r0 = j * rows + 3 * U_GRID + kind * N_EXTRA
-                lbg[r0:r0 + len(pts)], ubg[r0:r0 + len(pts)] = -_BOUND, _BOUND
+                lbg[r0 : r0 + len(pts)], ubg[r0 : r0 + len(pts)] = -_BOUND, _BOUND
             for i in np.nonzero(self.track[j])[0]:
                 r1 = j * rows + 3 * U_GRID + 3 * N_EXTRA + 2 * i
                 lbg[r1], ubg[r1] = 0.0, 0.0
@@ -375,7 +299,7 @@ class _Refinement:
         lam_scale = max(1.0, float(np.abs(lam_g).max()))
         rows = _rows_per_joint()
         restrictive = False
-        for j, i in zip(*np.nonzero(self.track)):
+        for j, i in zip(*np.nonzero(self.track), strict=True):
             u_i = x[3 + j * _NTR + i]
             mu = lam_g[j * rows + 3 * U_GRID + 3 * N_EXTRA + 2 * i]
             if u_i <= self.box[j, i, 0] + 1e-9 or u_i >= self.box[j, i, 1] - 1e-9 or abs(mu) > 1e-6 * lam_scale:
@@ -394,11 +318,11 @@ class _Refinement:
         if not lst or min(abs(us - e) for e in lst) >= 1e-13:
             if len(lst) < N_EXTRA:
                 lst.append(float(us))
-            else:                                              # replace the nearest slot
+            else:  # replace the nearest slot
                 lst[int(np.argmin([abs(us - e) for e in lst]))] = float(us)
             added = True
         ids = self.kind_ids[kind]
-        pos = x[3 + j * _NTR:3 + (j + 1) * _NTR]
+        pos = x[3 + j * _NTR : 3 + (j + 1) * _NTR]
         near = [i for i in ids if self.track[j, i] and abs(pos[i] - us) < 1e-6]
         free = [i for i in ids if not self.track[j, i] and not self.banned[j, i]]
         if not near and free:
@@ -409,12 +333,13 @@ class _Refinement:
         return added
 
     def points(self) -> RefinementPoints:
-        return RefinementPoints(*([e[k] for e in self.extra] for k in range(len(KINDS))),
-                                trackers=int(self.track.sum()))
+        per_kind = [[e[k] for e in self.extra] for k in range(len(KINDS))]
+        return RefinementPoints(per_kind[0], per_kind[1], per_kind[2], trackers=int(self.track.sum()))
 
 
-def _solve_start(solver: Any, pbase: np.ndarray, pr: _Problem, rc: Range353, lbt: np.ndarray, ubt: np.ndarray,
-                 t_start: np.ndarray) -> StartResult:
+def _solve_start(
+    solver: Any, pbase: np.ndarray, pr: Problem353, rc: Range353, lbt: np.ndarray, ubt: np.ndarray, t_start: np.ndarray
+) -> StartResult:
     """IPOPT + exact refinement from one start (see :class:`_Refinement`)."""
     ref = _Refinement(pr.J)
     x = np.concatenate([np.clip(np.asarray(t_start, float), lbt, ubt), np.full(_NTR * pr.J, 0.5)])
@@ -432,8 +357,8 @@ def _solve_start(solver: Any, pbase: np.ndarray, pr: _Problem, rc: Range353, lbt
         if ref.drop_restrictive(x, r["lam_g"]):
             continue
         t = x[:3]
-        R = ratios_353(t, pr.wp, pr.vmax, pr.amax)                         # (J, 2)
-        over, where = _range_over(rc, pr, t)                               # (J, 2) each
+        R = ratios_353(t, pr.wp, pr.vmax, pr.amax)  # (J, 2)
+        over, where = range_over(rc, pr, t)  # (J, 2) each
         s = max(1.0, float(R[:, 0].max()), math.sqrt(float(R[:, 1].max())))
         if s - 1.0 <= REL_TOL and over.max() <= 0.0:
             # remove the residual exactly by the scaling law, as far as the upper bounds allow
@@ -441,7 +366,7 @@ def _solve_start(solver: Any, pbase: np.ndarray, pr: _Problem, rc: Range353, lbt
             ts = t * min(s, float((ubt / t).min()))
             if np.all(ratios_353(ts, pr.wp, pr.vmax, pr.amax) <= 1.0 + REL_TOL):
                 return StartResult(True, status, iters, solves, ts, rnd, s, ref.points())
-        uv, ua = _argmax_quintic(t, pr.wp)
+        uv, ua = argmax_quintic(t, pr.wp)
         added = False
         for j in range(pr.J):
             wanted = [(0, uv[j], R[j, 0] > 1.0 + REL_TOL), (1, ua[j], R[j, 1] > 1.0 + REL_TOL)]
@@ -458,31 +383,48 @@ def _solve_start(solver: Any, pbase: np.ndarray, pr: _Problem, rc: Range353, lbt
 # global solve
 # ---------------------------------------------------------------------------
 
-def _problem(task: Any, joints: list[int], wp: np.ndarray, lo: float, hi: float) -> _Problem:
-    return _Problem(joints, [task.joints[j].name for j in joints], [task.joints[j].unit for j in joints],
-                    wp[:, joints], np.asarray(task.v_max, float)[joints], np.asarray(task.a_max, float)[joints],
-                    np.array([task.joints[j].range for j in joints], dtype=float), lo, hi, task.source)
+
+def _problem(task: Any, joints: list[int], wp: np.ndarray, lo: float, hi: float) -> Problem353:
+    return Problem353(
+        joints,
+        [task.joints[j].name for j in joints],
+        [task.joints[j].unit for j in joints],
+        wp[:, joints],
+        np.asarray(task.v_max, float)[joints],
+        np.asarray(task.a_max, float)[joints],
+        np.array([task.joints[j].range for j in joints], dtype=float),
+        lo,
+        hi,
+        task.source,
+    )
 
 
-def _solve_problem(pr: _Problem) -> ProblemResult:
+def _solve_problem(pr: Problem353) -> ProblemResult:
     """Global solve (screen + multi-start + refinement) of one problem."""
-    lb, why = _cubic_bounds(pr)
+    lb, why = cubic_bounds(pr)
     for seg in (0, 2):
         if lb[seg] > pr.hi:
             jl, lim = why[seg]
             d = abs(pr.wp[seg + 1, jl] - pr.wp[seg, jl])
-            peak = 3.0 * d / pr.hi if lim == "v_max" else 6.0 * d / pr.hi ** 2
-            e = LimitExcess(pr.joints[jl], pr.names[jl], lim, peak, float((pr.vmax if lim == "v_max" else pr.amax)[jl]),
-                            pr.units[jl])
+            peak = 3.0 * d / pr.hi if lim == "v_max" else 6.0 * d / pr.hi**2
+            e = LimitExcess(
+                pr.joints[jl],
+                pr.names[jl],
+                lim,
+                peak,
+                float((pr.vmax if lim == "v_max" else pr.amax)[jl]),
+                pr.units[jl],
+            )
             raise InfeasibleError(
                 f"{pr.source}: task.segment_time_bounds: upper bound {pr.hi:g} s too small: with t{seg + 1} = "
-                f"{pr.hi:g} s the cubic segment's {e.describe()}; it needs t{seg + 1} >= {lb[seg]:.4g} s")
+                f"{pr.hi:g} s the cubic segment's {e.describe()}; it needs t{seg + 1} >= {lb[seg]:.4g} s"
+            )
     solver, setup = _solver_353(pr.J)
     rc = Range353(pr.wp, pr.ranges)
     pbase = np.zeros(_NPJ * pr.J)
     for j in range(pr.J):
         mid, half = 0.5 * (pr.ranges[j, 0] + pr.ranges[j, 1]), 0.5 * (pr.ranges[j, 1] - pr.ranges[j, 0])
-        pbase[j * _NPJ:j * _NPJ + 8] = np.r_[pr.wp[:, j], pr.vmax[j], pr.amax[j], mid, half]
+        pbase[j * _NPJ : j * _NPJ + 8] = np.r_[pr.wp[:, j], pr.vmax[j], pr.amax[j], mid, half]
     ubx = np.array([pr.hi, pr.hi, pr.hi])
     starts, t_least = screen_353(pr, rc, lb, MAX_STARTS)
     if not starts:
@@ -507,15 +449,17 @@ def _solve_problem(pr: _Problem) -> ProblemResult:
         if all(np.abs(r.times - o[0]).max() > DISTINCT_TOL for o in optima):
             optima.append((r.times.copy(), float(r.times.sum())))
     if not optima:
-        e = _worst_excess(pr, rc, t_least)
+        e = worst_excess(pr, rc, t_least)
         statuses = "; ".join(sorted({r.status for r in runs}))
         raise InfeasibleError(
             f"{pr.source}: no segment times in segment_time_bounds [{pr.lo:g}, {pr.hi:g}] s meet the limits and "
             f"ranges of joint{'s' if pr.J > 1 else ''} {', '.join(pr.names)}: at the least-violating times "
-            f"{np.round(t_least, 4).tolist()} s {e.describe()} (IPOPT: {statuses})")
+            f"{np.round(t_least, 4).tolist()} s {e.describe()} (IPOPT: {statuses})"
+        )
     best = next(r for r in good if np.abs(r.times - optima[0][0]).max() <= DISTINCT_TOL)
-    return ProblemResult(optima, best, sum(r.iterations for r in runs), sum(r.solves for r in runs), len(runs),
-                         skipped, setup)
+    return ProblemResult(
+        optima, best, sum(r.iterations for r in runs), sum(r.solves for r in runs), len(runs), skipped, setup
+    )
 
 
 def solve_353(task: Any, mode: str = "sync") -> ReferenceResult:
@@ -552,7 +496,7 @@ def solve_353(task: Any, mode: str = "sync") -> ReferenceResult:
     J = wp.shape[1]
     groups = [list(range(J))] if mode == "sync" else [[j] for j in range(J)]
     probs = []
-    with interruptible("3-5-3 reference (IPOPT)") as mon:          # SIGINT/SIGTERM: exit 130, nothing returned
+    with interruptible("3-5-3 reference (IPOPT)") as mon:  # SIGINT/SIGTERM: exit 130, nothing returned
         for k, g in enumerate(groups):
             mon.stage = "synchronized" if mode == "sync" else f"joint {k + 1}/{J}"
             probs.append(_solve_problem(_problem(task, g, wp, lo, hi)))
@@ -573,5 +517,12 @@ def solve_353(task: Any, mode: str = "sync") -> ReferenceResult:
     if mode == "sync":
         p = probs[0]
         return ReferenceResult(mode, p.times, p.total, p.optima, p.iterations, elapsed, info)
-    return ReferenceResult(mode, np.stack([p.times for p in probs]), np.array([p.total for p in probs]),
-                           [p.optima for p in probs], sum(p.iterations for p in probs), elapsed, info)
+    return ReferenceResult(
+        mode,
+        np.stack([p.times for p in probs]),
+        np.array([p.total for p in probs]),
+        [p.optima for p in probs],
+        sum(p.iterations for p in probs),
+        elapsed,
+        info,
+    )

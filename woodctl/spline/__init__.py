@@ -19,6 +19,18 @@ from .peaks353 import Peaks353
 from .piecewise import PiecewisePolynomial
 from .poly import companion_roots, poly_abs_max, poly_min_max, polyder, polyval, real_roots_cubic
 
-__all__ = ["PiecewisePolynomial", "poly_abs_max", "poly_min_max", "real_roots_cubic", "companion_roots",
-           "polyval", "polyder", "coeffs_353", "peaks_353", "junction_states", "quintic_normalized",
-           "check_four_points", "Peaks353"]
+__all__ = [
+    "PiecewisePolynomial",
+    "poly_abs_max",
+    "poly_min_max",
+    "real_roots_cubic",
+    "companion_roots",
+    "polyval",
+    "polyder",
+    "coeffs_353",
+    "peaks_353",
+    "junction_states",
+    "quintic_normalized",
+    "check_four_points",
+    "Peaks353",
+]

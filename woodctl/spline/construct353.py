@@ -35,8 +35,10 @@ def check_four_points(waypoints: Any, source: str = "") -> np.ndarray:
     if q.ndim != 2 or q.shape[0] != 4:
         got = q.shape[0] if q.ndim == 2 else f"an array of shape {q.shape}"
         where = f"{source}: " if source else ""
-        raise TaskError(f"{where}task.waypoints: the 3-5-3 spline needs exactly 4 path points, got {got} "
-                        f"(use --method jerk for other counts)")
+        raise TaskError(
+            f"{where}task.waypoints: the 3-5-3 spline needs exactly 4 path points, got {got} "
+            f"(use --method jerk for other counts)"
+        )
     return q
 
 
@@ -165,15 +167,15 @@ def _cubic_candidates(A: np.ndarray, B: np.ndarray, C: np.ndarray, D: np.ndarray
     q = Bn3 * (Bn3 * Bn * (2.0 / 3.0) - Cn) + Dn
     hq = -0.5 * q
     p3 = p * (1.0 / 3.0)
-    sq = np.sqrt(hq * hq + p3 * p3 * p3)            # NaN when three real roots
+    sq = np.sqrt(hq * hq + p3 * p3 * p3)  # NaN when three real roots
     one = np.cbrt(hq + sq) + np.cbrt(hq - sq) - Bn3
-    m = np.sqrt(-p3)                                # NaN when p > 0 (then one real root)
+    m = np.sqrt(-p3)  # NaN when p > 0 (then one real root)
     phi = np.arccos(np.minimum(np.maximum(hq / (m * m * m), -1.0), 1.0)) * (1.0 / 3.0)
     c, s = np.cos(phi), np.sin(phi)
-    mc, ms = m * c, (m * 1.7320508075688772) * s    # 2m cos(phi -+ 2pi/3) = -m c +- sqrt3 m s
+    mc, ms = m * c, (m * 1.7320508075688772) * s  # 2m cos(phi -+ 2pi/3) = -m c +- sqrt3 m s
     out = [one, 2.0 * mc - Bn3, ms - mc - Bn3, -ms - mc - Bn3]
     if not (np.abs(Bn).max() <= 1e7 and np.abs(Cn).max() <= 1e7 and np.abs(Dn).max() <= 1e7):
-        dq = np.sqrt(C * C - 4.0 * B * D)           # nearly quadratic somewhere: add its roots
+        dq = np.sqrt(C * C - 4.0 * B * D)  # nearly quadratic somewhere: add its roots
         out += [(-C + dq) / (2.0 * B), (-C - dq) / (2.0 * B), -D / C]
     return out
 
@@ -234,4 +236,3 @@ def peaks_353(times: np.ndarray, waypoints: np.ndarray, jerk: bool = False) -> n
     j3 = 6.0 * np.abs(d3) / (t3 * t3 * t3)
     jmax = np.maximum(np.maximum(j1, j3), j2)
     return np.stack([vmax, amax, jmax], axis=-1)
-

@@ -57,7 +57,7 @@ class PiecewisePolynomial:
         """Total duration ``breaks[-1] - breaks[0]``, seconds."""
         return float(self.breaks[-1] - self.breaks[0])
 
-    def derivative(self, nu: int = 1) -> "PiecewisePolynomial":
+    def derivative(self, nu: int = 1) -> PiecewisePolynomial:
         """The ``nu``-th time derivative as a new piecewise polynomial."""
         c = self.coeffs
         if nu >= c.shape[-1]:
@@ -130,4 +130,3 @@ class PiecewisePolynomial:
             start = c[:, 1:, 0]
             out[:, nu] = np.abs(end - start).max(axis=1)
         return out
-

@@ -9,6 +9,7 @@ Newton steps (or, for cubics, from the closed form), never from samples.
 from __future__ import annotations
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 __all__ = ["polyval", "polyder", "real_roots_cubic", "companion_roots", "poly_abs_max", "poly_min_max"]
 
@@ -127,7 +128,7 @@ def companion_roots(c: np.ndarray) -> np.ndarray:
     return out.reshape(*shape, out.shape[-1])
 
 
-def poly_abs_max(c: np.ndarray, T: np.ndarray) -> np.ndarray:
+def poly_abs_max(c: np.ndarray, T: ArrayLike) -> np.ndarray:
     """Exact ``max |p(tau)|`` over ``tau in [0, T]`` for ascending polynomials ``c``.
 
     Parameters
@@ -154,7 +155,7 @@ def poly_abs_max(c: np.ndarray, T: np.ndarray) -> np.ndarray:
     return vals.max(axis=-1)
 
 
-def poly_min_max(c: np.ndarray, T: np.ndarray, where: bool = False) -> tuple[np.ndarray, ...]:
+def poly_min_max(c: np.ndarray, T: ArrayLike, where: bool = False) -> tuple[np.ndarray, ...]:
     """Exact ``min p`` and ``max p`` over ``tau in [0, T]`` for ascending polynomials ``c``.
 
     Parameters
@@ -184,5 +185,9 @@ def poly_min_max(c: np.ndarray, T: np.ndarray, where: bool = False) -> tuple[np.
     if not where:
         return vals.min(axis=-1), vals.max(axis=-1)
     i, k = vals.argmin(axis=-1)[..., None], vals.argmax(axis=-1)[..., None]
-    return (np.take_along_axis(vals, i, -1)[..., 0], np.take_along_axis(vals, k, -1)[..., 0],
-            np.take_along_axis(x, i, -1)[..., 0], np.take_along_axis(x, k, -1)[..., 0])
+    return (
+        np.take_along_axis(vals, i, -1)[..., 0],
+        np.take_along_axis(vals, k, -1)[..., 0],
+        np.take_along_axis(x, i, -1)[..., 0],
+        np.take_along_axis(x, k, -1)[..., 0],
+    )

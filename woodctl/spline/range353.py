@@ -37,13 +37,14 @@ def _bernstein_rows(m: int) -> tuple[np.ndarray, np.ndarray]:
     values : ndarray of int
         Indices of the rows that are values of the quintic (a point outside the range there proves it leaves).
     """
-    interior, points = [], []
+    interior: list[np.ndarray] = []
+    points: list[np.ndarray] = []
     for k in range(m):
         a, h = k / m, 1.0 / m
-        shift = np.zeros((6, 6))                    # coefficients in s of p(a + h s)
+        shift = np.zeros((6, 6))  # coefficients in s of p(a + h s)
         for i in range(6):
             for j in range(i + 1):
-                shift[j, i] = comb(i, j) * a ** (i - j) * h ** j
+                shift[j, i] = comb(i, j) * a ** (i - j) * h**j
         to_bern = np.array([[comb(j, i) / comb(5, i) if i <= j else 0.0 for i in range(6)] for j in range(6)])
         B = to_bern @ shift
         interior.extend(B[1:5])
@@ -88,7 +89,7 @@ def quintic_min_max01(c: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     degree go to the general, Newton-polished :func:`~woodctl.spline.poly.poly_min_max`.
     """
     c = np.asarray(c, dtype=float)
-    d = c[:, 1:] * _POWERS                                           # velocity, ascending, (k, 5)
+    d = c[:, 1:] * _POWERS  # velocity, ascending, (k, 5)
     ok = np.abs(d[:, 4]) > 1e-6 * np.abs(d).max(axis=1)
     if not ok.all():
         lo, hi = np.empty(c.shape[0]), np.empty(c.shape[0])
@@ -104,9 +105,9 @@ def quintic_min_max01(c: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     x[:, 0], x[:, 1] = 0.0, 1.0
     x[:, 2:] = np.linalg.eigvals(comp).real
     np.clip(x, 0.0, 1.0, out=x)
-    v = c[:, 5:6] * x                                                # Horner at the ends and the roots
+    v = c[:, 5:6] * x  # Horner at the ends and the roots
     for i in range(4, 0, -1):
-        v += c[:, i:i + 1]
+        v += c[:, i : i + 1]
         v *= x
     v += c[:, 0:1]
     return v.min(axis=1), v.max(axis=1)
@@ -148,22 +149,26 @@ class Range353:
         mid, half = 0.5 * (self.lower + self.upper), 0.5 * self.width
         a0 = np.zeros((5, J))
         a0[0] = q[1]
-        A = np.stack((a0,) + quintic_basis(q))[:, [0, 1, 3, 2, 4]]    # (6 powers of u, 5 basis, J)
+        A = np.stack((a0,) + quintic_basis(q))[:, [0, 1, 3, 2, 4]]  # (6 powers of u, 5 basis, J)
         self._A = A
-        rows = np.einsum("ri,ibj->rbj", BERNSTEIN_ROWS, A)            # (R, 5 basis, J)
+        rows = np.einsum("ri,ibj->rbj", BERNSTEIN_ROWS, A)  # (R, 5 basis, J)
         rows[:, 0] -= mid
-        rows /= half                                                  # inside: |row @ phi| <= 1
+        rows /= half  # inside: |row @ phi| <= 1
         over = np.maximum(self.lower - q, q - self.upper).max(axis=0)  # path points outside the range
         self._static = float(np.where(over > 0, over / self.width, 0.0).sum())
         active = np.ones(J, dtype=bool)
         if bounds is not None:
             r0, r1 = float(bounds[0]) / float(bounds[1]), float(bounds[1]) / float(bounds[0])
-            ext = [rows[:, 0] + _extreme_quadratic(rows[:, 1], rows[:, 3], r0, r1, sg)
-                   + _extreme_quadratic(rows[:, 2], rows[:, 4], r0, r1, sg) for sg in (1.0, -1.0)]
-            active = ((ext[0] > 1.0) | (ext[1] < -1.0)).any(axis=0)   # (J,): may leave somewhere in the box
+            ext = [
+                rows[:, 0]
+                + _extreme_quadratic(rows[:, 1], rows[:, 3], r0, r1, sg)
+                + _extreme_quadratic(rows[:, 2], rows[:, 4], r0, r1, sg)
+                for sg in (1.0, -1.0)
+            ]
+            active = ((ext[0] > 1.0) | (ext[1] < -1.0)).any(axis=0)  # (J,): may leave somewhere in the box
         self.active = np.nonzero(active)[0]
         self._W = np.ascontiguousarray(rows[:, :, self.active].transpose(0, 2, 1).reshape(-1, 5))
-        self._values = int(VALUE_ROWS[0]) * self.active.size          # first row of the piece-end values
+        self._values = int(VALUE_ROWS[0]) * self.active.size  # first row of the piece-end values
         self._work: dict[int, tuple[np.ndarray, np.ndarray]] = {}
 
     @property
@@ -206,22 +211,22 @@ class Range353:
                 np.divide(tT[1], tT[0], out=phi[1])
                 np.divide(tT[1], tT[2], out=phi[2])
                 np.multiply(phi[1:3], phi[1:3], out=phi[3:5])
-            np.matmul(self._W, phi, out=M)                             # (R Ja, n): inside iff every |M| <= 1
+            np.matmul(self._W, phi, out=M)  # (R Ja, n): inside iff every |M| <= 1
             np.abs(M, out=M)
             if M.max() <= 1.0:
                 return None if self._static == 0.0 else np.full(n, self._static)
             cols = np.flatnonzero(M.max(axis=0) > 1.0)
             sub = M[:, cols]
-            at_points = sub[self._values:].max(axis=0)                 # largest |value| at a piece end
+            at_points = sub[self._values :].max(axis=0)  # largest |value| at a piece end
         out = np.full(n, self._static)
-        proven = at_points > 1.0                                       # outside at a point: excess there
-        out[cols] += np.where(proven, 0.5 * (at_points - 1.0), 0.0)    # (|r| - 1) half / width
-        if not proven.all():                                           # rare: exact extremes of the joints
-            Ja = self.active.size                                      # not cleared by the bound
+        proven = at_points > 1.0  # outside at a point: excess there
+        out[cols] += np.where(proven, 0.5 * (at_points - 1.0), 0.0)  # (|r| - 1) half / width
+        if not proven.all():  # rare: exact extremes of the joints
+            Ja = self.active.size  # not cleared by the bound
             jj, kk = np.nonzero(sub[:, ~proven].reshape(-1, Ja, int((~proven).sum())).max(axis=0) > 1.0)
             cc = cols[~proven][kk]
             j = self.active[jj]
-            coef = phi[:, cc].T[:, :, None] * self._A[:, :, j].transpose(2, 1, 0)   # (k, 5 basis, 6)
+            coef = phi[:, cc].T[:, :, None] * self._A[:, :, j].transpose(2, 1, 0)  # (k, 5 basis, 6)
             lo, hi = quintic_min_max01(coef.sum(axis=1))
             over = np.maximum(self.lower[j] - lo, hi - self.upper[j])
             np.add.at(out, cc, np.where(over > 0.0, over / self.width[j], 0.0))

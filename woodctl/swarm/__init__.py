@@ -23,5 +23,15 @@ from .goldspso import circle_map, circle_sequence, s_curve_inertia
 from .pso import constriction
 from .spso import linear_inertia
 
-__all__ = ["minimize", "SwarmResult", "METHODS", "default_params", "get_method", "circle_map",
-           "circle_sequence", "s_curve_inertia", "linear_inertia", "constriction"]
+__all__ = [
+    "minimize",
+    "SwarmResult",
+    "METHODS",
+    "default_params",
+    "get_method",
+    "circle_map",
+    "circle_sequence",
+    "s_curve_inertia",
+    "linear_inertia",
+    "constriction",
+]

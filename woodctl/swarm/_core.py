@@ -11,15 +11,17 @@ number blocks, the coordinate map, the boundary clamp, personal/global bests
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any, Callable
+from typing import Any, ClassVar
 
 import numpy as np
 
 from ..errors import UsageError
+from .golden import TAU, GoldenSection
 from .stopping import StallRule
 
-__all__ = ["SwarmResult", "Method", "SwarmState", "run", "make_seed_sequence"]
+__all__ = ["SwarmResult", "Method", "SwarmState", "run", "make_seed_sequence", "TAU", "GoldenSection"]
 
 
 #: Target size (bytes) of one block of pre-drawn uniform numbers.
@@ -74,15 +76,16 @@ class SwarmState:
         self.lo, self.hi = lo, hi
         self.params = params
         self.Z = np.empty((R, N, D))
-        self.V: np.ndarray | None = None
-        self.P: np.ndarray | None = None
-        self.Pf: np.ndarray | None = None
+        # velocities and personal bests: set by the methods that use them (empty otherwise)
+        self.V: np.ndarray = np.empty((0, 0, 0))
+        self.P: np.ndarray = np.empty((0, 0, 0))
+        self.Pf: np.ndarray = np.empty((0, 0))
         self.G = np.empty((R, 1, D))
         self.Gf = np.empty(R)
         self.vmax: Any = None
         self.vmax_lo: Any = None
-        self.x1 = np.empty((R, 1, 1))
-        self.x2 = np.empty((R, 1, 1))
+        self.x1: Any = np.empty((R, 1, 1))  # plain floats when R = 1
+        self.x2: Any = np.empty((R, 1, 1))
         self.buf = [np.empty((R, N, D)) for _ in range(3)]
 
 
@@ -95,9 +98,9 @@ class Method:
     """
 
     name: str = ""
-    defaults: dict[str, Any] = {}
+    defaults: ClassVar[dict[str, Any]] = {}
     #: string-valued parameters and their allowed values
-    choices: dict[str, tuple[str, ...]] = {}
+    choices: ClassVar[dict[str, tuple[str, ...]]] = {}
     n_random: int = 2
     uses_pbest: bool = True
     uses_velocity: bool = False
@@ -144,13 +147,8 @@ class Method:
         raise NotImplementedError
 
 
-# --------------------------------------------------------------------------- golden section
-TAU = (math.sqrt(5.0) - 1.0) / 2.0          # eq. (28)
-ONE_MINUS_TAU = 1.0 - TAU
-_EPS = float(np.finfo(float).eps)
-
-
-def cognitive_social(st: "SwarmState", rnd: np.ndarray) -> np.ndarray:
+# --------------------------------------------------------------------------- shared update term
+def cognitive_social(st: SwarmState, rnd: np.ndarray) -> np.ndarray:
     """``c1 r1 (P - X) + c2 r2 (G - X)`` into a scratch buffer (PSO, CFPSO, SPSO).
 
     ``rnd[0]``, ``rnd[1]`` are the uniforms r1, r2 of this iteration.
@@ -170,152 +168,6 @@ def cognitive_social(st: "SwarmState", rnd: np.ndarray) -> np.ndarray:
         u *= c2
         t += u
     return t
-
-
-class GoldenSection:
-    """Golden-section coefficients x1, x2 of Gold-SA (eq. 26–28), one interval per run.
-
-    The interval ``[a, b]`` (stored as ``a`` and its length ``L``) starts at
-    ``[a0, b0] = [-pi, pi]``; ``x1 = a(1 - tau) + b tau`` and
-    ``x2 = a tau + b(1 - tau)`` (eq. 26, 27).  After **each** evaluated point,
-    as in Tanyildizi & Demir's reference code, the interval narrows by the
-    factor tau: when the point improved the best so far, ``a <- x2`` (then
-    ``x2 <- x1`` and x1 is recomputed), otherwise ``b <- x1`` (``x1 <- x2``,
-    x2 recomputed).  When x1 and x2 have run together the interval is reset
-    to ``a = -pi U``, ``b = pi U'`` (U, U' uniform).
-
-    This is the reference code's rule written for eq. 26–27's labels (which
-    swap x1 and x2 relative to that code): its mirror image x -> -x, and since
-    only ``|x1 G - x2 X|`` is used, the search is the same.
-
-    The reference code resets when ``x1 == x2`` in floating point.  Here the
-    reset comes after the narrowing step at which ``x1 - x2 = (2 tau - 1) L``
-    first drops to one ulp of the interval's magnitude, ``eps * max(|a|, |b|)``
-    at its start: the same event up to a few steps, and, because both branches
-    shrink L by tau, known in advance.  So an iteration's N sequential
-    narrowings are a masked sum of ``tau**j`` per run (array operations), split
-    only where a reset falls (about every 70 points).
-    """
-
-    def __init__(self, R: int, N: int, rng: np.random.Generator, a0: float = -math.pi, b0: float = math.pi):
-        self.rng = rng
-        self.a = np.full(R, float(a0))
-        self.L = np.full(R, float(b0) - float(a0))
-        self.left = self.steps_to_reset(self.a, self.L)
-        self.tau_pow = np.cumprod(np.concatenate(([1.0], np.full(N, TAU))))   # tau**j, j = 0..N
-        self._j = np.arange(N)
-        self._zeros = np.zeros(N)                    # scratch of narrow_one, kept all zero between calls
-        self._tpl = self.tau_pow.tolist()
-
-    @staticmethod
-    def steps_to_reset(a: np.ndarray, L: np.ndarray) -> np.ndarray:
-        """Narrowing steps an interval ``[a, a + L]`` lasts before its reset (>= 1)."""
-        M = np.maximum(np.abs(a), np.abs(a + L))
-        ok = (L > 0) & (M > 0)                       # a degenerate interval resets at once
-        ratio = np.where(ok, (2.0 * TAU - 1.0) * L / (_EPS * np.where(ok, M, 1.0)), 1.0)
-        n = np.ceil(np.log(np.maximum(ratio, 1.0)) / -math.log(TAU))
-        return np.maximum(n, 1.0).astype(np.int64)
-
-    def coefficients(self) -> tuple[np.ndarray, np.ndarray]:
-        """Current ``(x1, x2)``, each of shape (R,)."""
-        return self.a + TAU * self.L, self.a + ONE_MINUS_TAU * self.L
-
-    def coefficients_one(self) -> tuple[float, float]:
-        """:meth:`coefficients` of run 0 as Python floats (same arithmetic)."""
-        a, L = float(self.a[0]), float(self.L[0])
-        return a + TAU * L, a + ONE_MINUS_TAU * L
-
-    def narrow(self, improved: np.ndarray) -> None:
-        """Apply the sequential narrowing for flags ``improved`` of shape (R, N) (True = new best)."""
-        R, N = improved.shape
-        if R == 1:
-            self.narrow_one(improved[0])
-            return
-        tp = self.tau_pow
-        if (self.left > N).all():                    # no reset inside these N points
-            S = (improved * tp[:N]).sum(axis=1)
-            self.a += (ONE_MINUS_TAU * self.L) * S
-            self.L *= tp[N]
-            self.left -= N
-            return
-        a, L, left = self.a, self.L, self.left
-        start = np.zeros(R, dtype=np.int64)          # first flag of the current interval
-        while True:
-            e = self._j[None, :] - start[:, None]    # exponent of tau inside the current interval
-            seg = (e >= 0) & (e < left[:, None]) & improved
-            np.maximum(e, 0, out=e)
-            S = np.where(seg, tp[e], 0.0).sum(axis=1)
-            used = np.minimum(left, N - start)
-            a += (ONE_MINUS_TAU * L) * S
-            L *= tp[used]
-            left -= used
-            reset = left == 0
-            if not reset.any():
-                return
-            k = np.nonzero(reset)[0]
-            u = self.rng.random((k.size, 2))
-            a[k] = -math.pi * u[:, 0]
-            L[k] = math.pi * (u[:, 0] + u[:, 1])
-            left[k] = self.steps_to_reset(a[k], L[k])
-            start = np.where(reset, start + used, N)   # rows without a reset are done
-            if (start >= N).all():
-                return
-
-    def narrow_one(self, improved: np.ndarray | None, N: int | None = None) -> None:
-        """:meth:`narrow` for one run, in Python scalars; bit-identical to the batched path.
-
-        ``improved`` of shape (N,), or None for N points none of which
-        improved.  A masked sum with at most two nonzero terms is exact in
-        any order, so it is done in Python; with more, it runs over a
-        length-N array with the same element positions as the batched path
-        (numpy's pairwise summation depends on them).  A reset draws the same
-        two uniforms and counts its steps with the same ``np.log``.
-        """
-        if improved is None:
-            pos: list[int] = []
-        else:
-            N = improved.size
-            pos = np.flatnonzero(improved).tolist()
-        assert N is not None
-        tp = self._tpl
-        a, L, left = float(self.a[0]), float(self.L[0]), int(self.left[0])
-        start = 0
-        while True:
-            used = min(left, N - start)
-            end = start + used
-            seg = [p - start for p in pos if start <= p < end]
-            if not seg:
-                S = 0.0
-            elif len(seg) == 1:
-                S = tp[seg[0]]
-            elif len(seg) == 2:
-                S = tp[seg[0]] + tp[seg[1]]
-            else:
-                buf = self._zeros if self._zeros.size == N else np.zeros(N)
-                np.multiply(improved[start:end], self.tau_pow[:used], out=buf[start:end])  # type: ignore[index]
-                S = float(buf.sum())
-                buf[start:end] = 0.0
-            a += (ONE_MINUS_TAU * L) * S
-            L *= tp[used]
-            left -= used
-            if left:
-                break
-            u = self.rng.random((1, 2))
-            a = -math.pi * float(u[0, 0])
-            L = math.pi * (float(u[0, 0]) + float(u[0, 1]))
-            left = self._steps_to_reset_one(a, L)
-            start = end
-            if start >= N:
-                break
-        self.a[0], self.L[0], self.left[0] = a, L, left
-
-    @staticmethod
-    def _steps_to_reset_one(a: float, L: float) -> int:
-        """:meth:`steps_to_reset` for one interval (same arithmetic, same ``np.log``)."""
-        M = max(abs(a), abs(a + L))
-        ratio = (2.0 * TAU - 1.0) * L / (_EPS * M) if (L > 0 and M > 0) else 1.0
-        n = math.ceil(float(np.log(max(ratio, 1.0))) / -math.log(TAU))
-        return max(int(n), 1)
 
 
 # --------------------------------------------------------------------------- seeding
@@ -341,9 +193,14 @@ class _RandomBlocks:
     (derived once per block) instead of the uniforms.
     """
 
-    def __init__(self, rng: np.random.Generator, per_iter: tuple[int, ...], iterations: int,
-                 prepared: tuple[int, ...] | None = None,
-                 prepare: Callable[[np.ndarray, np.ndarray], None] | None = None):
+    def __init__(
+        self,
+        rng: np.random.Generator,
+        per_iter: tuple[int, ...],
+        iterations: int,
+        prepared: tuple[int, ...] | None = None,
+        prepare: Callable[[np.ndarray, np.ndarray], None] | None = None,
+    ):
         self.rng = rng
         size = max(int(np.prod(per_iter)), int(np.prod(prepared)) if prepared else 0) * 8
         self.K = max(1, min(iterations, RANDOM_BLOCK_BYTES // max(size, 1)))
@@ -414,8 +271,9 @@ class _Coords:
         return np.clip(gx + self.mid, self.lower, self.upper) if self.mid is not None else gx
 
 
-def _evaluator(objective: Callable[[np.ndarray], Any], st: SwarmState, cs: _Coords
-               ) -> Callable[[np.ndarray | None], np.ndarray]:
+def _evaluator(
+    objective: Callable[[np.ndarray], Any], st: SwarmState, cs: _Coords
+) -> Callable[[np.ndarray | None], np.ndarray]:
     """``evaluate(threshold)``: the objective at the current positions (problem coordinates), shape (R, N).
 
     With a lazy objective (``objective.refine``), the bound is made exact where it is below ``threshold``
@@ -426,18 +284,19 @@ def _evaluator(objective: Callable[[np.ndarray], Any], st: SwarmState, cs: _Coor
     xview = xbuf.view()
     xview.flags.writeable = False
     refine = getattr(objective, "refine", None)
-    half, mid, up_x, lo_x = cs.half, cs.mid, cs.up_x, cs.lo_x
+    half: Any = cs.half
+    mid, up_x, lo_x = cs.mid, cs.up_x, cs.lo_x
 
     def evaluate(threshold: np.ndarray | None = None) -> np.ndarray:
         if xbuf is not st.Z:
             np.multiply(st.Z, half, out=xbuf)
-            if mid is not None:                      # rounding may step an ulp outside
+            if mid is not None:  # rounding may step an ulp outside
                 np.add(xbuf, mid, out=xbuf)
                 np.minimum(xbuf, up_x, out=xbuf)
                 np.maximum(xbuf, lo_x, out=xbuf)
         F = _clean(objective(xview), R, N)
-        if refine is not None:                       # a lower bound, made exact where it could matter
-            need = None if threshold is None else F < threshold
+        if refine is not None:  # a lower bound, made exact where it could matter
+            need = None if threshold is None else threshold > F
             if need is None or need.any():
                 refine(xview, F, need)
         return F
@@ -445,8 +304,13 @@ def _evaluator(objective: Callable[[np.ndarray], Any], st: SwarmState, cs: _Coor
     return evaluate
 
 
-def _start(method: Method, st: SwarmState, cs: _Coords, init_rng: np.random.Generator,
-           evaluate: Callable[[np.ndarray | None], np.ndarray]) -> None:
+def _start(
+    method: Method,
+    st: SwarmState,
+    cs: _Coords,
+    init_rng: np.random.Generator,
+    evaluate: Callable[[np.ndarray | None], np.ndarray],
+) -> None:
     """Initial positions (and velocities), clamped; their values; personal and global bests."""
     params = st.params
     if method.uses_velocity:
@@ -472,7 +336,7 @@ def _start(method: Method, st: SwarmState, cs: _Coords, init_rng: np.random.Gene
 def _golden(st: SwarmState, gold_rng: np.random.Generator) -> GoldenSection:
     """The golden-section state of Gold-SA / GoldS-PSO, and its first coefficients in ``st``."""
     gold = GoldenSection(st.R, st.N, gold_rng, st.params.get("a0", -math.pi), st.params.get("b0", math.pi))
-    if st.R == 1:                                    # plain floats: cheaper than (1, 1, 1) broadcasting
+    if st.R == 1:  # plain floats: cheaper than (1, 1, 1) broadcasting
         st.x1, st.x2 = gold.coefficients_one()
     else:
         x1, x2 = gold.coefficients()
@@ -488,23 +352,35 @@ def _narrow_batch(gold: GoldenSection, st: SwarmState, F: np.ndarray, prev: np.n
     if N > 1:
         np.minimum.accumulate(F[:, :-1], axis=1, out=prev[:, 1:])
         np.minimum(prev[:, 1:], Gf[:, None], out=prev[:, 1:])
-    gold.narrow(F < prev)
+    gold.narrow(prev > F)
     x1, x2 = gold.coefficients()
     st.x1[:, 0, 0] = x1
     st.x2[:, 0, 0] = x2
 
 
-def run(method: Method, objective: Callable[[np.ndarray], Any], lower: np.ndarray, upper: np.ndarray,
-        R: int, N: int, T: int, ss: np.random.SeedSequence, coords: str, params: dict[str, Any],
-        stop: StallRule | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def run(
+    method: Method,
+    objective: Callable[[np.ndarray], Any],
+    lower: np.ndarray,
+    upper: np.ndarray,
+    R: int,
+    N: int,
+    T: int,
+    ss: np.random.SeedSequence,
+    coords: str,
+    params: dict[str, Any],
+    stop: StallRule | None = None,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Run ``R`` batched optimisations; return ``(x (R, D), f (R,), history (R, T'+1))``.
 
     ``T' = T`` unless ``stop`` ends the run earlier (every run stalled).
     """
     # children derived without ss.spawn(), which would advance ss: the same
     # SeedSequence passed twice gives the same result
-    init_ss, step_ss, gold_ss = (np.random.SeedSequence(ss.entropy, spawn_key=tuple(ss.spawn_key) + (k,),
-                                                        pool_size=ss.pool_size) for k in range(3))
+    init_ss, step_ss, gold_ss = (
+        np.random.SeedSequence(ss.entropy, spawn_key=tuple(ss.spawn_key) + (k,), pool_size=ss.pool_size)
+        for k in range(3)
+    )
     cs = _Coords(lower, upper, coords)
     lo, hi = cs.lo, cs.hi
     st = SwarmState(R, N, lower.size, T, lo, hi, params)
@@ -517,8 +393,13 @@ def run(method: Method, objective: Callable[[np.ndarray], Any], lower: np.ndarra
     gold = _golden(st, np.random.Generator(np.random.PCG64(gold_ss))) if method.uses_golden else None
     blocks = None
     if T > 0:
-        blocks = _RandomBlocks(np.random.Generator(np.random.PCG64(step_ss)), method.random_shape(st), T,
-                               method.prepared_shape(st), lambda drawn, out: method.prepare_block(st, drawn, out))
+        blocks = _RandomBlocks(
+            np.random.Generator(np.random.PCG64(step_ss)),
+            method.random_shape(st),
+            T,
+            method.prepared_shape(st),
+            lambda drawn, out: method.prepare_block(st, drawn, out),
+        )
     rows = np.arange(R)
     prev = np.empty((R, N))
     prev1, imp1 = prev[0], np.empty(N, dtype=bool)
@@ -527,27 +408,27 @@ def run(method: Method, objective: Callable[[np.ndarray], Any], lower: np.ndarra
     Z, Gf, G = st.Z, st.Gf, st.G
     one = R == 1
     for it in range(1, T + 1):
-        method.step(st, it, blocks.next())          # type: ignore[union-attr]
-        np.maximum(Z, lo, out=Z)                     # Step 5: clamp to the box (= np.clip)
+        method.step(st, it, blocks.next())  # type: ignore[union-attr]
+        np.maximum(Z, lo, out=Z)  # Step 5: clamp to the box (= np.clip)
         np.minimum(Z, hi, out=Z)
         F = evaluate(st.Pf if method.uses_pbest else Gf[:, None])
         if one:
             f = F[0]
             i0 = int(f.argmin())
             fmin = float(f[i0])
-            if fmin != fmin:                         # NaN somewhere (argmin finds the first): counts as +inf
+            if fmin != fmin:  # NaN somewhere (argmin finds the first): counts as +inf
                 F = _nan_to_inf(F)
                 f = F[0]
                 i0 = int(f.argmin())
                 fmin = float(f[i0])
-            if gold is not None:                     # improved[n]: point n beats everything evaluated before it
+            if gold is not None:  # improved[n]: point n beats everything evaluated before it
                 if fmin < Gf[0]:
                     prev1[0] = Gf[0]
                     prev1[1:] = f[:-1]
                     np.minimum.accumulate(prev1, out=prev1)
                     np.less(f, prev1, out=imp1)
                     gold.narrow_one(imp1)
-                else:                                # nothing beat the best so far
+                else:  # nothing beat the best so far
                     gold.narrow_one(None, N)
                 st.x1, st.x2 = gold.coefficients_one()
         else:
@@ -555,7 +436,7 @@ def run(method: Method, objective: Callable[[np.ndarray], Any], lower: np.ndarra
                 F = _nan_to_inf(F)
             if gold is not None:
                 _narrow_batch(gold, st, F, prev)
-        if method.uses_pbest:                        # eq. (19)
+        if method.uses_pbest:  # eq. (19)
             np.less(F, st.Pf, out=better)
             if better.any():
                 np.copyto(st.Pf, F, where=better)
@@ -574,6 +455,6 @@ def run(method: Method, objective: Callable[[np.ndarray], Any], lower: np.ndarra
                 G[imp, 0, :] = Z[rows[imp], i[imp], :]
             hist[:, it] = Gf
         if stop is not None and stop.stalled(it, Gf):
-            hist = hist[:, :it + 1]
+            hist = hist[:, : it + 1]
             break
     return cs.problem_point(st.G[:, 0, :]), st.Gf.copy(), hist

@@ -4,18 +4,19 @@ from __future__ import annotations
 
 import math
 import numbers
-from typing import Any, Callable
+from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 
 from ..errors import UsageError
 from ..methods import COORDS, SWARM_METHODS
 from ._core import Method, SwarmResult, make_seed_sequence, run
-from .stopping import StallRule
 from .goldsa import GoldSA
 from .goldspso import GoldSPSO
 from .pso import CFPSO, BasicPSO
 from .spso import SPSO
+from .stopping import StallRule
 
 __all__ = ["minimize", "METHODS", "get_method", "default_params"]
 
@@ -84,12 +85,12 @@ def _params(m: Method, params: dict[str, Any] | None) -> dict[str, Any]:
         raise UsageError(f"params must be a dict, got {type(params).__name__}")
     for key, value in (params or {}).items():
         if key not in m.defaults and not (m.name == "cfpso" and key == "chi"):
-            raise UsageError(f"unknown parameter {key!r} for method {m.name!r} "
-                             f"(known: {', '.join(m.defaults)})")
+            raise UsageError(f"unknown parameter {key!r} for method {m.name!r} (known: {', '.join(m.defaults)})")
         if key in m.choices:
             if value not in m.choices[key]:
-                raise UsageError(f"parameter {key} of {m.name!r} must be one of "
-                                 f"{', '.join(m.choices[key])}, got {value!r}")
+                raise UsageError(
+                    f"parameter {key} of {m.name!r} must be one of {', '.join(m.choices[key])}, got {value!r}"
+                )
             p[key] = value
             continue
         try:
@@ -102,10 +103,22 @@ def _params(m: Method, params: dict[str, Any] | None) -> dict[str, Any]:
     return m.resolve(p)
 
 
-def minimize(objective: Callable[[np.ndarray], Any], lower: Any, upper: Any, method: str = "goldspso",
-             particles: int = 50, iterations: int = 300, seed: Any = 1, runs: int | None = None,
-             coords: str = "centered", params: dict[str, Any] | None = None, *,
-             dim: int | None = None, patience: int | None = None, stall_tol: float = 1e-9) -> SwarmResult:
+def minimize(
+    objective: Callable[[np.ndarray], Any],
+    lower: Any,
+    upper: Any,
+    method: str = "goldspso",
+    particles: int = 50,
+    iterations: int = 300,
+    seed: Any = 1,
+    runs: int | None = None,
+    coords: str = "centered",
+    params: dict[str, Any] | None = None,
+    *,
+    dim: int | None = None,
+    patience: int | None = None,
+    stall_tol: float = 1e-9,
+) -> SwarmResult:
     """Minimise a batch objective over a box with a swarm optimizer.
 
     Parameters
@@ -172,6 +185,7 @@ def minimize(objective: Callable[[np.ndarray], Any], lower: Any, upper: Any, met
     x, f, hist = run(m, objective, lo, hi, R, N, T, ss, coords, p, stop)
     evals = N * hist.shape[1]
     if runs is None:
-        return SwarmResult(x=x[0], f=float(f[0]), history=hist[0], evaluations=evals, method=m.name,
-                           params=p, coords=coords)
+        return SwarmResult(
+            x=x[0], f=float(f[0]), history=hist[0], evaluations=evals, method=m.name, params=p, coords=coords
+        )
     return SwarmResult(x=x, f=f, history=hist, evaluations=evals, method=m.name, params=p, coords=coords)

@@ -11,14 +11,26 @@ functions, ranges and optima, and Ackley's floating-point optimum:
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable
 
 import numpy as np
 
-__all__ = ["sphere", "schwefel_222", "schwefel_221", "step", "quartic_noise", "ackley",
-           "griewank", "penalized2", "penalty_u", "Benchmark", "BENCHMARKS", "FUNCTIONS",
-           "make_objective"]
+__all__ = [
+    "sphere",
+    "schwefel_222",
+    "schwefel_221",
+    "step",
+    "quartic_noise",
+    "ackley",
+    "griewank",
+    "penalized2",
+    "penalty_u",
+    "Benchmark",
+    "BENCHMARKS",
+    "FUNCTIONS",
+    "make_objective",
+]
 
 _TWO_PI = 2.0 * math.pi
 _THREE_PI = 3.0 * math.pi
@@ -184,12 +196,12 @@ def penalized2(x: np.ndarray) -> np.ndarray:
     x = _arr(x)
     s = np.multiply(x, _THREE_PI)
     np.sin(s, out=s)
-    s *= s                                   # sin^2(3 pi x_i), i = 1..D
+    s *= s  # sin^2(3 pi x_i), i = 1..D
     xm = x - 1.0
-    xm *= xm                                 # (x_i - 1)^2
+    xm *= xm  # (x_i - 1)^2
     xl = x[..., -1]
     sl = np.sin(_TWO_PI * xl)
-    sl *= sl                                 # sin^2(2 pi x_D)
+    sl *= sl  # sin^2(2 pi x_D)
     s1 = s[..., 1:]
     s1 += 1.0
     inner = np.einsum("...i,...i->...", xm[..., :-1], s1)
@@ -209,13 +221,13 @@ def penalized2(x: np.ndarray) -> np.ndarray:
 class Benchmark:
     """One Table 2 function: its callable, search range and known minimum."""
 
-    name: str            # "F1" ... "F8"
-    title: str           # human name
+    name: str  # "F1" ... "F8"
+    title: str  # human name
     func: Callable[..., np.ndarray]
     lower: float
     upper: float
-    minimum: float       # theoretical minimum value
-    argmin: float        # the minimiser is argmin * ones(D)
+    minimum: float  # theoretical minimum value
+    argmin: float  # the minimiser is argmin * ones(D)
     noisy: bool = False  # F5: takes an ``rng`` argument
 
 
@@ -233,8 +245,7 @@ BENCHMARKS: dict[str, Benchmark] = {
 FUNCTIONS: tuple[str, ...] = tuple(BENCHMARKS)
 
 
-def make_objective(name: str, rng: np.random.Generator | int | None = None
-                   ) -> Callable[[np.ndarray], np.ndarray]:
+def make_objective(name: str, rng: np.random.Generator | int | None = None) -> Callable[[np.ndarray], np.ndarray]:
     """Return the batch objective ``X (..., N, D) -> (..., N)`` for ``name``.
 
     For the noisy F5 the noise comes from ``rng`` (a Generator, or a seed for

@@ -9,17 +9,19 @@ reference code does; ``"component"`` draws them per particle and dimension);
 the best point found so far (Gold-SA keeps no personal bests).  ``x1``, ``x2``
 are the golden-section coefficients of eq. (26)–(27) whose interval
 ``[a, b]``, starting at ``[-pi, pi]``, narrows after every evaluated point as
-described in :class:`woodctl.swarm._core.GoldenSection`.  Positions start
+described in :class:`woodctl.swarm.golden.GoldenSection`.  Positions start
 uniform in the box and are clamped to it after each move.
 """
 
 from __future__ import annotations
 
 import math
+from typing import Any, ClassVar
 
 import numpy as np
 
-from ._core import TAU, GoldenSection, Method, SwarmState
+from ._core import Method, SwarmState
+from .golden import TAU, GoldenSection
 
 __all__ = ["GoldSA", "GoldenMethod", "GoldenSection", "TAU", "golden_sine_term"]
 
@@ -36,7 +38,7 @@ def golden_sine_term(st: SwarmState, s: np.ndarray, u2: np.ndarray) -> np.ndarra
     """
     b = st.buf[0]
     np.multiply(st.Z, st.x2, out=b)
-    np.subtract(st.x1 * st.G, b, out=b)           # x1 G - x2 X
+    np.subtract(st.x1 * st.G, b, out=b)  # x1 G - x2 X
     np.abs(b, out=b)
     b *= u2
     b *= s
@@ -48,7 +50,7 @@ class GoldenMethod(Method):
 
     n_random = 2
     uses_golden = True
-    choices = {"random_per": ("particle", "component")}
+    choices: ClassVar[dict[str, tuple[str, ...]]] = {"random_per": ("particle", "component")}
 
     def random_shape(self, st: SwarmState) -> tuple[int, ...]:
         per_dim = st.D if st.params.get("random_per") == "component" else 1
@@ -75,11 +77,11 @@ class GoldSA(GoldenMethod):
     """Gold-SA, eq. (25) with the golden-section coefficients of eq. (26)–(28)."""
 
     name = "goldsa"
-    defaults = {"a0": -math.pi, "b0": math.pi, "random_per": "particle"}
+    defaults: ClassVar[dict[str, Any]] = {"a0": -math.pi, "b0": math.pi, "random_per": "particle"}
     uses_pbest = False
 
     def step(self, st: SwarmState, it: int, rnd: np.ndarray) -> None:
         b = golden_sine_term(st, rnd[0], rnd[1])
-        st.Z *= rnd[2]                           # X |sin R1|
-        b *= math.pi                             # R2 = pi U2
+        st.Z *= rnd[2]  # X |sin R1|
+        b *= math.pi  # R2 = pi U2
         st.Z -= b

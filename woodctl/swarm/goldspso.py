@@ -19,7 +19,7 @@ S-curve inertia + the golden-sine position update with acceleration factor.
 from __future__ import annotations
 
 import math
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 
@@ -61,12 +61,20 @@ class GoldSPSO(GoldenMethod):
     """GoldS-PSO, eq. (23), (24), (30), (19) and Step 5."""
 
     name = "goldspso"
-    defaults = {"c1": 1.0, "c2": 1.0, "lam": 0.7298, "w_max": 0.9, "w_min": 0.4,
-                "a0": -math.pi, "b0": math.pi, "random_per": "particle"}
+    defaults: ClassVar[dict[str, Any]] = {
+        "c1": 1.0,
+        "c2": 1.0,
+        "lam": 0.7298,
+        "w_max": 0.9,
+        "w_min": 0.4,
+        "a0": -math.pi,
+        "b0": math.pi,
+        "random_per": "particle",
+    }
 
     def init_positions(self, st: SwarmState, rng: np.random.Generator) -> None:
         k1 = rng.random((st.R, st.D))
-        k = circle_sequence(k1, st.N)            # (N, R, D)
+        k = circle_sequence(k1, st.N)  # (N, R, D)
         span = np.subtract(st.hi, st.lo)
         np.multiply(k.transpose(1, 0, 2), span, out=st.Z)
         st.Z += st.lo
@@ -75,12 +83,12 @@ class GoldSPSO(GoldenMethod):
         p: dict[str, Any] = st.params
         lam = p["lam"]
         w = s_curve_inertia(it, st.T, p["w_min"], p["w_max"])
-        b = golden_sine_term(st, rnd[0], rnd[1])     # U2 sin R1 |x1 G - x2 X|
+        b = golden_sine_term(st, rnd[0], rnd[1])  # U2 sin R1 |x1 G - x2 X|
         d = st.buf[1]
-        np.subtract(st.P, st.Z, out=d)               # P - X
-        d *= rnd[2]                                  # |sin R1| (P - X)
+        np.subtract(st.P, st.Z, out=d)  # P - X
+        d *= rnd[2]  # |sin R1| (P - X)
         d *= lam * p["c1"]
         st.Z *= lam * w
         st.Z += d
-        b *= lam * p["c2"] * math.pi                 # R2 = pi U2
+        b *= lam * p["c2"] * math.pi  # R2 = pi U2
         st.Z -= b

@@ -22,7 +22,7 @@ after each move positions are clamped to the box (velocity kept).
 from __future__ import annotations
 
 import math
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 
@@ -61,7 +61,7 @@ class BasicPSO(_VelocityPSO):
     """Basic PSO: eq. (20)–(21) with inertia weight omega = 1, velocity clamp."""
 
     name = "pso"
-    defaults = {"c1": 2.0, "c2": 2.0, "w": 1.0, "vmax_frac": 0.2}
+    defaults: ClassVar[dict[str, Any]] = {"c1": 2.0, "c2": 2.0, "w": 1.0, "vmax_frac": 0.2}
 
     def resolve(self, params: dict[str, Any]) -> dict[str, Any]:
         self._check(params)
@@ -80,7 +80,7 @@ class CFPSO(_VelocityPSO):
     """Constriction-factor PSO (Clerc & Kennedy 2002)."""
 
     name = "cfpso"
-    defaults = {"c1": 2.05, "c2": 2.05, "vmax_frac": 0.5}
+    defaults: ClassVar[dict[str, Any]] = {"c1": 2.05, "c2": 2.05, "vmax_frac": 0.5}
 
     def resolve(self, params: dict[str, Any]) -> dict[str, Any]:
         self._check(params)

@@ -10,7 +10,7 @@ Positions start uniform in the box and are clamped to it after each move.
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 
@@ -28,7 +28,7 @@ class SPSO(Method):
     """Velocity-free PSO, eq. (22)."""
 
     name = "spso"
-    defaults = {"c1": 2.0, "c2": 2.0, "w_max": 0.9, "w_min": 0.4}
+    defaults: ClassVar[dict[str, Any]] = {"c1": 2.0, "c2": 2.0, "w_max": 0.9, "w_min": 0.4}
     n_random = 2
 
     def step(self, st: SwarmState, it: int, rnd: np.ndarray) -> None:

@@ -28,7 +28,7 @@ class StallRule:
 
     def stalled(self, it: int, Gf: np.ndarray) -> bool:
         """Update with the bests after iteration ``it``; True when every run has stalled."""
-        if Gf.size == 1:                              # plain floats: cheaper
+        if Gf.size == 1:  # plain floats: cheaper
             if float(Gf[0]) < float(self.ref[0]) - self.tol:
                 self.ref[0] = Gf[0]
                 self.last[0] = it
