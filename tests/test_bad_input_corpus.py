@@ -397,3 +397,17 @@ def test_bad_input(tmp_path, capsys, plan_doc, cid, kind, payload, args, code, n
         assert n in error_lines[0] or (cid == "no-command" and n in err), (n, err)
     if code != 1:                                      # nothing written (exit 1 plans are written on purpose)
         assert sorted(p.name for p in out.rglob("*")) == ["file"], list(out.rglob("*"))
+
+
+def test_huge_but_finite_coefficients_plot_and_verify_without_warnings(tmp_path, capsys, plan_doc):
+    d = copy.deepcopy(plan_doc)
+    d["coefficients"][0][1][3] = 1e300
+    f = tmp_path / "p.json"
+    f.write_text(json.dumps(d))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert main(["plot", str(f), "--out", str(tmp_path / "x.png")]) == 0
+        assert main(["plot", str(f), "--cartesian", "--out", str(tmp_path / "y.png")]) == 0
+        assert main(["verify", str(f)]) == 1
+    err = capsys.readouterr().err
+    assert "Warning" not in err and len(err.strip().splitlines()) == 1
