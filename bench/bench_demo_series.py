@@ -18,7 +18,7 @@ when neither was.  The steal time of /proc/stat over the run is printed too.
 2 ms (run time and run-queue wait per thread, ns) and names, for every missed
 deadline, the threads that ran during it.
 
-    python bench/bench_demo_series.py --runs 50 --cycle-ms 2 [--jsonl FILE] [--threads] [-- DEMO ARGS]
+    python bench/bench_demo_series.py --runs 50 --cycle-ms 2 [--jsonl FILE] [--threads] [--trace] [-- DEMO ARGS]
     python bench/bench_demo_series.py --summary FILE [FILE ...]
 
 Run it under ``woodctl-quiet`` in chunks (``--runs 10 --jsonl F`` appends; ``--summary F`` sums up).
@@ -309,7 +309,7 @@ def steal_per_cpu() -> list[int]:
 
 
 def one_run(i: int, cycle_ms: float, demo_args: list[str], control: ControlLoops, sample_threads: bool,
-            trace: SchedTrace | None = None) -> dict:
+            trace: SchedTrace | None = None, wrapper: str | None = None) -> dict:
     hz = os.sysconf("SC_CLK_TCK")
     with tempfile.TemporaryDirectory() as d:
         rep = pathlib.Path(d) / "r.json"
@@ -317,7 +317,8 @@ def one_run(i: int, cycle_ms: float, demo_args: list[str], control: ControlLoops
         if trace is not None:
             trace.start()
         a = time.perf_counter_ns()
-        p = subprocess.Popen([sys.executable, "-m", "woodctl.cli", "demo", "--cycle-ms", f"{cycle_ms:g}",
+        cmd = [sys.executable, wrapper] if wrapper else [sys.executable, "-m", "woodctl.cli"]
+        p = subprocess.Popen([*cmd, "demo", "--cycle-ms", f"{cycle_ms:g}",
                               "--json", str(rep), *demo_args], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                              text=True, cwd=ROOT)
         sampler = ThreadSampler(p.pid) if sample_threads else None
@@ -457,6 +458,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--threads", action="store_true", help="sample per-thread run time of the demo (2 ms)")
     ap.add_argument("--control-policy", choices=("fifo", "other"), default="fifo",
                     help="scheduling of the control loops (other: SCHED_OTHER, for experiments)")
+    ap.add_argument("--wrapper", default=None, metavar="SCRIPT",
+                    help="run 'python SCRIPT demo ...' instead of 'python -m woodctl.cli demo ...' (experiments)")
     ap.add_argument("--trace", action="store_true", help="kernel scheduler trace (ftrace) of every run")
     ap.add_argument("--summary", nargs="+", default=None, metavar="FILE", help="summarize JSONL files and exit")
     a = ap.parse_args(argv)
@@ -471,7 +474,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"# {a.runs} runs of woodctl demo --cycle-ms {a.cycle_ms:g} {' '.join(demo_args)}; control loops on "
               f"CPUs {control.cpus}; load {os.getloadavg()[0]:.2f}; {time.strftime('%H:%M:%S')}", flush=True)
         for i in range(a.runs):
-            rec = one_run(i, a.cycle_ms, demo_args, control, a.threads, trace)
+            rec = one_run(i, a.cycle_ms, demo_args, control, a.threads, trace, a.wrapper)
             rec["clock"] = time.strftime("%H:%M:%S")
             recs.append(rec)
             print(line(rec), flush=True)

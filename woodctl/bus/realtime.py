@@ -22,8 +22,10 @@ from typing import Any
 
 __all__ = ["RealtimeSetup", "pin_process", "LOOP_PRIORITY", "HELPER_PRIORITY_BELOW", "SWITCH_INTERVAL_S"]
 
-#: SCHED_FIFO priority of the loop thread.
-LOOP_PRIORITY = 50
+#: SCHED_FIFO priority of the loop thread: above the kernel's threaded interrupts and other real-time programs
+#: at the default 50 (a program at 50 that runs for 70 ms on the loop's CPU stalled a 2 ms loop at 50;
+#: docs/results.md §4).
+LOOP_PRIORITY = 80
 #: The receive thread runs this far below the loop (SCHED_FIFO); None keeps it SCHED_OTHER.
 HELPER_PRIORITY_BELOW: int | None = 10
 #: GIL switch interval while the loop runs (s); Python's default is 5 ms.  With only the receive thread
