@@ -21,18 +21,19 @@ from woodctl.cli import main
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 PAPER = str(ROOT / "examples" / "paper.toml")
+FIXED_PLAN: list[str] = []
 COMMANDS = {
     "plan": lambda out: ["plan", PAPER, "--out", out],
-    "plot": lambda out: ["plot", str(ROOT / "tests" / "_fixed_plan.json"), "--out", out],
+    "plot": lambda out: ["plot", FIXED_PLAN[0], "--out", out],
 }
 
 
 @pytest.fixture(scope="module", autouse=True)
-def fixed_plan():
-    path = ROOT / "tests" / "_fixed_plan.json"
+def fixed_plan(tmp_path_factory):
+    path = tmp_path_factory.mktemp("fixed") / "fixed_plan.json"
     assert main(["plan", PAPER, "--method", "fixed", "--times", "5,5,5", "--out", str(path)]) == 0
-    yield path
-    path.unlink()
+    FIXED_PLAN[:] = [str(path)]
+    return path
 
 
 def _run(args, limit=None, cwd=ROOT):
