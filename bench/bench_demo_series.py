@@ -242,7 +242,7 @@ def explain(events: list, dl: int, wake: int, loop_tid: int, loop_cpu: int, name
     wk = [e[0] for e in win if e[2] == "sched_wakeup" and int(e[3].get("pid", -1)) == loop_tid and e[0] <= wake]
     t_wk = wk[-1] if wk else None
     # time each pid ran per CPU in [t_wk or dl - 0.3 ms, wake]
-    lo = t_wk if t_wk is not None else dl - 300_000
+    lo = dl - SPIN_NS - 200_000          # from just before the loop should have woken
     ran: dict[tuple[int, int], int] = {}
     cur: dict[int, tuple[int, int]] = {}
     blocked = 0
@@ -437,6 +437,12 @@ def summary(recs: list[dict]) -> str:
                        f"median CPU/cycle p50 {statistics.median(cpu):.1f} us")
         out.append(f"  missed-deadline events (>= 1 cycle): {len(ev)}; control loops late at the same time: "
                    + (", ".join(f"{k} {v}" for k, v in sorted(cls.items())) or "-"))
+        own: dict[str, int] = {}
+        for e in ev:
+            if e["phase"] in ("host", "cpu", "own", "unknown"):      # the executor's own attribution (new reports)
+                own[e["phase"]] = own.get(e["phase"], 0) + 1
+        if own:
+            out.append("  the executor's attribution: " + ", ".join(f"{k} {v}" for k, v in sorted(own.items())))
         out.append(f"  control loop largest stall per run: median {statistics.median(ctl):.1f} ms, max "
                    f"{max(ctl):.1f} ms; runs with a stall >= 10 ms: {sum(c >= 10 for c in ctl)}")
     return "\n".join(out)

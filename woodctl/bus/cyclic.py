@@ -25,6 +25,7 @@ from collections.abc import Callable
 import can
 
 from . import cia402
+from .hostwatch import grid_time
 from .log import FrameLog
 from .phases import LoopLogic, LoopResult
 from .realtime import RealtimeSetup
@@ -173,7 +174,8 @@ class CyclicLoop:
         rt = realtime if realtime is not None else RealtimeSetup(enabled=False)
         with rt:
             self.logic.host.loop_cpu = rt.loop_cpu
-            self.start(self.clock() + 2 * self.cycle_ns)
+            # deadlines on the grid k * cycle of CLOCK_MONOTONIC: the freeze probes wake half a cycle off it
+            self.start(grid_time(self.clock() + self.cycle_ns, self.cycle_ns))
             self.running = True
             try:
                 logic = self.logic

@@ -355,6 +355,7 @@ def execute(prep: Prepared, on_ready: Callable[[], None] | None = None) -> RunOu
             probes=o.realtime,
             bus_kwargs=o.bus_kwargs,
             log_flag=o.log_flag,
+            cycle_ns=round(o.cycle_s * 1e9),
         )
         with session as s:
             try:

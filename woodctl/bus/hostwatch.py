@@ -38,8 +38,17 @@ _READY = _REC.pack(0, 0)
 _FAILED = _REC.pack(-1, 0)
 
 
-def probe_main(cpu: int) -> None:
-    """The probe process: report late 1 ms wake-ups on ``cpu`` as records on stdout."""
+def grid_time(now_ns: int, period_ns: int, phase_ns: int = 0) -> int:
+    """The first time after ``now_ns`` on the grid ``k * period_ns + phase_ns`` (CLOCK_MONOTONIC)."""
+    return ((now_ns - phase_ns) // period_ns + 1) * period_ns + phase_ns
+
+
+def probe_main(cpu: int, period_ns: int = PROBE_PERIOD_NS, phase_ns: int = 0) -> None:
+    """The probe process: wake on the grid ``k * period + phase`` on ``cpu``; report late wake-ups on stdout.
+
+    The executor's loop keeps its deadlines on the grid ``k * cycle``; its probes wake half a cycle later,
+    when the loop sleeps, so that a probe never delays a deadline.
+    """
     out = sys.stdout.fileno()
     try:
         os.sched_setaffinity(0, {cpu})
@@ -50,7 +59,7 @@ def probe_main(cpu: int) -> None:
     gc.disable()
     os.write(out, _READY)
     perf, sleep, pack = time.perf_counter_ns, time.sleep, _REC.pack
-    t = perf() + PROBE_PERIOD_NS
+    t = grid_time(perf(), period_ns, phase_ns)
     while True:
         rem = t - perf()
         if rem > 0:
@@ -64,7 +73,7 @@ def probe_main(cpu: int) -> None:
                 pass  # the executor stopped reading: drop
             except OSError:
                 return  # the executor is gone
-        t = now + PROBE_PERIOD_NS if late >= PROBE_PERIOD_NS else t + PROBE_PERIOD_NS
+        t = grid_time(now, period_ns, phase_ns) if late >= period_ns else t + period_ns
 
 
 class FreezeProbe:
@@ -79,11 +88,14 @@ class FreezeProbe:
         self._buf = b""
 
     @classmethod
-    def start(cls, cpu: int, timeout_s: float = 5.0) -> FreezeProbe | None:
-        """Start a probe on ``cpu``; None when SCHED_FIFO or the CPU is refused (or it does not start)."""
+    def start(
+        cls, cpu: int, period_ns: int = PROBE_PERIOD_NS, phase_ns: int = 0, timeout_s: float = 5.0
+    ) -> FreezeProbe | None:
+        """Start a probe on ``cpu`` waking on ``k * period_ns + phase_ns``; None when SCHED_FIFO or the CPU is
+        refused (or it does not start)."""
         try:
             proc = subprocess.Popen(
-                [sys.executable, "-m", "woodctl.bus.hostwatch", str(cpu)],
+                [sys.executable, "-m", "woodctl.bus.hostwatch", str(cpu), str(period_ns), str(phase_ns)],
                 stdout=subprocess.PIPE,
                 stdin=subprocess.DEVNULL,
                 stderr=subprocess.DEVNULL,
@@ -278,4 +290,4 @@ class HostWatch:
 
 
 if __name__ == "__main__":
-    probe_main(int(sys.argv[1]))
+    probe_main(*(int(a) for a in sys.argv[1:4]))

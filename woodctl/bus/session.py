@@ -68,8 +68,10 @@ class BusSession:
         probes: bool = False,
         bus_kwargs: dict[str, Any] | None = None,
         log_flag: str = "--log",
+        cycle_ns: int = 1_000_000,
     ):
         self.log_flag = log_flag
+        self.cycle_ns = cycle_ns
         self.args = (interface, channel, bitrate, dict(bus_kwargs or {}))
         self.nodes = list(nodes)
         self.log_path = log_path
@@ -90,7 +92,7 @@ class BusSession:
             self.receiver = Receiver(self.bus, self.feedback, self.log, self.network).start()
             if self.want_probes:
                 for cpu in sorted(os.sched_getaffinity(0)):
-                    p = FreezeProbe.start(cpu)
+                    p = FreezeProbe.start(cpu, self.cycle_ns, self.cycle_ns // 2)  # mid-cycle: the loop sleeps
                     if p is not None:
                         self.probes.append(p)
         except BaseException:
