@@ -11,33 +11,50 @@ from __future__ import annotations
 
 import math
 import time
-from typing import Any, Sequence
+from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 
 from .errors import InfeasibleError, UsageError
-from .tolerance import TIME_TOL
-from .trajectory import Plan, limits_of
+from .methods import CONSTRAINTS, COORDS, METHODS, MODES
 from .spline import PiecewisePolynomial, check_four_points, coeffs_353
 from .task import MAX_ITERATIONS, MAX_PARTICLES, Task
-from .methods import CONSTRAINTS, COORDS, METHODS, MODES
-from .timing import TimingProblem, combine_max, polish as _polish
+from .timing import TimingProblem, combine_max
+from .timing import polish as _polish
+from .tolerance import TIME_TOL
+from .trajectory import Plan, limits_of
 
 __all__ = ["plan", "plan_from_times", "plan_ipopt", "plan_jerk", "timing_problem", "swarm_memory_bytes", "MEMORY_LIMIT"]
 
 #: Largest estimated memory a swarm plan may allocate (``--particles`` x ``--iterations``), bytes.
 MEMORY_LIMIT = 2 << 30
+#: Smallest improvement of the swarm's best (total time, s) that resets the stopping rule's count.
+STALL_TOL = 1e-9
 
 
 def timing_problem(task: Task, constraints: str = "scale") -> TimingProblem:
     """The 3-5-3 timing problem of a task (all joints, their limits and travel ranges)."""
-    return TimingProblem(check_four_points(task.waypoints, task.source), task.v_max, task.a_max,
-                         task.segment_time_bounds, constraints, [j.name for j in task.joints],
-                         [j.unit for j in task.joints], np.array([j.range for j in task.joints], dtype=float))
+    return TimingProblem(
+        check_four_points(task.waypoints, task.source),
+        task.v_max,
+        task.a_max,
+        task.segment_time_bounds,
+        constraints,
+        [j.name for j in task.joints],
+        [j.unit for j in task.joints],
+        np.array([j.range for j in task.joints], dtype=float),
+    )
 
 
-def plan_from_times(task: Task, times: Sequence[float], method: str = "fixed", mode: str = "fixed",
-                    per_joint: list[dict[str, Any]] | None = None, info: dict[str, Any] | None = None) -> Plan:
+def plan_from_times(
+    task: Task,
+    times: Sequence[float] | np.ndarray,
+    method: str = "fixed",
+    mode: str = "fixed",
+    per_joint: list[dict[str, Any]] | None = None,
+    info: dict[str, Any] | None = None,
+) -> Plan:
     """The 3-5-3 plan of a task for given segment times.
 
     Parameters
@@ -53,8 +70,16 @@ def plan_from_times(task: Task, times: Sequence[float], method: str = "fixed", m
         raise UsageError(f"--times: need three positive segment times, got {list(np.atleast_1d(t))}")
     C = coeffs_353(t, wp)  # (J, 3, 6)
     breaks = np.concatenate([[0.0], np.cumsum(t)])
-    return Plan(PiecewisePolynomial(breaks, C), limits_of(task.joints), wp.copy(), breaks,
-                method=method, mode=mode, per_joint=per_joint, info=info or {})
+    return Plan(
+        PiecewisePolynomial(breaks, C),
+        limits_of(task.joints),
+        wp.copy(),
+        breaks,
+        method=method,
+        mode=mode,
+        per_joint=per_joint,
+        info=info or {},
+    )
 
 
 def _check_times(task: Task, times: Sequence[float]) -> list[float]:
@@ -65,17 +90,20 @@ def _check_times(task: Task, times: Sequence[float]) -> list[float]:
         raise UsageError(f"--times: need three positive segment times, got {t}")
     bad = [x for x in t if not lo * (1 - TIME_TOL) <= x <= hi * (1 + TIME_TOL)]
     if bad:
-        raise UsageError(f"--times: {bad[0]:g} s is outside task.segment_time_bounds [{lo:g}, {hi:g}] s "
-                         f"of {task.source}")
+        raise UsageError(
+            f"--times: {bad[0]:g} s is outside task.segment_time_bounds [{lo:g}, {hi:g}] s of {task.source}"
+        )
     return t
 
 
 def _swarm_settings(task: Task, seed: Any, particles: Any, iterations: Any) -> tuple[int, int, int]:
     """Seed, particles and iterations (flags over the task's ``[optimizer]``), checked and capped."""
     vals = []
-    for flag, v, default, lo, hi in (("--seed", seed, task.optimizer.seed, 0, None),
-                                     ("--particles", particles, task.optimizer.particles, 2, MAX_PARTICLES),
-                                     ("--iterations", iterations, task.optimizer.iterations, 1, MAX_ITERATIONS)):
+    for flag, v, default, lo, hi in (
+        ("--seed", seed, task.optimizer.seed, 0, None),
+        ("--particles", particles, task.optimizer.particles, 2, MAX_PARTICLES),
+        ("--iterations", iterations, task.optimizer.iterations, 1, MAX_ITERATIONS),
+    ):
         v = default if v is None else v
         if isinstance(v, bool) or not isinstance(v, (int, np.integer)):
             raise UsageError(f"{flag}: must be an integer, got {v!r}")
@@ -85,8 +113,10 @@ def _swarm_settings(task: Task, seed: Any, particles: Any, iterations: Any) -> t
     seed_, n, T = vals
     need = swarm_memory_bytes(n, T, task.n_joints)
     if need > MEMORY_LIMIT:
-        raise UsageError(f"--particles: {n} particles x {T} iterations need about {need / 2**30:.1f} GiB "
-                         f"(limit {MEMORY_LIMIT / 2**30:.0f} GiB)")
+        raise UsageError(
+            f"--particles: {n} particles x {T} iterations need about {need / 2**30:.1f} GiB "
+            f"(limit {MEMORY_LIMIT / 2**30:.0f} GiB)"
+        )
     return seed_, n, T
 
 
@@ -101,12 +131,25 @@ def swarm_memory_bytes(particles: int, iterations: int, joints: int) -> int:
     return 8 * (runs * particles * 3 * 12 + particles * joints * 64 * 2 + runs * (iterations + 1)) + (4 << 20)
 
 
-def _swarm(problem_f, D: int, lo: float, hi: float, method: str, particles: int, iterations: int,
-           seed: int, runs: int | None, coords: str):
+def _swarm(objective: Any, prob: TimingProblem, method: str, info: dict[str, Any], runs: int | None) -> Any:
+    """The swarm run of a planning call (its settings in ``info``); records the iterations run."""
     from .swarm import minimize  # numpy-only package
 
-    return minimize(problem_f, np.full(D, lo), np.full(D, hi), method=method, particles=particles,
-                    iterations=iterations, seed=seed, runs=runs, coords=coords)
+    res = minimize(
+        objective,
+        np.full(3, prob.lo),
+        np.full(3, prob.hi),
+        method=method,
+        particles=info["particles"],
+        iterations=info["iterations"],
+        seed=info["seed"],
+        runs=runs,
+        coords=info["coords"],
+        patience=info["patience"] or None,
+        stall_tol=STALL_TOL,
+    )
+    info["iterations_run"] = int(np.shape(res.history)[-1] - 1)
+    return res
 
 
 def plan(
@@ -122,6 +165,7 @@ def plan(
     iterations: int | None = None,
     jerk_scale: float | None = None,
     jerk_intervals: int | None = None,
+    patience: int | None = None,
 ) -> Plan:
     """Plan a trajectory for ``task``.
 
@@ -146,6 +190,10 @@ def plan(
         Coordinates the swarm update runs in (``docs/swarm.md``).
     particles, iterations : int, optional
         Override the task's ``[optimizer]`` settings.
+    patience : int, optional
+        Stop the swarm once its best has not improved by more than 1e-9 s for
+        this many iterations (then the polish); 0 runs every iteration (the
+        paper's fixed count).  Default: the task's ``[optimizer] patience``.
     jerk_scale : float, optional
         For ``jerk``: ``j_max = jerk_scale * a_max`` for every joint (overrides the task's j_max; for studies).
     jerk_intervals : int, optional
@@ -189,8 +237,18 @@ def plan(
     if coords not in COORDS:
         raise UsageError(f"--coords: must be one of {', '.join(COORDS)}, got {coords!r}")
     seed, particles, iterations = _swarm_settings(task, seed, particles, iterations)
-    info: dict[str, Any] = {"constraints": constraints, "polish": polish, "coords": coords, "seed": seed,
-                            "particles": particles, "iterations": iterations}
+    patience = task.optimizer.patience if patience is None else patience
+    if isinstance(patience, bool) or not isinstance(patience, (int, np.integer)) or patience < 0:
+        raise UsageError(f"--patience: must be an integer >= 0, got {patience!r}")
+    info: dict[str, Any] = {
+        "constraints": constraints,
+        "polish": polish,
+        "coords": coords,
+        "seed": seed,
+        "particles": particles,
+        "iterations": iterations,
+        "patience": int(patience),
+    }
     run = _plan_sync if mode == "sync" else _plan_per_joint
     return run(task, timing_problem(task, constraints), method, info)
 
@@ -199,8 +257,7 @@ def _plan_sync(task: Task, prob: TimingProblem, method: str, info: dict[str, Any
     """One swarm over the synchronized problem, then the polish and the exact check."""
     t0 = time.perf_counter()
     seed = info["seed"]
-    res = _swarm(prob.objective(), 3, prob.lo, prob.hi, method, info["particles"], info["iterations"], seed, None,
-                 info["coords"])
+    res = _swarm(prob.objective(), prob, method, info, None)
     x, fx, evals = np.asarray(res.x, dtype=float), float(res.f), int(res.evaluations)
     info["swarm_best"] = fx
     info["history"] = np.asarray(res.history, dtype=float).tolist()
@@ -219,8 +276,7 @@ def _plan_per_joint(task: Task, prob: TimingProblem, method: str, info: dict[str
     t0 = time.perf_counter()
     seed = info["seed"]
     subs = prob.per_joint()
-    res = _swarm(prob.per_joint_batch(), 3, prob.lo, prob.hi, method, info["particles"], info["iterations"], seed,
-                 len(subs), info["coords"])
+    res = _swarm(prob.per_joint_batch(), prob, method, info, len(subs))
     xs = np.atleast_2d(np.asarray(res.x, dtype=float))
     hist = np.atleast_2d(np.asarray(res.history, dtype=float))
     evals = int(res.evaluations)
@@ -234,8 +290,14 @@ def _plan_per_joint(task: Task, prob: TimingProblem, method: str, info: dict[str
         if not bool(sp.feasible(t)):
             raise sp.infeasible_error(t)
         all_t.append(t)
-        per_joint.append({"name": sp.names[0], "segment_times": t.tolist(), "total_time": float(t.sum()),
-                          "history": hist[j].tolist()})
+        per_joint.append(
+            {
+                "name": sp.names[0],
+                "segment_times": t.tolist(),
+                "total_time": float(t.sum()),
+                "history": hist[j].tolist(),
+            }
+        )
     combined = combine_max(np.array(all_t))
     _check_combination(prob, combined, "the per-joint swarm optima")
     info.update(evaluations=evals, seconds=time.perf_counter() - t0, combination="max over joints per segment")
@@ -248,7 +310,8 @@ def _check_combination(prob: TimingProblem, combined: np.ndarray, what: str) -> 
     if e is not None:
         raise InfeasibleError(
             f"{what} combined the paper's way (max per segment, {', '.join(f'{x:.4g}' for x in combined)} s) "
-            f"break a limit: {e.describe()} (use --mode sync)")
+            f"break a limit: {e.describe()} (use --mode sync)"
+        )
 
 
 def plan_ipopt(task: Task, mode: str = "sync") -> Plan:
@@ -287,10 +350,12 @@ def plan_ipopt(task: Task, mode: str = "sync") -> Plan:
     info["combination_max_ratio"] = float(R.max())
     _check_combination(prob, comb, "the per-joint IPOPT optima")
     info["combination_feasible"] = True
-    info["local_optima"] = [[{"segment_times": t.tolist(), "total_time": tot} for t, tot in opt]
-                            for opt in res.local_optima]
-    per_joint = [{"segment_times": res.times[j].tolist(), "total_time": float(res.totals[j])}
-                 for j in range(res.times.shape[0])]
+    info["local_optima"] = [
+        [{"segment_times": t.tolist(), "total_time": tot} for t, tot in opt] for opt in res.local_optima
+    ]
+    per_joint = [
+        {"segment_times": res.times[j].tolist(), "total_time": float(res.totals[j])} for j in range(res.times.shape[0])
+    ]
     return plan_from_times(task, comb, "ipopt", "per-joint", per_joint=per_joint, info=info)
 
 
@@ -317,11 +382,21 @@ def plan_jerk(task: Task, K: int = 20, jerk_scale: float | None = None, warm_sta
     from .reference import solve_jerk
 
     if jerk_scale is not None:
-        if isinstance(jerk_scale, bool) or not isinstance(jerk_scale, (int, float)) or not math.isfinite(
-                jerk_scale) or jerk_scale <= 0:
+        if (
+            isinstance(jerk_scale, bool)
+            or not isinstance(jerk_scale, (int, float))
+            or not math.isfinite(jerk_scale)
+            or jerk_scale <= 0
+        ):
             raise UsageError(f"--jerk-scale: must be a finite number > 0, got {jerk_scale!r}")
         task = task.with_jerk_scale(float(jerk_scale))
     sol = solve_jerk(task, K=K, warm_start=warm_start)
-    return Plan(PiecewisePolynomial(sol.breaks, sol.coeffs), limits_of(task.joints),
-                np.asarray(task.waypoints, float).copy(), sol.waypoint_times, method="jerk", mode="sync",
-                info=sol.info)
+    return Plan(
+        PiecewisePolynomial(sol.breaks, sol.coeffs),
+        limits_of(task.joints),
+        np.asarray(task.waypoints, float).copy(),
+        sol.waypoint_times,
+        method="jerk",
+        mode="sync",
+        info=sol.info,
+    )

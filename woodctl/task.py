@@ -1,4 +1,4 @@
-"""Task files (DESIGN 3.1): loading and every input check.
+"""Task files (docs/design.md, section 4.1): loading and every input check.
 
 A task is a robot (MDH joints with ranges and drive limits), a list of path
 points (joint space, or poses turned into joint space by IK), segment-time
@@ -12,17 +12,28 @@ from __future__ import annotations
 
 import math
 import tomllib
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Any, Mapping, Sequence
+from typing import Any
 
 import numpy as np
 
-from .errors import TaskError
+from ._input import TOML_STRINGS, check_nesting, read_capped
+from .errors import TaskError, one_line
 from .robot import MDHJoint, ik_woodworking
 
-__all__ = ["Joint", "Task", "CanConfig", "OptimizerConfig", "load_task", "task_from_dict", "DEFAULT_TASK", "MAX_PARTICLES",
-           "MAX_ITERATIONS"]
+__all__ = [
+    "Joint",
+    "Task",
+    "CanConfig",
+    "OptimizerConfig",
+    "load_task",
+    "task_from_dict",
+    "DEFAULT_TASK",
+    "MAX_PARTICLES",
+    "MAX_ITERATIONS",
+]
 
 #: The embedded default task (the paper's), shipped inside the package.
 DEFAULT_TASK = Path(__file__).with_name("data") / "paper.toml"
@@ -32,6 +43,14 @@ JOINT_TYPES = ("prismatic", "revolute")
 MAX_PARTICLES = 100_000
 #: Largest swarm iteration count (``[optimizer] iterations``, ``--iterations``).
 MAX_ITERATIONS = 10_000_000
+#: Default patience of the swarm's stopping rule (``[optimizer] patience``; docs/timing.md).
+DEFAULT_PATIENCE = 30
+#: Largest task file read, bytes (docs/inputs.md).
+MAX_TASK_BYTES = 4 << 20
+#: Deepest nesting of arrays and inline tables in a task file (a pose list is 3 deep).
+MAX_TASK_NESTING = 32
+#: Largest executor cycle ``[can] cycle_ms``, ms.
+MAX_CYCLE_MS = 1000.0
 
 
 @dataclass(frozen=True)
@@ -66,11 +85,12 @@ class Joint:
 
 @dataclass(frozen=True)
 class OptimizerConfig:
-    """Swarm settings: population size, iterations, seed."""
+    """Swarm settings: population size, iterations, seed, and the stopping rule's patience (0: off)."""
 
     particles: int = 50
     iterations: int = 300
     seed: int = 1
+    patience: int = DEFAULT_PATIENCE
 
 
 @dataclass(frozen=True)
@@ -165,7 +185,7 @@ class Task:
         """The MDH chain."""
         return tuple(j.mdh for j in self.joints)
 
-    def with_jerk_scale(self, scale: float) -> "Task":
+    def with_jerk_scale(self, scale: float) -> Task:
         """A copy with ``j_max = scale * a_max`` for every joint."""
         return replace(self, joints=tuple(replace(j, j_max=scale * j.a_max) for j in self.joints))
 
@@ -174,6 +194,7 @@ class Task:
 # validation helpers
 # ---------------------------------------------------------------------------
 
+
 class _Ctx:
     def __init__(self, source: str):
         self.source = source
@@ -181,8 +202,16 @@ class _Ctx:
     def fail(self, field_name: str, msg: str) -> TaskError:
         return TaskError(f"{self.source}: {field_name}: {msg}")
 
-    def number(self, tbl: Mapping[str, Any], key: str, where: str, *, default: Any = ..., positive: bool = False,
-               nonneg: bool = False) -> float:
+    def number(
+        self,
+        tbl: Mapping[str, Any],
+        key: str,
+        where: str,
+        *,
+        default: Any = ...,
+        positive: bool = False,
+        nonneg: bool = False,
+    ) -> float:
         name = f"{where}.{key}" if where else key
         if key not in tbl:
             if default is ...:
@@ -200,7 +229,9 @@ class _Ctx:
             raise self.fail(name, f"must be >= 0, got {v!r}")
         return v
 
-    def integer(self, tbl: Mapping[str, Any], key: str, where: str, default: int, lo: int = 1, hi: int | None = None) -> int:
+    def integer(
+        self, tbl: Mapping[str, Any], key: str, where: str, default: int, lo: int = 1, hi: int | None = None
+    ) -> int:
         name = f"{where}.{key}"
         if key not in tbl:
             return default
@@ -239,8 +270,9 @@ class _Ctx:
             raise self.fail(name, f"rows must have {ncols} values (one per joint), got {m.shape[1]}")
         return m
 
-    def per_joint(self, tbl: Mapping[str, Any], key: str, where: str, n: int, default: Sequence[float],
-                  positive: bool = True) -> tuple[float, ...]:
+    def per_joint(
+        self, tbl: Mapping[str, Any], key: str, where: str, n: int, default: Sequence[float], positive: bool = True
+    ) -> tuple[float, ...]:
         name = f"{where}.{key}"
         if key not in tbl:
             return tuple(float(x) for x in default)
@@ -282,8 +314,11 @@ def _parse_joint(ctx: _Ctx, tbl: Any, i: int) -> Joint:
     rng = tbl.get("range")
     if rng is None:
         raise ctx.fail(f"{where}.range", "missing")
-    if (not isinstance(rng, list) or len(rng) != 2
-            or any(isinstance(x, bool) or not isinstance(x, (int, float)) or not math.isfinite(float(x)) for x in rng)):
+    if (
+        not isinstance(rng, list)
+        or len(rng) != 2
+        or any(isinstance(x, bool) or not isinstance(x, (int, float)) or not math.isfinite(float(x)) for x in rng)
+    ):
         raise ctx.fail(f"{where}.range", f"must be [lower, upper] with finite numbers, got {_short(rng)}")
     if not rng[0] < rng[1]:
         raise ctx.fail(f"{where}.range", f"lower must be < upper, got {rng!r}")
@@ -302,19 +337,40 @@ def _parse_joint(ctx: _Ctx, tbl: Any, i: int) -> Joint:
     )
 
 
-def _parse_can(ctx: _Ctx, tbl: Any, joints: Sequence[Joint]) -> CanConfig:
+def _eds_path(ctx: _Ctx, eds: Any, base_dir: Path | None) -> str | None:
+    """``[can] eds`` resolved against the task file's folder; it must be an existing regular file."""
+    if eds is None:
+        return None
+    if not isinstance(eds, str) or not eds.strip():
+        raise ctx.fail("can.eds", f"must be a path string, got {_short(eds)}")
+    p = Path(eds).expanduser()
+    if not p.is_absolute():
+        p = (base_dir or Path.cwd()) / p
+    if not p.exists():
+        raise ctx.fail("can.eds", f"{str(p)!r} does not exist (a relative path is taken from the task file's folder)")
+    if not p.is_file():
+        raise ctx.fail("can.eds", f"{str(p)!r} is not a regular file")
+    return str(p)
+
+
+def _parse_can(ctx: _Ctx, tbl: Any, joints: Sequence[Joint], base_dir: Path | None = None) -> CanConfig:
     where = "can"
     if not isinstance(tbl, dict):
         raise ctx.fail(where, f"must be a table, got {_short(tbl)}")
     _check_keys(ctx, tbl, {f.name for f in CanConfig.__dataclass_fields__.values()}, where)
     n = len(joints)
     nodes = tbl.get("nodes", list(range(1, n + 1)))
-    if (not isinstance(nodes, list) or len(nodes) != n
-            or any(isinstance(x, bool) or not isinstance(x, int) or not 1 <= x <= 127 for x in nodes)):
+    if (
+        not isinstance(nodes, list)
+        or len(nodes) != n
+        or any(isinstance(x, bool) or not isinstance(x, int) or not 1 <= x <= 127 for x in nodes)
+    ):
         raise ctx.fail("can.nodes", f"must be {n} node ids in 1..127 (one per joint), got {_short(nodes)}")
     if len(set(nodes)) != n:
         raise ctx.fail("can.nodes", f"node ids must be distinct, got {nodes!r}")
     cycle = ctx.number(tbl, "cycle_ms", where, default=2.0, positive=True)
+    if cycle > MAX_CYCLE_MS:
+        raise ctx.fail("can.cycle_ms", f"must be at most {MAX_CYCLE_MS:g} ms, got {cycle:.6g}")
     default_cpu = [1e6 if j.type == "prismatic" else 2**20 / (2 * math.pi) for j in joints]
     default_fe = [0.01 if j.type == "prismatic" else 0.02 for j in joints]
     default_tol = [1e-3 if j.type == "prismatic" else 2e-3 for j in joints]
@@ -322,9 +378,7 @@ def _parse_can(ctx: _Ctx, tbl: Any, joints: Sequence[Joint]) -> CanConfig:
     hbt = ctx.integer(tbl, "heartbeat_timeout_ms", where, 3 * hb, lo=1, hi=65535)
     if hbt <= hb:
         raise ctx.fail("can.heartbeat_timeout_ms", f"must be > heartbeat_ms ({hb}), got {hbt}")
-    eds = tbl.get("eds")
-    if eds is not None and not isinstance(eds, str):
-        raise ctx.fail("can.eds", f"must be a path string, got {eds!r}")
+    eds = _eds_path(ctx, tbl.get("eds"), base_dir)
     return CanConfig(
         interface=ctx.string(tbl, "interface", where, default="virtual"),
         channel=str(tbl.get("channel", "woodctl")),
@@ -340,8 +394,79 @@ def _parse_can(ctx: _Ctx, tbl: Any, joints: Sequence[Joint]) -> CanConfig:
     )
 
 
-def task_from_dict(data: Mapping[str, Any], source: str = "<task>") -> Task:
+def _parse_waypoints(
+    ctx: _Ctx, tsk: Mapping[str, Any], joints: Sequence[Joint], base: float, tool: float
+) -> np.ndarray:
+    """``task.waypoints`` (or ``task.waypoints_pose`` through the IK), checked against the joints' ranges."""
+    n = len(joints)
+    if "waypoints" in tsk and "waypoints_pose" in tsk:
+        raise ctx.fail("task.waypoints_pose", "give either waypoints or waypoints_pose, not both")
+    if "waypoints" in tsk:
+        wp = ctx.matrix(tsk["waypoints"], "task.waypoints", ncols=n)
+    elif "waypoints_pose" in tsk:
+        poses = tsk["waypoints_pose"]
+        if not isinstance(poses, list) or not poses:
+            raise ctx.fail("task.waypoints_pose", f"must be a list of 4x4 matrices, got {_short(poses)}")
+        if n != 4 or [j.type for j in joints] != ["prismatic", "prismatic", "revolute", "revolute"]:
+            raise ctx.fail(
+                "task.waypoints_pose", "analytic IK exists only for the 4-axis woodworking chain (P, P, R, R)"
+            )
+        rows = []
+        for i, P in enumerate(poses):
+            M = ctx.matrix(P, f"task.waypoints_pose[{i}]", ncols=4)
+            if M.shape != (4, 4):
+                raise ctx.fail(f"task.waypoints_pose[{i}]", f"must be 4x4, got {M.shape[0]}x{M.shape[1]}")
+            rows.append(
+                ik_woodworking(
+                    M,
+                    [j.mdh for j in joints],
+                    base,
+                    tool,
+                    [j.range for j in joints],
+                    label=f"{ctx.source}: task.waypoints_pose[{i}] (waypoint {i + 1})",
+                )
+            )
+        wp = np.array(rows)
+    else:
+        raise ctx.fail("task.waypoints", "missing (or give waypoints_pose)")
+    if wp.shape[0] < 2:
+        raise ctx.fail("task.waypoints", f"needs at least 2 path points, got {wp.shape[0]}")
+    for i in range(wp.shape[0]):
+        for k, jt in enumerate(joints):
+            lo, hi = jt.range
+            if not lo <= wp[i, k] <= hi:
+                raise ctx.fail(
+                    f"task.waypoints[{i}][{k}]",
+                    f"joint {jt.name} value {wp[i, k]:g} outside its range [{lo:g}, {hi:g}]",
+                )
+    return wp
+
+
+def _parse_optimizer(ctx: _Ctx, opt_raw: Any) -> OptimizerConfig:
+    """The ``[optimizer]`` table (all optional)."""
+    if not isinstance(opt_raw, dict):
+        raise ctx.fail("optimizer", f"must be a table, got {_short(opt_raw)}")
+    _check_keys(ctx, opt_raw, {"particles", "iterations", "seed", "patience"}, "optimizer")
+    return OptimizerConfig(
+        particles=ctx.integer(opt_raw, "particles", "optimizer", 50, lo=2, hi=MAX_PARTICLES),
+        iterations=ctx.integer(opt_raw, "iterations", "optimizer", 300, lo=1, hi=MAX_ITERATIONS),
+        seed=ctx.integer(opt_raw, "seed", "optimizer", 1, lo=0, hi=2**63 - 1),
+        patience=ctx.integer(opt_raw, "patience", "optimizer", DEFAULT_PATIENCE, lo=0, hi=MAX_ITERATIONS),
+    )
+
+
+def task_from_dict(data: Mapping[str, Any], source: str = "<task>", base_dir: str | Path | None = None) -> Task:
     """Validate a parsed TOML document and build a :class:`Task`.
+
+    Parameters
+    ----------
+    data : mapping
+        The parsed document.
+    source : str
+        Names the file in messages.
+    base_dir : path-like, optional
+        Folder that relative paths in the document (``[can] eds``) are taken
+        from: the task file's (default: the working directory).
 
     Raises
     ------
@@ -365,52 +490,19 @@ def task_from_dict(data: Mapping[str, Any], source: str = "<task>") -> Task:
     if not isinstance(tsk, dict):
         raise ctx.fail("task", "missing table [task]")
     _check_keys(ctx, tsk, {"waypoints", "waypoints_pose", "segment_time_bounds"}, "task")
-    n = len(joints)
-    if "waypoints" in tsk and "waypoints_pose" in tsk:
-        raise ctx.fail("task.waypoints_pose", "give either waypoints or waypoints_pose, not both")
-    if "waypoints" in tsk:
-        wp = ctx.matrix(tsk["waypoints"], "task.waypoints", ncols=n)
-    elif "waypoints_pose" in tsk:
-        poses = tsk["waypoints_pose"]
-        if not isinstance(poses, list) or not poses:
-            raise ctx.fail("task.waypoints_pose", f"must be a list of 4x4 matrices, got {_short(poses)}")
-        if n != 4 or [j.type for j in joints] != ["prismatic", "prismatic", "revolute", "revolute"]:
-            raise ctx.fail("task.waypoints_pose", "analytic IK exists only for the 4-axis woodworking chain (P, P, R, R)")
-        rows = []
-        for i, P in enumerate(poses):
-            M = ctx.matrix(P, f"task.waypoints_pose[{i}]", ncols=4)
-            if M.shape != (4, 4):
-                raise ctx.fail(f"task.waypoints_pose[{i}]", f"must be 4x4, got {M.shape[0]}x{M.shape[1]}")
-            rows.append(ik_woodworking(M, [j.mdh for j in joints], base, tool, [j.range for j in joints],
-                                       label=f"{source}: task.waypoints_pose[{i}] (waypoint {i + 1})"))
-        wp = np.array(rows)
-    else:
-        raise ctx.fail("task.waypoints", "missing (or give waypoints_pose)")
-    if wp.shape[0] < 2:
-        raise ctx.fail("task.waypoints", f"needs at least 2 path points, got {wp.shape[0]}")
-    for i in range(wp.shape[0]):
-        for k, jt in enumerate(joints):
-            lo, hi = jt.range
-            if not lo <= wp[i, k] <= hi:
-                raise ctx.fail(f"task.waypoints[{i}][{k}]",
-                               f"joint {jt.name} value {wp[i, k]:g} outside its range [{lo:g}, {hi:g}]")
+    wp = _parse_waypoints(ctx, tsk, joints, base, tool)
     b = tsk.get("segment_time_bounds", [1.0, 5.0])
-    if (not isinstance(b, list) or len(b) != 2
-            or any(isinstance(x, bool) or not isinstance(x, (int, float)) or not math.isfinite(float(x)) for x in b)):
+    if (
+        not isinstance(b, list)
+        or len(b) != 2
+        or any(isinstance(x, bool) or not isinstance(x, (int, float)) or not math.isfinite(float(x)) for x in b)
+    ):
         raise ctx.fail("task.segment_time_bounds", f"must be [lower, upper] with finite numbers, got {_short(b)}")
     if not 0 < b[0] < b[1]:
         raise ctx.fail("task.segment_time_bounds", f"must satisfy 0 < lower < upper, got {b!r}")
 
-    opt_raw = data.get("optimizer", {})
-    if not isinstance(opt_raw, dict):
-        raise ctx.fail("optimizer", f"must be a table, got {_short(opt_raw)}")
-    _check_keys(ctx, opt_raw, {"particles", "iterations", "seed"}, "optimizer")
-    opt = OptimizerConfig(
-        particles=ctx.integer(opt_raw, "particles", "optimizer", 50, lo=2, hi=MAX_PARTICLES),
-        iterations=ctx.integer(opt_raw, "iterations", "optimizer", 300, lo=1, hi=MAX_ITERATIONS),
-        seed=ctx.integer(opt_raw, "seed", "optimizer", 1, lo=0),
-    )
-    can = _parse_can(ctx, data.get("can", {}), joints)
+    opt = _parse_optimizer(ctx, data.get("optimizer", {}))
+    can = _parse_can(ctx, data.get("can", {}), joints, None if base_dir is None else Path(base_dir))
     return Task(
         name=str(robot.get("name", "robot")),
         joints=joints,
@@ -430,7 +522,7 @@ def load_task(path: str | Path | None = None) -> Task:
     Parameters
     ----------
     path : str or Path, optional
-        TOML file (DESIGN 3.1).
+        TOML file (docs/design.md, section 4.1).
 
     Returns
     -------
@@ -439,21 +531,20 @@ def load_task(path: str | Path | None = None) -> Task:
     Raises
     ------
     TaskError
-        Missing or unreadable file, malformed TOML, or any invalid field.
+        Missing or unreadable file, longer than ``MAX_TASK_BYTES`` or nested
+        deeper than ``MAX_TASK_NESTING``, malformed TOML, or any invalid field.
     """
     p = Path(path) if path is not None else DEFAULT_TASK
+    raw = read_capped(p, MAX_TASK_BYTES, "task file")
     try:
-        text = p.read_bytes()
-    except FileNotFoundError:
-        raise TaskError(f"{p}: file not found") from None
-    except IsADirectoryError:
-        raise TaskError(f"{p}: is a directory, expected a task file") from None
-    except OSError as exc:
-        raise TaskError(f"{p}: cannot read ({exc.strerror})") from None
-    try:
-        data = tomllib.loads(text.decode("utf-8"))
+        text = raw.decode("utf-8")
     except UnicodeDecodeError:
         raise TaskError(f"{p}: not a UTF-8 text file") from None
+    check_nesting(text, TOML_STRINGS, MAX_TASK_NESTING, str(p))
+    try:
+        data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
-        raise TaskError(f"{p}: malformed TOML ({exc})") from None
-    return task_from_dict(data, source=str(p))
+        raise TaskError(f"{p}: malformed TOML ({one_line(exc)})") from None
+    except RecursionError:
+        raise TaskError(f"{p}: malformed TOML (nested too deeply)") from None
+    return task_from_dict(data, source=str(p), base_dir=p.parent)

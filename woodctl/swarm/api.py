@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import math
 import numbers
-from typing import Any, Callable
+from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 
@@ -15,6 +16,7 @@ from .goldsa import GoldSA
 from .goldspso import GoldSPSO
 from .pso import CFPSO, BasicPSO
 from .spso import SPSO
+from .stopping import StallRule
 
 __all__ = ["minimize", "METHODS", "get_method", "default_params"]
 
@@ -83,12 +85,12 @@ def _params(m: Method, params: dict[str, Any] | None) -> dict[str, Any]:
         raise UsageError(f"params must be a dict, got {type(params).__name__}")
     for key, value in (params or {}).items():
         if key not in m.defaults and not (m.name == "cfpso" and key == "chi"):
-            raise UsageError(f"unknown parameter {key!r} for method {m.name!r} "
-                             f"(known: {', '.join(m.defaults)})")
+            raise UsageError(f"unknown parameter {key!r} for method {m.name!r} (known: {', '.join(m.defaults)})")
         if key in m.choices:
             if value not in m.choices[key]:
-                raise UsageError(f"parameter {key} of {m.name!r} must be one of "
-                                 f"{', '.join(m.choices[key])}, got {value!r}")
+                raise UsageError(
+                    f"parameter {key} of {m.name!r} must be one of {', '.join(m.choices[key])}, got {value!r}"
+                )
             p[key] = value
             continue
         try:
@@ -101,10 +103,22 @@ def _params(m: Method, params: dict[str, Any] | None) -> dict[str, Any]:
     return m.resolve(p)
 
 
-def minimize(objective: Callable[[np.ndarray], Any], lower: Any, upper: Any, method: str = "goldspso",
-             particles: int = 50, iterations: int = 300, seed: Any = 1, runs: int | None = None,
-             coords: str = "centered", params: dict[str, Any] | None = None, *,
-             dim: int | None = None) -> SwarmResult:
+def minimize(
+    objective: Callable[[np.ndarray], Any],
+    lower: Any,
+    upper: Any,
+    method: str = "goldspso",
+    particles: int = 50,
+    iterations: int = 300,
+    seed: Any = 1,
+    runs: int | None = None,
+    coords: str = "centered",
+    params: dict[str, Any] | None = None,
+    *,
+    dim: int | None = None,
+    patience: int | None = None,
+    stall_tol: float = 1e-9,
+) -> SwarmResult:
     """Minimise a batch objective over a box with a swarm optimizer.
 
     Parameters
@@ -136,6 +150,21 @@ def minimize(objective: Callable[[np.ndarray], Any], lower: Any, upper: Any, met
         Overrides of the method's parameters (see the package docstring).
     dim : int, optional (keyword)
         Dimension when ``lower`` and ``upper`` are both scalars.
+    patience : int, optional (keyword)
+        Stop early once no run's best has improved by more than ``stall_tol``
+        for this many iterations (:class:`~woodctl.swarm.stopping.StallRule`);
+        None (default) runs every iteration.  ``history`` then ends at the
+        iteration the rule fired.
+    stall_tol : float (keyword)
+        Smallest improvement that counts, in units of the objective.
+
+    Notes
+    -----
+    An objective may offer ``objective.refine(X, F, need)``: then ``F`` is a
+    lower bound, made exact in place where ``need`` (R, N) is True.  The
+    swarm asks only for candidates whose bound beats their personal best
+    (the global best for Gold-SA); every other decision is the same for bound
+    and exact value, so the result is that of the exact objective.
 
     Returns
     -------
@@ -150,9 +179,13 @@ def minimize(objective: Callable[[np.ndarray], Any], lower: Any, upper: Any, met
     lo, hi = _bounds(lower, upper, dim)
     p = _params(m, params)
     ss = make_seed_sequence(seed)
-    x, f, hist = run(m, objective, lo, hi, R, N, T, ss, coords, p)
-    evals = N * (T + 1)
+    stop = None
+    if patience is not None:
+        stop = StallRule(_positive_int("patience", patience), float(stall_tol))
+    x, f, hist = run(m, objective, lo, hi, R, N, T, ss, coords, p, stop)
+    evals = N * hist.shape[1]
     if runs is None:
-        return SwarmResult(x=x[0], f=float(f[0]), history=hist[0], evaluations=evals, method=m.name,
-                           params=p, coords=coords)
+        return SwarmResult(
+            x=x[0], f=float(f[0]), history=hist[0], evaluations=evals, method=m.name, params=p, coords=coords
+        )
     return SwarmResult(x=x, f=f, history=hist, evaluations=evals, method=m.name, params=p, coords=coords)

@@ -1,47 +1,36 @@
-"""Benchmark functions F1–F8 of the paper's Table 2, batched.
+"""Benchmark functions F1-F8 of the paper's Table 2, batched (numpy only).
 
-The table in the extracted paper text is garbled (``|x_i^2|`` for ``|x_i|``,
-missing floors, a broken F8), so the functions follow the standard
-definitions of Yao, Liu & Lin, "Evolutionary programming made faster",
-IEEE Trans. Evol. Comput. 3(2), 1999 (their f1, f2, f4, f6, f7, f10, f11,
-f13), which is where the paper's ranges and optima come from.
-
-Every function takes ``x`` of shape ``(..., N, D)`` (any number of leading
-batch axes: runs, particles) and returns the values, shape ``(..., N)``.
-Inner loops use ``x*x`` instead of float powers, and each trigonometric
-function is evaluated once per call.
-
-=====  ==================  ==============  ===========================
-name   function            range           minimum
-=====  ==================  ==============  ===========================
-F1     sphere              [-100, 100]^D   0 at x = 0
-F2     Schwefel 2.22       [-10, 10]^D     0 at x = 0
-F3     Schwefel 2.21       [-100, 100]^D   0 at x = 0
-F4     step                [-100, 100]^D   0 for x in [-0.5, 0.5)^D
-F5     quartic with noise  [-1.28, 1.28]^D 0 + noise (U[0, 1)) at x = 0
-F6     Ackley              [-32, 32]^D     0 at x = 0 (4.44e-16 in floats)
-F7     Griewank            [-600, 600]^D   0 at x = 0
-F8     penalized no. 2     [-50, 50]^D     0 at x = 1
-=====  ==================  ==============  ===========================
-
-Ackley in floating point: ``-20 - e + 20 + e`` evaluates to
-``4.440892098500626e-16`` with IEEE ``e`` (``numpy.e == numpy.exp(1.0)``).
-MATLAB's ``exp(1)`` is one ulp above ``e``, which turns the same expression
-into ``8.881784197001252e-16``: the value the paper (and many others) report
-as Ackley's attained optimum.
+The standard definitions of Yao, Liu & Lin, "Evolutionary programming made
+faster", IEEE Trans. Evol. Comput. 3(2), 1999, where the paper's ranges and
+optima come from (its extracted table is garbled).  Every function takes
+``x`` of shape ``(..., N, D)`` and returns ``(..., N)``.  The table of
+functions, ranges and optima, and Ackley's floating-point optimum:
+``docs/swarm.md``.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable
 
 import numpy as np
 
-__all__ = ["sphere", "schwefel_222", "schwefel_221", "step", "quartic_noise", "ackley",
-           "griewank", "penalized2", "penalty_u", "Benchmark", "BENCHMARKS", "FUNCTIONS",
-           "make_objective"]
+__all__ = [
+    "sphere",
+    "schwefel_222",
+    "schwefel_221",
+    "step",
+    "quartic_noise",
+    "ackley",
+    "griewank",
+    "penalized2",
+    "penalty_u",
+    "Benchmark",
+    "BENCHMARKS",
+    "FUNCTIONS",
+    "make_objective",
+]
 
 _TWO_PI = 2.0 * math.pi
 _THREE_PI = 3.0 * math.pi
@@ -207,12 +196,12 @@ def penalized2(x: np.ndarray) -> np.ndarray:
     x = _arr(x)
     s = np.multiply(x, _THREE_PI)
     np.sin(s, out=s)
-    s *= s                                   # sin^2(3 pi x_i), i = 1..D
+    s *= s  # sin^2(3 pi x_i), i = 1..D
     xm = x - 1.0
-    xm *= xm                                 # (x_i - 1)^2
+    xm *= xm  # (x_i - 1)^2
     xl = x[..., -1]
     sl = np.sin(_TWO_PI * xl)
-    sl *= sl                                 # sin^2(2 pi x_D)
+    sl *= sl  # sin^2(2 pi x_D)
     s1 = s[..., 1:]
     s1 += 1.0
     inner = np.einsum("...i,...i->...", xm[..., :-1], s1)
@@ -232,13 +221,13 @@ def penalized2(x: np.ndarray) -> np.ndarray:
 class Benchmark:
     """One Table 2 function: its callable, search range and known minimum."""
 
-    name: str            # "F1" ... "F8"
-    title: str           # human name
+    name: str  # "F1" ... "F8"
+    title: str  # human name
     func: Callable[..., np.ndarray]
     lower: float
     upper: float
-    minimum: float       # theoretical minimum value
-    argmin: float        # the minimiser is argmin * ones(D)
+    minimum: float  # theoretical minimum value
+    argmin: float  # the minimiser is argmin * ones(D)
     noisy: bool = False  # F5: takes an ``rng`` argument
 
 
@@ -256,8 +245,7 @@ BENCHMARKS: dict[str, Benchmark] = {
 FUNCTIONS: tuple[str, ...] = tuple(BENCHMARKS)
 
 
-def make_objective(name: str, rng: np.random.Generator | int | None = None
-                   ) -> Callable[[np.ndarray], np.ndarray]:
+def make_objective(name: str, rng: np.random.Generator | int | None = None) -> Callable[[np.ndarray], np.ndarray]:
     """Return the batch objective ``X (..., N, D) -> (..., N)`` for ``name``.
 
     For the noisy F5 the noise comes from ``rng`` (a Generator, or a seed for
