@@ -15,6 +15,7 @@ files, so a long series can run in chunks.
 
     .venv/bin/python bench/bench_scale.py [--quick] [--ns 4,8,...] [--seed 1] [--rows F] [--render F ...]
     .venv/bin/python bench/bench_scale.py --paper 21      # the paper's task, interleaved with TOPP-RA
+    .venv/bin/python bench/bench_scale.py --interrupt 10  # SIGINT to exit, 256 points
 """
 
 from __future__ import annotations
@@ -61,8 +62,8 @@ def run_case(n: int, seed: int, case: str, K: int) -> dict:
     if case == "toppra":
         from toppra_ref import toppra_plan
 
-        toppra_plan(random_task(4, seed), gridpoints=101)               # imports and first-call costs
-        dur, solve, extra = toppra_plan(task, gridpoints=333 * (n - 1) + 1)
+        toppra_plan(random_task(4, seed), gridpoints=101)  # imports and first-call costs
+        dur, solve, _ = toppra_plan(task, gridpoints=333 * (n - 1) + 1)
         out.update(seconds=solve, motion=dur)
     else:
         import casadi  # noqa: F401  (imports are not the planner's time)
@@ -77,16 +78,29 @@ def run_case(n: int, seed: int, case: str, K: int) -> dict:
         t0 = time.perf_counter()
         sol = jm.solve_jerk(t, K=K, strategy="window" if case.endswith("ref") else None)
         sec = time.perf_counter() - t0
-        p = Plan(PiecewisePolynomial(sol.breaks, sol.coeffs), limits_of(t.joints), t.waypoints.copy(),
-                 sol.waypoint_times, method="jerk", mode="sync", info=sol.info)
+        p = Plan(
+            PiecewisePolynomial(sol.breaks, sol.coeffs),
+            limits_of(t.joints),
+            t.waypoints.copy(),
+            sol.waypoint_times,
+            method="jerk",
+            mode="sync",
+            info=sol.info,
+        )
         rep = p.verify(t)
         lo, hi = np.array([j.range for j in t.joints]).T
-        out.update(seconds=sec, motion=p.total_time, feasible=bool(rep.feasible),
-                   ratios=np.max(rep.ratios, axis=0).tolist(),
-                   range_margin=float(np.min(np.minimum(rep.position[:, 0] - lo, hi - rep.position[:, 1]))),
-                   iterations=sol.info["window_iterations"], setup=sol.info["setup_seconds"],
-                   calls_per_point=sol.info.get("calls_per_point"), repairs=len(sol.info.get("repairs", [])),
-                   start=sol.info.get("warm_start"))
+        out.update(
+            seconds=sec,
+            motion=p.total_time,
+            feasible=bool(rep.feasible),
+            ratios=np.max(rep.ratios, axis=0).tolist(),
+            range_margin=float(np.min(np.minimum(rep.position[:, 0] - lo, hi - rep.position[:, 1]))),
+            iterations=sol.info["window_iterations"],
+            setup=sol.info["setup_seconds"],
+            calls_per_point=sol.info.get("calls_per_point"),
+            repairs=len(sol.info.get("repairs", [])),
+            start=sol.info.get("warm_start"),
+        )
     out["rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
     return out
 
@@ -94,8 +108,9 @@ def run_case(n: int, seed: int, case: str, K: int) -> dict:
 def paper(repeats: int, out) -> None:
     """The paper's task: TOPP-RA (1001 grid points) and the default jerk planner (2 a_max, 10 a_max),
     interleaved in this process; the first jerk call (NLP construction included) and the medians."""
-    import woodctl.reference.jerk as jm
     from toppra_ref import toppra_plan
+
+    import woodctl.reference.jerk as jm
     from woodctl.task import load_task
 
     task = load_task(ROOT / "examples" / "paper.toml")
@@ -118,10 +133,46 @@ def paper(repeats: int, out) -> None:
     out("|---|---|---|---|---|---|")
     for js, sol in first.items():
         med = float(np.median(times[js]))
-        out(f"| {js:g} a_max | {sol.waypoint_times[-1]:.4f} | {1e3 * med:.1f} | {med / tp:.2f} | "
-            f"{', '.join(f'{x:.4f}' for x in np.diff(sol.waypoint_times))} | {sol.info['warm_start']} |")
+        out(
+            f"| {js:g} a_max | {sol.waypoint_times[-1]:.4f} | {1e3 * med:.1f} | {med / tp:.2f} | "
+            f"{', '.join(f'{x:.4f}' for x in np.diff(sol.waypoint_times))} | {sol.info['warm_start']} |"
+        )
     out()
     out(f"First calls of this process (both limits, the NLP structure built once): {1e3 * cold:.0f} ms.")
+
+
+def interrupt(repeats: int, n: int, seed: int, out) -> None:
+    """Stop latency: ``woodctl plan --method jerk`` on ``n`` random points, SIGINT at 0.1-2 s after its first
+    progress line (WOODCTL_PROGRESS_AFTER=0); the time from the signal to the process's exit (130)."""
+    import os
+    import re
+    import signal
+    import tempfile
+
+    rows = ",\n  ".join("[" + ", ".join(f"{x:.9f}" for x in r) + "]" for r in random_task(n, seed).waypoints)
+    src = (ROOT / "examples" / "paper.toml").read_text()
+    src = re.sub(r"waypoints = \[.*?\n\]\n", lambda m: "waypoints = [\n  " + rows + "]\n", src, flags=re.S)
+    lat, codes = [], []
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "task.toml"
+        path.write_text(src)
+        cmd = [sys.executable, "-m", "woodctl.cli", "plan", str(path), "--method", "jerk", "--jerk-scale", "2"]
+        cmd += ["--out", str(Path(tmp) / "plan.json")]
+        env = dict(os.environ, WOODCTL_PROGRESS_AFTER="0")
+        for k in range(repeats):
+            p = subprocess.Popen(cmd, stderr=subprocess.PIPE, stdout=subprocess.DEVNULL, text=True, env=env, cwd=ROOT)
+            assert p.stderr is not None
+            p.stderr.readline()
+            time.sleep(0.1 + 1.9 * k / max(1, repeats - 1))
+            t0 = time.perf_counter()
+            p.send_signal(signal.SIGINT)
+            p.communicate(timeout=60)
+            lat.append(time.perf_counter() - t0)
+            codes.append(p.returncode)
+    out(
+        f"Interrupt, {n} points, {repeats} runs: exit codes {sorted(set(codes))}, signal to exit "
+        f"median {1e3 * float(np.median(lat)):.0f} ms, max {1e3 * max(lat):.0f} ms"
+    )
 
 
 def spawn(n: int, seed: int, case: str, K: int, timeout: float) -> dict:
@@ -136,7 +187,7 @@ def spawn(n: int, seed: int, case: str, K: int, timeout: float) -> dict:
 
 
 def fit_exponent(ns, ts) -> float:
-    m = [(n, t) for n, t in zip(ns, ts) if n >= 8 and t and np.isfinite(t)]
+    m = [(n, t) for n, t in zip(ns, ts, strict=True) if n >= 8 and t and np.isfinite(t)]
     if len(m) < 2:
         return float("nan")
     x, y = np.log([a for a, _ in m]), np.log([b for _, b in m])
@@ -144,8 +195,10 @@ def fit_exponent(ns, ts) -> float:
 
 
 def table(rows: dict, ns, out) -> None:
-    out("| N | case | time (s) | / TOPP-RA | motion (s) | / reference | peak RSS (MB) | max v, a, j ratio | "
-        "range margin | NLP iterations per window (median, max) | Ruckig calls per point |")
+    out(
+        "| N | case | time (s) | / TOPP-RA | motion (s) | / reference | peak RSS (MB) | max v, a, j ratio | "
+        "range margin | NLP iterations per window (median, max) | Ruckig calls per point |"
+    )
     out("|---|---|---|---|---|---|---|---|---|---|---|")
     for n in ns:
         tp = rows.get((n, "toppra"), {}).get("seconds")
@@ -165,8 +218,10 @@ def table(rows: dict, ns, out) -> None:
             rm = f"{r['range_margin']:.3g}" if "range_margin" in r else ""
             cpp = f"{r['calls_per_point']:.0f}" if r.get("calls_per_point") else ""
             feas = "" if r.get("feasible", True) else " **infeasible**"
-            out(f"| {n} | {c} | {r['seconds']:.3f} | {ratio} | {r['motion']:.4f}{feas} | {vs} | {r['rss_mb']:.0f} | "
-                f"{rat} | {rm} | {its} | {cpp} |")
+            out(
+                f"| {n} | {c} | {r['seconds']:.3f} | {ratio} | {r['motion']:.4f}{feas} | {vs} | {r['rss_mb']:.0f} | "
+                f"{rat} | {rm} | {its} | {cpp} |"
+            )
 
 
 def figure(rows: dict, ns, path: Path) -> None:
@@ -178,15 +233,20 @@ def figure(rows: dict, ns, path: Path) -> None:
     from woodctl._io import atomic_output
 
     fig, ax = plt.subplots(figsize=(6.4, 4.2))
-    labels = {"toppra": "TOPP-RA", "jerk2": "jerk 2 a_max (Ruckig strategy)", "jerk10": "jerk 10 a_max (Ruckig)",
-              "jerk2-ref": "jerk 2 a_max, NLP K=20 windows", "jerk10-ref": "jerk 10 a_max, NLP K=20 windows"}
+    labels = {
+        "toppra": "TOPP-RA",
+        "jerk2": "jerk 2 a_max (Ruckig strategy)",
+        "jerk10": "jerk 10 a_max (Ruckig)",
+        "jerk2-ref": "jerk 2 a_max, NLP K=20 windows",
+        "jerk10-ref": "jerk 10 a_max, NLP K=20 windows",
+    }
     for c in CASES:
         pts = [(n, rows[(n, c)]["seconds"]) for n in ns if "seconds" in rows.get((n, c), {})]
         if pts:
-            ax.loglog(*zip(*pts), "o-" if "ref" not in c else "s--", label=labels[c])
+            ax.loglog(*zip(*pts, strict=True), "o-" if "ref" not in c else "s--", label=labels[c])
     tp = [(n, 3 * rows[(n, "toppra")]["seconds"]) for n in ns if "seconds" in rows.get((n, "toppra"), {})]
     if tp:
-        ax.loglog(*zip(*tp), ":", color="gray", label="3 x TOPP-RA")
+        ax.loglog(*zip(*tp, strict=True), ":", color="gray", label="3 x TOPP-RA")
     ax.set_xlabel("path points N")
     ax.set_ylabel("solve time (s)")
     ax.grid(True, which="both", alpha=0.3)
@@ -215,12 +275,18 @@ def render(rows: dict, command: str, seed: int, out_path: Path, fig_path: Path |
         ts = [rows.get((n, c), {}).get("seconds") for n in ns]
         out(f"- growth exponent of {c} over N = 8..{max(ns)}: {fit_exponent(ns, ts):.2f}")
     for c in ("jerk2", "jerk10"):
-        tp = [(n, rows[(n, c)]["seconds"] / rows[(n, "toppra")]["seconds"]) for n in ns
-              if "seconds" in rows.get((n, c), {}) and "seconds" in rows.get((n, "toppra"), {})]
+        tp = [
+            (n, rows[(n, c)]["seconds"] / rows[(n, "toppra")]["seconds"])
+            for n in ns
+            if "seconds" in rows.get((n, c), {}) and "seconds" in rows.get((n, "toppra"), {})
+        ]
         if tp:
             out(f"- {c} / TOPP-RA: " + ", ".join(f"N={n}: {x:.2f}" for n, x in tp))
-        d = [(n, rows[(n, c)]["motion"] / rows[(n, c + "-ref")]["motion"] - 1) for n in ns
-             if "motion" in rows.get((n, c), {}) and "motion" in rows.get((n, c + "-ref"), {})]
+        d = [
+            (n, rows[(n, c)]["motion"] / rows[(n, c + "-ref")]["motion"] - 1)
+            for n in ns
+            if "motion" in rows.get((n, c), {}) and "motion" in rows.get((n, c + "-ref"), {})
+        ]
         if d:
             out(f"- {c} motion time against the reference: " + ", ".join(f"N={n}: {100 * x:+.3f} %" for n, x in d))
     out_path.parent.mkdir(parents=True, exist_ok=True)
@@ -245,6 +311,7 @@ def main(argv=None) -> int:
     ap.add_argument("--out", default=None, help="table (default bench-out/results_scale.md, quick: bench-out/quick/)")
     ap.add_argument("--figure", default=None, help="figure (default docs/figures/jerk_scale.png; quick: none)")
     ap.add_argument("--paper", type=int, default=None, metavar="R", help="only the paper task, R interleaved repeats")
+    ap.add_argument("--interrupt", type=int, default=None, metavar="R", help="only the stop latency, R runs (N=256)")
     ap.add_argument("--case", help=argparse.SUPPRESS)
     ap.add_argument("--n", type=int, help=argparse.SUPPRESS)
     a = ap.parse_args(argv)
@@ -253,6 +320,9 @@ def main(argv=None) -> int:
         return 0
     if a.paper is not None:
         paper(a.paper, print)
+        return 0
+    if a.interrupt is not None:
+        interrupt(a.interrupt, 256, a.seed, print)
         return 0
     base = ROOT / "bench-out" / ("quick" if a.quick else "")
     out_path = Path(a.out) if a.out else base / "results_scale.md"

@@ -31,8 +31,9 @@ import numpy as np
 __all__ = ["toppra_plan"]
 
 
-def toppra_plan(task: Any, gridpoints: int = 1001, param: str = "index",
-                bc_type: str = "not-a-knot") -> tuple[float, float, dict[str, Any]]:
+def toppra_plan(
+    task: Any, gridpoints: int = 1001, param: str = "index", bc_type: str = "not-a-knot"
+) -> tuple[float, float, dict[str, Any]]:
     """Time-optimal rest-to-rest parametrization of a cubic spline through the path points.
 
     Parameters
@@ -86,8 +87,9 @@ def toppra_plan(task: Any, gridpoints: int = 1001, param: str = "index",
     pc_vel = constraint.JointVelocityConstraint(vmax)
     pc_acc = constraint.JointAccelerationConstraint(amax)
     grid = np.linspace(ss[0], ss[-1], gridpoints)
-    instance = algo.TOPPRA([pc_vel, pc_acc], path, gridpoints=grid, solver_wrapper="seidel",
-                           parametrizer="ParametrizeConstAccel")
+    instance = algo.TOPPRA(
+        [pc_vel, pc_acc], path, gridpoints=grid, solver_wrapper="seidel", parametrizer="ParametrizeConstAccel"
+    )
     t1 = time.perf_counter()
     traj = instance.compute_trajectory(0.0, 0.0)
     t2 = time.perf_counter()
@@ -128,7 +130,9 @@ if __name__ == "__main__":  # pragma: no cover
     task = load_task(sys.argv[1] if len(sys.argv) > 1 else None)
     for _ in range(3):
         d, s, e = toppra_plan(task)
-        print(f"TOPP-RA duration {d:.4f} s, solve {1e3 * s:.1f} ms, total {1e3 * e['total_seconds']:.1f} ms, "
-              f"waypoint times {np.round(e['waypoint_times'], 4)}")
+        print(
+            f"TOPP-RA duration {d:.4f} s, solve {1e3 * s:.1f} ms, total {1e3 * e['total_seconds']:.1f} ms, "
+            f"waypoint times {np.round(e['waypoint_times'], 4)}"
+        )
     print("peak v / v_max", np.round(e["peak_velocity"] / task.v_max, 4))
     print("peak a / a_max", np.round(e["peak_acceleration"] / task.a_max, 4))

@@ -8,39 +8,31 @@ References
 * An exhaustive exact screen: on a fine simplex grid of directions, the
   smallest feasible total of each direction follows from the scaling law
   and the closed-form peaks; no grid point may beat the IPOPT optimum.
-* Jerk planner on the paper task: j_max = 2 a_max -> <= 4.08 s;
-  j_max = 10 a_max -> <= 3.49 s and not longer than TOPP-RA on the same
-  points; never below the bang-bang (unbounded jerk) lower bound 3.359 s;
-  shorter than the 3-5-3 optimum.
-* Feasibility always by the exact root-based check (``Plan.verify``), plus
-  a dense sampled cross-check for the jerk plans that does not share code
-  with it.
+* Feasibility always by the exact root-based check.
+
+The jerk-limited planner's tests are in tests/test_jerk*.py.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import importlib.util
 import pathlib
 
 import numpy as np
 import pytest
 
 from woodctl.errors import InfeasibleError, TaskError, UsageError
-from woodctl.trajectory import REL_TOL, Plan
+from woodctl.trajectory import REL_TOL
 from woodctl.spline import PiecewisePolynomial, coeffs_353, peaks_353
-from woodctl.task import load_task
 
 reference = pytest.importorskip("woodctl.reference.ipopt353")
-from woodctl.planner import plan_ipopt, plan_jerk  # noqa: E402
+from woodctl.planner import plan_ipopt  # noqa: E402
 from woodctl.reference import ReferenceResult, solve_353  # noqa: E402
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 SYNC_OPT = 7.4756
 PER_JOINT_OPT = np.array([7.2401, 7.1906, 6.8804, 6.8672])
 RTOL = 5e-4                     # 0.05 %
-BANG_BANG_LOWER = 3.359         # v/a limits only, same points (lower bound for any jerk limit)
-K = 20
 
 
 # ---------------------------------------------------------------------------
@@ -55,22 +47,6 @@ def sync_res(paper_task):
 @pytest.fixture(scope="module")
 def pj_res(paper_task):
     return solve_353(paper_task, "per-joint")
-
-
-@pytest.fixture(scope="module")
-def jerk2(paper_task):
-    return plan_jerk(paper_task, K=K, jerk_scale=2.0)
-
-
-@pytest.fixture(scope="module")
-def jerk10(paper_task):
-    return plan_jerk(paper_task, K=K, jerk_scale=10.0)
-
-
-def _sampled_peaks(p: Plan, n: int = 20001) -> np.ndarray:
-    """|v|, |a| maxima on a dense grid plus the breaks (a cross-check, not the contract)."""
-    t = np.union1d(np.linspace(0.0, p.total_time, n), p.breaks)
-    return np.stack([np.abs(p.pp(t, 1)).max(0), np.abs(p.pp(t, 2)).max(0)], axis=-1)
 
 
 # ---------------------------------------------------------------------------
@@ -208,94 +184,3 @@ def test_353_needs_four_points_and_a_known_mode(paper_task):
         solve_353(task, "sync")
     with pytest.raises(UsageError, match="--mode"):
         solve_353(paper_task, "both")
-
-
-# ---------------------------------------------------------------------------
-# jerk-limited planner
-# ---------------------------------------------------------------------------
-
-def _check_jerk_plan(p: Plan, task, K_: int) -> None:
-    P, J = task.waypoints.shape
-    assert (p.method, p.mode) == ("jerk", "sync")
-    assert p.coefficients.shape == (J, (P - 1) * K_, 4)
-    assert p.breaks.size == (P - 1) * K_ + 1
-    np.testing.assert_array_equal(p.waypoint_times, p.breaks[::K_])
-    assert all(j.j_max is not None for j in p.joints)
-    rep = p.verify()
-    assert rep.feasible, rep.violations
-    assert np.all(rep.ratios <= 1 + REL_TOL)          # jerk included
-    assert rep.waypoint_error <= 1e-9
-    np.testing.assert_allclose(p.pp(p.waypoint_times, 0), task.waypoints, atol=1e-9)
-    assert p.pp.continuity_defect(2).max() <= 1e-9    # C2
-    for t in (0.0, p.total_time):                     # rest to rest
-        np.testing.assert_allclose(p.pp(t, 1), 0.0, atol=1e-9)
-        np.testing.assert_allclose(p.pp(t, 2), 0.0, atol=1e-9)
-    lim = np.array([[j.v_max, j.a_max] for j in p.joints])
-    assert np.all(_sampled_peaks(p) <= lim * (1 + 1e-9))
-
-
-def test_jerk_scale_2(paper_task, jerk2):
-    _check_jerk_plan(jerk2, paper_task, K)
-    assert BANG_BANG_LOWER <= jerk2.total_time <= 4.08
-    assert jerk2.total_time < SYNC_OPT
-    np.testing.assert_allclose([j.j_max for j in jerk2.joints], 2.0 * paper_task.a_max)
-    # the jerk limit binds somewhere
-    assert jerk2.verify().ratios[:, 2].max() == pytest.approx(1.0, abs=1e-6)
-
-
-def test_jerk_scale_10(paper_task, jerk10, jerk2):
-    _check_jerk_plan(jerk10, paper_task, K)
-    assert BANG_BANG_LOWER <= jerk10.total_time <= 3.49
-    assert jerk10.total_time < jerk2.total_time
-
-
-def test_jerk_scale_10_not_longer_than_toppra(paper_task, jerk10):
-    pytest.importorskip("toppra")
-    spec = importlib.util.spec_from_file_location("toppra_ref", ROOT / "bench" / "toppra_ref.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    duration, _, _ = mod.toppra_plan(paper_task, gridpoints=1001)
-    assert 3.47 <= duration <= 3.51
-    assert jerk10.total_time <= duration
-
-
-def test_jerk_warm_starts_agree(paper_task, jerk10):
-    # from the rest-at-every-point profile instead of the 3-5-3 optimum: same optimum
-    p = plan_jerk(paper_task, K=K, jerk_scale=10.0, warm_start=[2.0, 2.0, 2.0])
-    assert p.info["warm_start"] == "segment times"
-    assert p.total_time == pytest.approx(jerk10.total_time, rel=1e-6)
-
-
-@pytest.mark.parametrize("name, points", [("two_points.toml", 2), ("six_points.toml", 6)])
-def test_jerk_examples(name, points):
-    task = load_task(ROOT / "examples" / name)
-    assert task.waypoints.shape == (points, 4)
-    assert task.j_max is not None
-    p = plan_jerk(task, K=10)
-    _check_jerk_plan(p, task, 10)
-    np.testing.assert_allclose([j.j_max for j in p.joints], task.j_max)
-
-
-def test_two_points_lower_bound():
-    # one segment, rest to rest: no joint can be faster than its own 1-D bang-bang time
-    task = load_task(ROOT / "examples" / "two_points.toml")
-    p = plan_jerk(task, K=10)
-    d = np.abs(task.waypoints[1] - task.waypoints[0])
-    v, a = task.v_max, task.a_max
-    t_bb = np.where(d >= v * v / a, d / v + v / a, 2.0 * np.sqrt(d / a))
-    assert p.total_time >= t_bb.max() * (1 - 1e-9)
-
-
-def test_missing_j_max_is_a_task_error(paper_task):
-    assert paper_task.j_max is None
-    with pytest.raises(TaskError, match=r"robot\.joints\[0\]\.j_max: missing; needed by --method jerk, "
-                                        r"or pass --jerk-scale") as ei:
-        plan_jerk(paper_task)
-    assert ei.value.exit_code == 2
-
-
-def test_bad_jerk_arguments(paper_task):
-    with pytest.raises(UsageError, match="K"):
-        plan_jerk(paper_task, K=0, jerk_scale=2.0)
-    with pytest.raises(UsageError, match="--jerk-scale"):
-        plan_jerk(paper_task, jerk_scale=-1.0)

@@ -14,5 +14,15 @@ from __future__ import annotations
 from .ipopt353 import MAX_STARTS, SCREEN_LOG, SCREEN_N, U_GRID, ReferenceResult, ratios_353, solve_353
 from .jerk import T_MIN, JerkSolution, solve_jerk
 
-__all__ = ["ReferenceResult", "solve_353", "ratios_353", "JerkSolution", "solve_jerk", "U_GRID", "SCREEN_N",
-           "SCREEN_LOG", "MAX_STARTS", "T_MIN"]
+__all__ = [
+    "ReferenceResult",
+    "solve_353",
+    "ratios_353",
+    "JerkSolution",
+    "solve_jerk",
+    "U_GRID",
+    "SCREEN_N",
+    "SCREEN_LOG",
+    "MAX_STARTS",
+    "T_MIN",
+]

@@ -28,15 +28,25 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from typing import Any
 
-os.environ.setdefault("OMP_NUM_THREADS", "1")     # MUMPS/BLAS threads only load the second core (docs/results.md)
+os.environ.setdefault("OMP_NUM_THREADS", "1")  # MUMPS/BLAS threads only load the second core (docs/results.md)
 
 import casadi as ca
 import numpy as np
 
 from ..errors import Interrupted
 
-__all__ = ["ca", "IPOPT_BASE", "OK_STATUS", "CACHE", "nlpsol", "interruptible", "ipopt_call", "SolveMonitor",
-           "PROGRESS_AFTER", "PROGRESS_EVERY"]
+__all__ = [
+    "ca",
+    "IPOPT_BASE",
+    "OK_STATUS",
+    "CACHE",
+    "nlpsol",
+    "interruptible",
+    "ipopt_call",
+    "SolveMonitor",
+    "PROGRESS_AFTER",
+    "PROGRESS_EVERY",
+]
 
 #: IPOPT options every reference solver starts from.
 IPOPT_BASE: dict[str, Any] = {
@@ -59,7 +69,7 @@ PROGRESS_EVERY = 1.0
 
 _SIGNALS = (signal.SIGINT, signal.SIGTERM)
 _ACTIVE: list[SolveMonitor] = []
-_CALLBACKS: list[Any] = []        # keep the Python callback objects alive as long as their solvers
+_CALLBACKS: list[Any] = []  # keep the Python callback objects alive as long as their solvers
 
 
 class SolveMonitor:
@@ -97,8 +107,10 @@ class SolveMonitor:
         """Raise :class:`Interrupted` when a signal arrived (call between solves, in long loops)."""
         if self.signum is not None:
             name = signal.Signals(self.signum).name
-            raise Interrupted(f"{self.label}: interrupted by {name} after {time.perf_counter() - self.t0:.1f} s "
-                              f"({self.iterations} IPOPT iterations); nothing written")
+            raise Interrupted(
+                f"{self.label}: interrupted by {name} after {time.perf_counter() - self.t0:.1f} s "
+                f"({self.iterations} IPOPT iterations); nothing written"
+            )
 
     def _iteration(self, f: Any, g: Any) -> int:
         """Called by the IPOPT callback each iteration: 1 = stop the solve, 0 = go on."""
@@ -127,8 +139,10 @@ class SolveMonitor:
             lo, hi = self._bounds
             if gv.size == lo.size:
                 inf = float(np.max(np.maximum(lo - gv, gv - hi), initial=0.0))
-        return (f"woodctl: {self.label}{stage}: {now - self.t0:.1f} s, iteration {self.iterations}, "
-                f"objective {f:.6g}, primal infeasibility {inf:.1e}")
+        return (
+            f"woodctl: {self.label}{stage}: {now - self.t0:.1f} s, iteration {self.iterations}, "
+            f"objective {f:.6g}, primal infeasibility {inf:.1e}"
+        )
 
     def _progress(self, now: float, f: float, g: Any) -> None:
         line = self._line(now, f, g)
@@ -210,7 +224,7 @@ class _IterationCallback(ca.Callback):
             return ca.Sparsity.dense(self._ng, 1)
         return ca.Sparsity(0, 0)
 
-    def eval(self, arg: list) -> list:
+    def eval(self, arg: Any) -> list:
         return [_ACTIVE[0]._iteration(arg[1], arg[2]) if _ACTIVE else 0]
 
 

@@ -33,7 +33,7 @@ def _offsets(N: int) -> dict[str, slice]:
     names = ["q", "v", "a", "u", "mp", "mm", "ub01", "ub11", "lb01", "lb11"]
     sizes = [N + 1] * 3 + [N] * 7
     out, o = {}, 0
-    for n, s in zip(names, sizes):
+    for n, s in zip(names, sizes, strict=True):
         out[n] = slice(o, o + s)
         o += s
     return out
@@ -49,7 +49,7 @@ def _range_rows(d0, d1, d2, d3, b01, b11) -> list:
     a00 = d1 - 2.0 * b01 + d0
     a01 = (d2 - b11) / 2.0 + b01
     a11 = d3 + b11
-    return [d0 * b11 - b01 ** 2, a00, a11, a00 * a11 - a01 ** 2]
+    return [d0 * b11 - b01**2, a00, a11, a00 * a11 - a01**2]
 
 
 def jerk_solver(J: int, S: int, K: int, with_range: bool = True, lean: bool = False) -> tuple[Any, float]:
@@ -76,10 +76,10 @@ def jerk_solver(J: int, S: int, K: int, with_range: bool = True, lean: bool = Fa
     x = ca.SX.sym("x", S + J * nb)
     p = ca.SX.sym("p", 5 * J)
     T = x[:S]
-    h = ca.vertcat(*[ca.repmat(T[s] / K, K, 1) for s in range(S)])        # (N, 1)
+    h = ca.vertcat(*[ca.repmat(T[s] / K, K, 1) for s in range(S)])  # (N, 1)
     g = []
     for j in range(J):
-        b = x[S + j * nb:S + (j + 1) * nb]
+        b = x[S + j * nb : S + (j + 1) * nb]
         q, v, a, u = b[o["q"]], b[o["v"]], b[o["a"]], b[o["u"]]
         mp, mm = b[o["mp"]], b[o["mm"]]
         vm, am, jm, lo, hi = (p[k * J + j] for k in range(5))
@@ -88,7 +88,7 @@ def jerk_solver(J: int, S: int, K: int, with_range: bool = True, lean: bool = Fa
         g.append((q[1:] - (q[:N] + h * (V + h * (A / 2 + h * Jk / 6)))) / vm)
         g.append(v[1:] - (V + h * (A + h * Jk / 2)) / vm)
         g.append(a[1:] - (A + h * Jk) / am)
-        if lean:                                           # the state domain at the nodes instead
+        if lean:  # the state domain at the nodes instead
             dom = (am * a[:N]) ** 2 / (2.0 * jm * vm)
             g.extend([1.0 - v[:N] - dom, 1.0 + v[:N] - dom])
             continue
@@ -98,7 +98,7 @@ def jerk_solver(J: int, S: int, K: int, with_range: bool = True, lean: bool = Fa
         g.append((1.0 + v[:N]) * (mm + u) - (alpha - c * mm * h) ** 2 / (4.0 * c))
         g.append(mm + u)
         w = hi - lo
-        d1, d2, d3 = V * h / w, A * h ** 2 / (2 * w), Jk * h ** 3 / (6 * w)
+        d1, d2, d3 = V * h / w, A * h**2 / (2 * w), Jk * h**3 / (6 * w)
         if with_range:
             g.extend(_range_rows((hi - q[:N]) / w, -d1, -d2, -d3, b[o["ub01"]], b[o["ub11"]]))
             g.extend(_range_rows((q[:N] - lo) / w, d1, d2, d3, b[o["lb01"]], b[o["lb11"]]))
@@ -129,18 +129,26 @@ def _start_point(guess: tuple, lim: np.ndarray, K: int) -> tuple[np.ndarray, lis
         mp = np.maximum((2.0 * (1.0 - vh[:-1]) / h0 - alpha) / (c[j] * h0), np.maximum(uh, 0.0))
         mm = np.maximum((2.0 * (1.0 + vh[:-1]) / h0 + alpha) / (c[j] * h0), np.maximum(-uh, 0.0))
         w = hi[j] - lo[j]
-        d3 = uh * jmax[j] * h0 ** 3 / (6 * w)
+        d3 = uh * jmax[j] * h0**3 / (6 * w)
         qn = np.clip(q0[j, :-1], lo[j], hi[j])
-        ub11 = np.maximum(0.0, d3) + (hi[j] - qn) / w                 # B01 = 0: det B >= 0, A11 >= 0
+        ub11 = np.maximum(0.0, d3) + (hi[j] - qn) / w  # B01 = 0: det B >= 0, A11 >= 0
         lb11 = np.maximum(0.0, -d3) + (qn - lo[j]) / w
         z = np.zeros_like(uh)
         blocks.append(np.concatenate([q0[j], vh, ah, uh, mp, mm, z, ub11, z, lb11]))
     return np.asarray(T0, float), blocks
 
 
-def solve_segments(solver: Any, guess: tuple, wp: np.ndarray, start: tuple[np.ndarray, np.ndarray],
-                   lim: np.ndarray, K: int, t_min: float, with_range: bool = True,
-                   lean: bool = False) -> dict[str, Any]:
+def solve_segments(
+    solver: Any,
+    guess: tuple,
+    wp: np.ndarray,
+    start: tuple[np.ndarray, np.ndarray],
+    lim: np.ndarray,
+    K: int,
+    t_min: float,
+    with_range: bool = True,
+    lean: bool = False,
+) -> dict[str, Any]:
     """One IPOPT solve through the path points ``wp`` (S+1, J) from ``start = (v0, a0)`` to rest.
 
     Parameters
@@ -158,7 +166,8 @@ def solve_segments(solver: Any, guess: tuple, wp: np.ndarray, start: tuple[np.nd
     -------
     dict
         ``ok``, ``status``, ``iters``; when ok: ``T`` (S,), ``jerk`` (J, S K), ``v_end``, ``a_end`` (J, S:
-        the NLP's node states at the segment ends) in SI units; else ``peak`` ((joint, limit name, value/limit) nearest to binding).
+        the NLP's node states at the segment ends) in SI units; else ``peak`` ((joint, limit name,
+        value/limit) nearest to binding).
     """
     P, J = wp.shape
     S = P - 1
@@ -186,9 +195,9 @@ def solve_segments(solver: Any, guess: tuple, wp: np.ndarray, start: tuple[np.nd
         if lean:
             lbx[sl["mp"]] = ubx[sl["mp"]] = lbx[sl["mm"]] = ubx[sl["mm"]] = 0.0
         qi = base + o["q"].start + K * np.arange(P)
-        lbx[qi] = ubx[qi] = wp[:, j]                                 # path points: fixed
+        lbx[qi] = ubx[qi] = wp[:, j]  # path points: fixed
         fixed = {"v": (start[0][j] / vmax[j], 0.0), "a": (start[1][j] / amax[j], 0.0)}
-        for k, (first, last) in fixed.items():                       # start state given, rest at the end
+        for k, (first, last) in fixed.items():  # start state given, rest at the end
             lbx[sl[k].start] = ubx[sl[k].start] = first
             lbx[sl[k].stop - 1] = ubx[sl[k].stop - 1] = last
     x = np.clip(x, lbx, ubx)
@@ -203,13 +212,20 @@ def solve_segments(solver: Any, guess: tuple, wp: np.ndarray, start: tuple[np.nd
     if status not in OK_STATUS:
         return {"ok": False, "status": status, "iters": iters, "peak": _nearest_limit(xs, S, N, J)}
     xs = np.clip(xs, lbx, ubx)
-    blk = [xs[S + j * nb:S + (j + 1) * nb] for j in range(J)]
+    blk = [xs[S + j * nb : S + (j + 1) * nb] for j in range(J)]
     jerk = np.stack([b[o["u"]] for b in blk]) * jmax[:, None]
     ends = K * np.arange(1, S + 1)
     v_end = np.stack([b[o["v"]][ends] for b in blk]) * vmax[:, None]
     a_end = np.stack([b[o["a"]][ends] for b in blk]) * amax[:, None]
-    return {"ok": True, "status": status, "iters": iters, "T": xs[:S].copy(), "jerk": jerk, "v_end": v_end,
-            "a_end": a_end}
+    return {
+        "ok": True,
+        "status": status,
+        "iters": iters,
+        "T": xs[:S].copy(),
+        "jerk": jerk,
+        "v_end": v_end,
+        "a_end": a_end,
+    }
 
 
 def _nearest_limit(x: np.ndarray, S: int, N: int, J: int) -> tuple[int, str, float]:
@@ -219,7 +235,7 @@ def _nearest_limit(x: np.ndarray, S: int, N: int, J: int) -> tuple[int, str, flo
     best = (0, "v_max", -1.0)
     for j in range(J):
         for k, name in (("v", "v_max"), ("a", "a_max"), ("u", "j_max")):
-            seg = x[S + j * nb + o[k].start:S + j * nb + o[k].stop]
+            seg = x[S + j * nb + o[k].start : S + j * nb + o[k].stop]
             m = float(np.abs(seg).max()) if seg.size else 0.0
             if m > best[2]:
                 best = (j, name, m)

@@ -41,13 +41,13 @@ def propagate(start: tuple, jerk: np.ndarray, h: np.ndarray) -> tuple[np.ndarray
     q0, v0, a0 = (np.asarray(x, float).reshape(-1, 1) for x in start)
     a = np.cumsum(np.hstack([a0 + 0.0 * jerk[:, :1], h * jerk]), axis=1)
     v = np.cumsum(np.hstack([v0 + 0.0 * jerk[:, :1], h * (a[:, :-1] + h * jerk / 2.0)]), axis=1)
-    q = np.cumsum(np.hstack([q0 + 0.0 * jerk[:, :1], h * (v[:, :-1] + h * (a[:, :-1] / 2.0 + h * jerk / 6.0))]),
-                  axis=1)
+    q = np.cumsum(np.hstack([q0 + 0.0 * jerk[:, :1], h * (v[:, :-1] + h * (a[:, :-1] / 2.0 + h * jerk / 6.0))]), axis=1)
     return q, v, a
 
 
-def correct_onto(start: tuple, jerk: np.ndarray, h: np.ndarray, ends: np.ndarray, target: np.ndarray,
-                 full: bool = True) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+def correct_onto(
+    start: tuple, jerk: np.ndarray, h: np.ndarray, ends: np.ndarray, target: np.ndarray, full: bool = True
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Minimum-norm jerk correction so that the propagated positions at nodes ``ends`` and (``full``) the
     final velocity and acceleration equal ``target`` (J, len(ends) [+ 2]); returns jerk, q, v, a.
 
@@ -88,7 +88,7 @@ def ruckig_pieces(trajectory: Any, J: int) -> tuple[np.ndarray, np.ndarray]:
     b[-1] = T
     if b.size < 2 or b[-1] - b[-2] <= MIN_PIECE / 2:
         b = np.delete(b, -2) if b.size > 2 else np.array([0.0, T])
-    while b.size < 4:                                      # at least 3 pieces: the end correction has 3 rows
+    while b.size < 4:  # at least 3 pieces: the end correction has 3 rows
         k = int(np.argmax(np.diff(b)))
         b = np.insert(b, k + 1, 0.5 * (b[k] + b[k + 1]))
     mid = 0.5 * (b[:-1] + b[1:])
@@ -108,7 +108,7 @@ def _build(wp: np.ndarray, V: np.ndarray, A: np.ndarray, otg: Otg) -> tuple[list
         h, jerk = ruckig_pieces(otg.trajectory, J)
         target = np.c_[wp[s + 1], V[s + 1], A[s + 1]]
         jerk, q, v, a = correct_onto(state, jerk, h, np.array([h.size]), target)
-        q[:, -1] = wp[s + 1]                               # the last rounding (<= 1e-15) at the path point
+        q[:, -1] = wp[s + 1]  # the last rounding (<= 1e-15) at the path point
         hs.append(h)
         Cs.append(np.stack([q[:, :-1], v[:, :-1], a[:, :-1] / 2.0, jerk / 6.0], axis=-1))
         state = (q[:, -1], v[:, -1], a[:, -1])
@@ -123,9 +123,11 @@ def _excess(hs: list, Cs: list, lim: np.ndarray) -> list[tuple[int, int, str]]:
     h = np.concatenate(hs)
     first = np.concatenate([[0], np.cumsum(sizes)[:-1]])
     lo, hi = poly_min_max(C, np.broadcast_to(h, C.shape[:2]))
-    lo, hi = np.minimum.reduceat(lo, first, axis=1), np.maximum.reduceat(hi, first, axis=1)     # (J, S)
-    peaks = np.maximum.reduceat(PiecewisePolynomial(np.concatenate([[0.0], np.cumsum(h)]), C).piece_peaks(3),
-                                first, axis=1) / lim[:3].T[:, None, :]                          # (J, S, 3)
+    lo, hi = np.minimum.reduceat(lo, first, axis=1), np.maximum.reduceat(hi, first, axis=1)  # (J, S)
+    peaks = (
+        np.maximum.reduceat(PiecewisePolynomial(np.concatenate([[0.0], np.cumsum(h)]), C).piece_peaks(3), first, axis=1)
+        / lim[:3].T[:, None, :]
+    )  # (J, S, 3)
     tol = RANGE_TOL * np.maximum(1.0, lim[4] - lim[3])
     out = []
     for j, s in zip(*np.nonzero(lo < (lim[3] - tol)[:, None]), strict=True):
@@ -137,8 +139,9 @@ def _excess(hs: list, Cs: list, lim: np.ndarray) -> list[tuple[int, int, str]]:
     return out
 
 
-def ruckig_plan(wp: np.ndarray, V: np.ndarray, A: np.ndarray, otg: Otg, lim: np.ndarray,
-                names: list[str], source: str) -> dict[str, Any]:
+def ruckig_plan(
+    wp: np.ndarray, V: np.ndarray, A: np.ndarray, otg: Otg, lim: np.ndarray, names: list[str], source: str
+) -> dict[str, Any]:
     """Exact piecewise cubics through the path points from the states ``V``, ``A`` (P, J), range repaired.
 
     Returns ``breaks`` (M+1,), ``coeffs`` (J, M, 4), ``waypoint_times`` (P,), ``T`` (S,) and
@@ -162,8 +165,10 @@ def ruckig_plan(wp: np.ndarray, V: np.ndarray, A: np.ndarray, otg: Otg, lim: np.
         for s, j, what in {(s, j): (s, j, w) for s, j, w in bad}.values():
             k = level.get((s, j), 0)
             if k >= len(REPAIR_FACTORS):
-                raise InfeasibleError(f"{source}: jerk planner: joint {j + 1} ({names[j]}) {what} between path "
-                                      f"points {s + 1} and {s + 2}, even at rest at both")
+                raise InfeasibleError(
+                    f"{source}: jerk planner: joint {j + 1} ({names[j]}) {what} between path "
+                    f"points {s + 1} and {s + 2}, even at rest at both"
+                )
             level[(s, j)] = k + 1
             repairs.append((s, j))
             for p in (s, s + 1):
@@ -172,8 +177,7 @@ def ruckig_plan(wp: np.ndarray, V: np.ndarray, A: np.ndarray, otg: Otg, lim: np.
                     A[p, j] = A0[p, j] * REPAIR_FACTORS[k]
     breaks = np.concatenate([[0.0], np.cumsum(np.concatenate(hs))])
     wpt = breaks[np.concatenate([[0], np.cumsum([h.size for h in hs])])]
-    return {"breaks": breaks, "coeffs": np.concatenate(Cs, axis=1), "waypoint_times": wpt, "T": T,
-            "repairs": repairs}
+    return {"breaks": breaks, "coeffs": np.concatenate(Cs, axis=1), "waypoint_times": wpt, "T": T, "repairs": repairs}
 
 
 def _domain(otg: Otg, V: np.ndarray, A: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -198,14 +202,22 @@ def _warm_states(wp: np.ndarray, otg: Otg, warm_start: Any) -> tuple[np.ndarray,
     else:
         Tw = np.asarray(warm_start, float).ravel()
         if Tw.size != wp.shape[0] - 1 or not np.all(np.isfinite(Tw)) or np.any(Tw <= 0):
-            raise UsageError(f"warm_start: must be a Plan or {wp.shape[0] - 1} positive segment durations, "
-                             f"got {warm_start!r}")
+            raise UsageError(
+                f"warm_start: must be a Plan or {wp.shape[0] - 1} positive segment durations, got {warm_start!r}"
+            )
         V, A = spline_states(wp, Tw, otg)
     return _domain(otg, V, A)
 
 
-def ruckig_solve(task: Any, wp: np.ndarray, lim: np.ndarray, warm_start: Any, mon: Any,
-                 extra: list | tuple = (), fixed_point: bool = True) -> dict[str, Any]:
+def ruckig_solve(
+    task: Any,
+    wp: np.ndarray,
+    lim: np.ndarray,
+    warm_start: Any,
+    mon: Any,
+    extra: list | tuple = (),
+    fixed_point: bool = True,
+) -> dict[str, Any]:
     """States (initial fixed point or warm start, then refined), Ruckig segments, range repair.
 
     ``extra`` holds more starts ``(name, V, A)`` (states (P, J) or None), ``fixed_point`` whether the
@@ -234,13 +246,19 @@ def ruckig_solve(task: Any, wp: np.ndarray, lim: np.ndarray, warm_start: Any, mo
         history.append(stats["history"])
         if best is None or T.sum() < best[0]:
             best = (float(T.sum()), name, V, A, stats)
-    assert best is not None                                 # rest at every point always has finite times
+    assert best is not None  # rest at every point always has finite times
     _, name, V, A, stats = best
     stats["history"] = history
     mon.check()
     out = ruckig_plan(wp, V, A, otg, lim, [j.name for j in task.joints], task.source)
-    out.update(initial_totals=initial, refined_total=best[0], warm_start=name,
-               ruckig_calls=otg.calls, calls_per_point=otg.calls / wp.shape[0], **stats)
+    out.update(
+        initial_totals=initial,
+        refined_total=best[0],
+        warm_start=name,
+        ruckig_calls=otg.calls,
+        calls_per_point=otg.calls / wp.shape[0],
+        **stats,
+    )
     out["T"] = out["T"].tolist()
     out["repairs"] = [list(r) for r in out["repairs"]]
     return out

@@ -17,8 +17,17 @@ from typing import Any
 import numpy as np
 import ruckig
 
-__all__ = ["Otg", "spline_states", "finite_times", "initial_states", "refine_states", "in_domain", "LEVELS", "R0",
-           "MARGIN"]
+__all__ = [
+    "Otg",
+    "spline_states",
+    "finite_times",
+    "initial_states",
+    "refine_states",
+    "in_domain",
+    "LEVELS",
+    "R0",
+    "MARGIN",
+]
 
 #: Grid levels of the refinement (the step halves from level to level) and the first step (of v_max, a_max).
 LEVELS = 5
@@ -53,7 +62,7 @@ class Otg:
         w = np.asarray(hi, float) - np.asarray(lo, float)
         self.lo, self.hi = np.asarray(lo, float) + RANGE_MARGIN * w, np.asarray(hi, float) - RANGE_MARGIN * w
         self.calls = 0
-        self.out_of_range: list[int] = []               # joints that left the range or v_max in the last sync()
+        self.out_of_range: list[int] = []  # joints that left the range or v_max in the last sync()
         self._one = []
         for j in range(J):
             inp = ruckig.InputParameter(1)
@@ -73,11 +82,19 @@ class Otg:
             otg.calculate(inp, tr)
         except ruckig.RuckigError:
             return np.inf
-        b = tr.position_extrema[0]                          # guidance only: sync() decides exactly
+        b = tr.position_extrema[0]  # guidance only: sync() decides exactly
         return tr.duration if self.lo[j] <= b.min and b.max <= self.hi[j] else np.inf
 
-    def sync(self, p0: np.ndarray, v0: np.ndarray, a0: np.ndarray, p1: np.ndarray, v1: np.ndarray,
-             a1: np.ndarray, in_range: bool = True) -> float:
+    def sync(
+        self,
+        p0: np.ndarray,
+        v0: np.ndarray,
+        a0: np.ndarray,
+        p1: np.ndarray,
+        v1: np.ndarray,
+        a1: np.ndarray,
+        in_range: bool = True,
+    ) -> float:
         """Time-synchronized duration over all joints, s (inf where Ruckig fails, or with ``in_range`` where
         the motion leaves the range); ``trajectory`` holds it."""
         inp = self._inp
@@ -90,9 +107,20 @@ class Otg:
             return np.inf
         if not in_range:
             return self.trajectory.duration
-        self.out_of_range = [j for j, (b, p, lo, hi, vm) in enumerate(zip(
-            self.trajectory.position_extrema, self.trajectory.profiles[0], self.lo, self.hi, self.vmax, strict=True))
-            if b.min < lo or b.max > hi or not _inside(p, lo, hi, vm)]
+        self.out_of_range = [
+            j
+            for j, (b, p, lo, hi, vm) in enumerate(
+                zip(
+                    self.trajectory.position_extrema,
+                    self.trajectory.profiles[0],
+                    self.lo,
+                    self.hi,
+                    self.vmax,
+                    strict=True,
+                )
+            )
+            if b.min < lo or b.max > hi or not _inside(p, lo, hi, vm)
+        ]
         return np.inf if self.out_of_range else self.trajectory.duration
 
     def times(self, wp: np.ndarray, V: np.ndarray, A: np.ndarray, segs: Any = None) -> np.ndarray:
@@ -138,7 +166,7 @@ def in_domain(c: np.ndarray, vmax: float, amax: float, jmax: float) -> np.ndarra
 
 def spline_states(wp: np.ndarray, T: np.ndarray, otg: Otg) -> tuple[np.ndarray, np.ndarray]:
     """Velocities and accelerations at the path points of the clamped cubic spline with durations ``T``."""
-    from scipy.interpolate import CubicSpline
+    from scipy.interpolate import CubicSpline  # type: ignore[import-untyped]
 
     t = np.concatenate([[0.0], np.cumsum(T)])
     cs = CubicSpline(t, wp, bc_type="clamped")
@@ -159,7 +187,7 @@ def finite_times(wp: np.ndarray, otg: Otg, V: np.ndarray, A: np.ndarray) -> np.n
     S = wp.shape[0] - 1
     T = otg.times(wp, V, A)
     for s in np.flatnonzero(~np.isfinite(T)):
-        if np.isfinite(T[s]):                              # fixed on the way
+        if np.isfinite(T[s]):  # fixed on the way
             continue
         otg.sync(wp[s], V[s], A[s], wp[s + 1], V[s + 1], A[s + 1])
         joints = otg.out_of_range or list(range(otg.J))
@@ -201,8 +229,9 @@ def initial_states(wp: np.ndarray, otg: Otg, iterations: int = 12) -> tuple[np.n
     return best[1].copy(), best[2].copy(), best[3].copy()
 
 
-def _point_move(otg: Otg, wp: np.ndarray, V: np.ndarray, A: np.ndarray, T: np.ndarray, s: int, r: float,
-                grid: np.ndarray) -> bool:
+def _point_move(
+    otg: Otg, wp: np.ndarray, V: np.ndarray, A: np.ndarray, T: np.ndarray, s: int, r: float, grid: np.ndarray
+) -> bool:
     """Best states at interior point ``s`` on a grid per joint (offsets ``grid`` (n, 2) in steps ``r`` of
     the limits), neighbours fixed.
 
@@ -214,10 +243,21 @@ def _point_move(otg: Otg, wp: np.ndarray, V: np.ndarray, A: np.ndarray, T: np.nd
     J = otg.J
     G, H, C = [], [], []
     for j in range(J):
-        c = in_domain(np.c_[V[s, j] + grid[:, 0] * r * otg.vmax[j], A[s, j] + grid[:, 1] * r * otg.amax[j]],
-                      otg.vmax[j], otg.amax[j], otg.jmax[j])
-        p0, v0, a0, p, p1, v1, a1 = wp[s - 1, j], V[s - 1, j], A[s - 1, j], wp[s, j], wp[s + 1, j], V[s + 1, j], \
-            A[s + 1, j]
+        c = in_domain(
+            np.c_[V[s, j] + grid[:, 0] * r * otg.vmax[j], A[s, j] + grid[:, 1] * r * otg.amax[j]],
+            otg.vmax[j],
+            otg.amax[j],
+            otg.jmax[j],
+        )
+        p0, v0, a0, p, p1, v1, a1 = (
+            wp[s - 1, j],
+            V[s - 1, j],
+            A[s - 1, j],
+            wp[s, j],
+            wp[s + 1, j],
+            V[s + 1, j],
+            A[s + 1, j],
+        )
         G.append(np.array([otg.one(j, p0, v0, a0, p, cv, ca) for cv, ca in c]))
         H.append(np.array([otg.one(j, p, cv, ca, p1, v1, a1) for cv, ca in c]))
         C.append(c)
@@ -235,9 +275,9 @@ def _point_move(otg: Otg, wp: np.ndarray, V: np.ndarray, A: np.ndarray, T: np.nd
             v, a = V[s].copy(), A[s].copy()
             for j in range(J):
                 ok = np.flatnonzero((G[j] <= cand[k]) & (H[j] <= B[k]))
-                if rule == 0:                              # the nearest admissible state (the current one if it is)
+                if rule == 0:  # the nearest admissible state (the current one if it is)
                     key = np.abs(C[j][ok, 0] - V[s, j]) / otg.vmax[j] + np.abs(C[j][ok, 1] - A[s, j]) / otg.amax[j]
-                else:                                      # the slowest admissible: its own times nearest to A, B
+                else:  # the slowest admissible: its own times nearest to A, B
                     key = (cand[k] - G[j][ok]) + (B[k] - H[j][ok])
                 v[j], a[j] = C[j][ok[np.argmin(key)]]
             t1 = otg.sync(wp[s - 1], V[s - 1], A[s - 1], wp[s], v, a)
@@ -256,13 +296,27 @@ def _joint_move(otg: Otg, wp: np.ndarray, V: np.ndarray, A: np.ndarray, T: np.nd
     candidates (elsewhere its state stays).  Kept when Ruckig's synchronized total improves.
     """
     P, J = wp.shape
-    own = np.array([otg.one(j, wp[s, j], V[s, j], A[s, j], wp[s + 1, j], V[s + 1, j], A[s + 1, j])
-                    for s in range(P - 1)])
+    own = np.array(
+        [otg.one(j, wp[s, j], V[s, j], A[s, j], wp[s + 1, j], V[s + 1, j], A[s + 1, j]) for s in range(P - 1)]
+    )
     binding = own >= T * NEAR
     if not binding.any():
         return False
-    other = np.array([max((otg.one(k, wp[s, k], V[s, k], A[s, k], wp[s + 1, k], V[s + 1, k], A[s + 1, k])
-                           for k in range(J) if k != j), default=0.0) if binding[s] else 0.0 for s in range(P - 1)])
+    other = np.array(
+        [
+            max(
+                (
+                    otg.one(k, wp[s, k], V[s, k], A[s, k], wp[s + 1, k], V[s + 1, k], A[s + 1, k])
+                    for k in range(J)
+                    if k != j
+                ),
+                default=0.0,
+            )
+            if binding[s]
+            else 0.0
+            for s in range(P - 1)
+        ]
+    )
     cands = []
     for s in range(P):
         if 0 < s < P - 1 and (binding[s - 1] or binding[s]):
@@ -275,10 +329,14 @@ def _joint_move(otg: Otg, wp: np.ndarray, V: np.ndarray, A: np.ndarray, T: np.nd
     for s in range(P - 1):
         c0, c1 = cands[s], cands[s + 1]
         if not binding[s]:
-            M = np.full((len(c0), len(c1)), T[s])          # joint j far from the slowest here: T_s stays
+            M = np.full((len(c0), len(c1)), T[s])  # joint j far from the slowest here: T_s stays
         else:
-            M = np.array([[max(otg.one(j, wp[s, j], x0[0], x0[1], wp[s + 1, j], x1[0], x1[1]), other[s])
-                           for x1 in c1] for x0 in c0])
+            M = np.array(
+                [
+                    [max(otg.one(j, wp[s, j], x0[0], x0[1], wp[s + 1, j], x1[0], x1[1]), other[s]) for x1 in c1]
+                    for x0 in c0
+                ]
+            )
         tot = cost[:, None] + M
         back.append(np.argmin(tot, axis=0))
         cost = tot.min(axis=0)
@@ -301,8 +359,16 @@ def _joint_move(otg: Otg, wp: np.ndarray, V: np.ndarray, A: np.ndarray, T: np.nd
     return False
 
 
-def refine_states(wp: np.ndarray, otg: Otg, V: np.ndarray, A: np.ndarray, T: np.ndarray, mon: Any,
-                  levels: int | None = None, r0: float | None = None) -> dict[str, Any]:
+def refine_states(
+    wp: np.ndarray,
+    otg: Otg,
+    V: np.ndarray,
+    A: np.ndarray,
+    T: np.ndarray,
+    mon: Any,
+    levels: int | None = None,
+    r0: float | None = None,
+) -> dict[str, Any]:
     """Refine the states in place (``V``, ``A`` (P, J), durations ``T`` (S,)); returns statistics.
 
     Per level (grid step ``r0 / 2**level`` of the limits): one sweep of point moves (forward on even
@@ -315,7 +381,7 @@ def refine_states(wp: np.ndarray, otg: Otg, V: np.ndarray, A: np.ndarray, T: np.
     history = [float(T.sum())]
     moves = [0, 0]
     for level in range(levels):
-        r = r0 / 2 ** level
+        r = r0 / 2**level
         order = range(1, P - 1) if level % 2 == 0 else range(P - 2, 0, -1)
         for s in order:
             mon.check()

@@ -28,8 +28,18 @@ from ._jerk_ruckig import correct_onto, ruckig_solve
 from ._jerk_ruckig import propagate as _propagate
 from .ipopt353 import solve_353
 
-__all__ = ["JerkSolution", "solve_jerk", "T_MIN", "JERK_MAX_SCALE", "WINDOW", "COMMIT", "STRATEGIES",
-           "DEFAULT_STRATEGY", "MEMORY_BUDGET", "nlp_memory_estimate"]
+__all__ = [
+    "JerkSolution",
+    "solve_jerk",
+    "T_MIN",
+    "JERK_MAX_SCALE",
+    "WINDOW",
+    "COMMIT",
+    "STRATEGIES",
+    "DEFAULT_STRATEGY",
+    "MEMORY_BUDGET",
+    "nlp_memory_estimate",
+]
 
 #: Smallest segment duration of the jerk planner, s.
 T_MIN = 1e-3
@@ -72,8 +82,9 @@ def nlp_memory_estimate(J: int, S: int, K: int, strategy: str = DEFAULT_STRATEGY
     return float(J) * K * (S_nlp * NLP_BYTES_PER_JOINT_INTERVAL + S * RESULT_BYTES_PER_JOINT_INTERVAL)
 
 
-def _exact_jerk_plan(wp: np.ndarray, T: np.ndarray, jerk: np.ndarray, K: int, v_end: np.ndarray,
-                     a_end: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def _exact_jerk_plan(
+    wp: np.ndarray, T: np.ndarray, jerk: np.ndarray, K: int, v_end: np.ndarray, a_end: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
     """Exact trajectory from durations (S,), jerks (J, S K) and the NLP's end states (J, S) of every segment.
 
     Segment by segment from the exact state where the previous one ended: the states are
@@ -98,9 +109,9 @@ def _exact_jerk_plan(wp: np.ndarray, T: np.ndarray, jerk: np.ndarray, K: int, v_
         hb = h[sl]
         ends = K * np.arange(1, s1 - s0 + 1)
         full = K >= 3 or s1 == S
-        target = np.hstack([wp[s0 + 1:s1 + 1].T] + ([v_end[:, s1 - 1:s1], a_end[:, s1 - 1:s1]] if full else []))
+        target = np.hstack([wp[s0 + 1 : s1 + 1].T] + ([v_end[:, s1 - 1 : s1], a_end[:, s1 - 1 : s1]] if full else []))
         jerk[:, sl], q, v, a = correct_onto(state, jerk[:, sl], hb, ends, target, full)
-        q[:, ends] = wp[s0 + 1:s1 + 1].T             # the last rounding (<= 1e-15) at the path points
+        q[:, ends] = wp[s0 + 1 : s1 + 1].T  # the last rounding (<= 1e-15) at the path points
         C[:, sl] = np.stack([q[:, :-1], v[:, :-1], a[:, :-1] / 2.0, jerk[:, sl] / 6.0], axis=-1)
         state = (q[:, -1], v[:, -1], a[:, -1])
     return np.concatenate([[0.0], np.cumsum(h)]), C
@@ -112,10 +123,9 @@ def _quintic_rest_guess(wp, vmax, amax, jmax, K, T=None):
     Default durations meet every limit: the smoothstep's peaks are
     ``1.875 d/T``, ``5.7735 d/T^2`` and ``60 d/T^3``.
     """
-    d = np.abs(np.diff(wp, axis=0))                                      # (S, J)
+    d = np.abs(np.diff(wp, axis=0))  # (S, J)
     if T is None:
-        T = np.max(np.maximum.reduce([1.875 * d / vmax, np.sqrt(5.7735 * d / amax), np.cbrt(60.0 * d / jmax)]),
-                   axis=1)
+        T = np.max(np.maximum.reduce([1.875 * d / vmax, np.sqrt(5.7735 * d / amax), np.cbrt(60.0 * d / jmax)]), axis=1)
         T = np.maximum(T, 10 * T_MIN)
     T = np.asarray(T, float)
     S = T.size
@@ -176,17 +186,20 @@ def _check_inputs(task: Any, K: Any, strategy: str | None) -> tuple[int, str, np
         raise UsageError(f"strategy: must be one of {', '.join(STRATEGIES)}, got {strategy!r}")
     for i, jt in enumerate(task.joints):
         if jt.j_max is None:
-            raise TaskError(f"{task.source}: robot.joints[{i}].j_max: missing; needed by --method jerk, "
-                            f"or pass --jerk-scale")
+            raise TaskError(
+                f"{task.source}: robot.joints[{i}].j_max: missing; needed by --method jerk, or pass --jerk-scale"
+            )
     wp = np.asarray(task.waypoints, float)
     P, J = wp.shape
     if P < 2:
         raise TaskError(f"{task.source}: task.waypoints: needs at least 2 path points, got {P}")
     need = nlp_memory_estimate(J, P - 1, K, strategy)
     if need > MEMORY_BUDGET:
-        raise UsageError(f"--jerk-intervals: {K} intervals per segment ({P - 1} segments, {J} joints) would need "
-                         f"about {need / 2**30:.3g} GiB, more than the planner's {MEMORY_BUDGET / 2**30:.3g} GiB; "
-                         f"use at most {_max_k(J, P - 1, strategy)}")
+        raise UsageError(
+            f"--jerk-intervals: {K} intervals per segment ({P - 1} segments, {J} joints) would need "
+            f"about {need / 2**30:.3g} GiB, more than the planner's {MEMORY_BUDGET / 2**30:.3g} GiB; "
+            f"use at most {_max_k(J, P - 1, strategy)}"
+        )
     rng = np.array([jt.range for jt in task.joints], float).T
     lim = np.vstack([np.asarray(x, float) for x in (task.v_max, task.a_max, task.j_max)] + [rng[0], rng[1]])
     return K, strategy, wp, lim
@@ -204,8 +217,9 @@ def _guesses(task: Any, wp: np.ndarray, lim: np.ndarray, K: int, warm_start: Any
     if hasattr(warm_start, "pp"):
         if warm_start.waypoints.shape != wp.shape or np.abs(warm_start.waypoints - wp).max() > 1e-9:
             raise UsageError("warm_start: the plan passes other path points than the task")
-        guesses.append((f"plan ({warm_start.method})",
-                        _guess_from_trajectory(warm_start.pp, warm_start.waypoint_times, K)))
+        guesses.append(
+            (f"plan ({warm_start.method})", _guess_from_trajectory(warm_start.pp, warm_start.waypoint_times, K))
+        )
     elif warm_start is not None:
         Tw = np.asarray(warm_start, float).ravel()
         if Tw.size != S or not np.all(np.isfinite(Tw)) or np.any(Tw <= 0):
@@ -242,8 +256,9 @@ def _in_range(out: dict, start: tuple, lim: np.ndarray, K: int) -> bool:
     return bool(np.all(lo.min(axis=1) >= lim[3] - tol) and np.all(hi.max(axis=1) <= lim[4] + tol))
 
 
-def _solve_one(J: int, K: int, guesses: list, wp: np.ndarray, start: tuple, lim: np.ndarray,
-               log: list, lean: bool = False) -> dict[str, Any]:
+def _solve_one(
+    J: int, K: int, guesses: list, wp: np.ndarray, start: tuple, lim: np.ndarray, log: list, lean: bool = False
+) -> dict[str, Any]:
     """Solve the NLP through ``wp`` from ``start = (q0, v0, a0)``: the guesses in turn, first without the
     range certificate; when the exact check finds the range left, again with it (from that point first).
     Every attempt is logged; ``setup`` is the NLP construction time.  ``lean``: the NLP without
@@ -255,8 +270,14 @@ def _solve_one(J: int, K: int, guesses: list, wp: np.ndarray, start: tuple, lim:
         setup += build
         for name, g in guesses:
             out = solve_segments(solver, g, wp, start[1:], lim, K, T_MIN, with_range, lean)
-            log.append({"warm_start": name, "status": out["status"], "iterations": out["iters"],
-                        "range_certificate": with_range})
+            log.append(
+                {
+                    "warm_start": name,
+                    "status": out["status"],
+                    "iterations": out["iters"],
+                    "range_certificate": with_range,
+                }
+            )
             if out["ok"]:
                 break
         out["setup"] = setup
@@ -270,14 +291,29 @@ def _solve_one(J: int, K: int, guesses: list, wp: np.ndarray, start: tuple, lim:
     return out
 
 
-def _windows(task: Any, wp: np.ndarray, lim: np.ndarray, K: int, guesses: list, mon: Any, window: int = WINDOW,
-             commit: int = COMMIT, lean: bool = False) -> dict[str, Any]:
+def _windows(
+    task: Any,
+    wp: np.ndarray,
+    lim: np.ndarray,
+    K: int,
+    guesses: list,
+    mon: Any,
+    window: int = WINDOW,
+    commit: int = COMMIT,
+    lean: bool = False,
+) -> dict[str, Any]:
     """Solve window after window; returns T (S,), jerk (J, S K), the attempts and per-window iterations."""
     WINDOW, COMMIT = window, commit
     S, J = wp.shape[0] - 1, wp.shape[1]
     i, prev = 0, None
     start = (wp[0], np.zeros(J), np.zeros(J))
-    Ts, jerks, vs, acs, log, per_window, setup = [], [], [], [], [], [], 0.0
+    Ts: list[np.ndarray] = []
+    jerks: list[np.ndarray] = []
+    vs: list[np.ndarray] = []
+    acs: list[np.ndarray] = []
+    log: list[dict[str, Any]] = []
+    per_window: list[int] = []
+    setup = 0.0
     n_win = 1 if S <= WINDOW else 1 + -(-(S - WINDOW) // COMMIT)
     while True:
         W = min(WINDOW, S - i)
@@ -288,7 +324,7 @@ def _windows(task: Any, wp: np.ndarray, lim: np.ndarray, K: int, guesses: list, 
         if prev is not None:
             cands.insert(0, ("previous window", prev))
         n_log = len(log)
-        out = _solve_one(J, K, cands, wp[i:i + W + 1], start, lim, log, lean)
+        out = _solve_one(J, K, cands, wp[i : i + W + 1], start, lim, log, lean)
         setup += out["setup"]
         per_window.append(sum(a["iterations"] for a in log[n_log:]))
         if not out["ok"]:
@@ -298,20 +334,29 @@ def _windows(task: Any, wp: np.ndarray, lim: np.ndarray, K: int, guesses: list, 
         h = np.repeat(out["T"] / K, K)
         q, v, a = _propagate(start, out["jerk"], h)
         Ts.append(out["T"][:c])
-        jerks.append(out["jerk"][:, :c * K])
+        jerks.append(out["jerk"][:, : c * K])
         vs.append(out["v_end"][:, :c])
         acs.append(out["a_end"][:, :c])
         if last:
             break
         start = (wp[i + c], out["v_end"][:, c - 1], out["a_end"][:, c - 1])
         # next window's first guess: this window's tail, then rest-to-rest through the new points
-        tail = (out["T"][c:], q[:, c * K:], v[:, c * K:], a[:, c * K:])
+        tail = (out["T"][c:], q[:, c * K :], v[:, c * K :], a[:, c * K :])
         new = _sub_guess(guesses[-2][1], i + W, min(i + c + WINDOW, S), K)
-        prev = (np.concatenate([tail[0], new[0]]),) + tuple(np.hstack([t, n[:, 1:]]) for t, n in zip(tail[1:], new[1:]))
+        pairs = zip(tail[1:], new[1:], strict=True)
+        prev = (np.concatenate([tail[0], new[0]]),) + tuple(np.hstack([t, n[:, 1:]]) for t, n in pairs)
         i += c
-    return {"ok": True, "T": np.concatenate(Ts), "jerk": np.hstack(jerks), "v_end": np.hstack(vs),
-            "a_end": np.hstack(acs), "log": log, "per_window": per_window,
-            "setup": setup, "warm_start": out["warm_start"]}
+    return {
+        "ok": True,
+        "T": np.concatenate(Ts),
+        "jerk": np.hstack(jerks),
+        "v_end": np.hstack(vs),
+        "a_end": np.hstack(acs),
+        "log": log,
+        "per_window": per_window,
+        "setup": setup,
+        "warm_start": out["warm_start"],
+    }
 
 
 def _global(task: Any, wp: np.ndarray, lim: np.ndarray, K: int, guesses: list, mon: Any) -> dict[str, Any]:
@@ -322,8 +367,17 @@ def _global(task: Any, wp: np.ndarray, lim: np.ndarray, K: int, guesses: list, m
     out = _solve_one(J, K, guesses, wp, (wp[0], np.zeros(J), np.zeros(J)), lim, log)
     if not out["ok"]:
         return {"ok": False, "out": out, "log": log, "window": (0, S), "setup": out["setup"]}
-    return {"ok": True, "T": out["T"], "jerk": out["jerk"], "v_end": out["v_end"], "a_end": out["a_end"], "log": log,
-            "per_window": [sum(a["iterations"] for a in log)], "setup": out["setup"], "warm_start": out["warm_start"]}
+    return {
+        "ok": True,
+        "T": out["T"],
+        "jerk": out["jerk"],
+        "v_end": out["v_end"],
+        "a_end": out["a_end"],
+        "log": log,
+        "per_window": [sum(a["iterations"] for a in log)],
+        "setup": out["setup"],
+        "warm_start": out["warm_start"],
+    }
 
 
 def solve_jerk(task: Any, K: int = 20, warm_start: Any = None, strategy: str | None = None) -> JerkSolution:
@@ -427,8 +481,15 @@ def _solve_ruckig(task: Any, K: int, wp: np.ndarray, lim: np.ndarray, warm_start
         breaks, C, s = _scaled_and_checked(task, lim, res.pop("breaks"), res.pop("coeffs"), "the Ruckig plan")
         wpt = res.pop("waypoint_times") * s
         solve_seconds = time.perf_counter() - t0
-    info = {"solver": "ruckig", "strategy": "ruckig", "K": K, "scale": s, "solve_seconds": solve_seconds,
-            "j_max": lim[2].tolist(), **res}
+    info = {
+        "solver": "ruckig",
+        "strategy": "ruckig",
+        "K": K,
+        "scale": s,
+        "solve_seconds": solve_seconds,
+        "j_max": lim[2].tolist(),
+        **res,
+    }
     return JerkSolution(breaks, C, wpt, info)
 
 
@@ -443,11 +504,19 @@ def _nlp_states(task: Any, wp: np.ndarray, lim: np.ndarray, mon: Any) -> tuple:
     res = _windows(task, wp, lim, K, guesses, mon, W, LEAN_COMMIT, lean=True)
     name = f"lean NLP (K = {K}, windows {W}/{LEAN_COMMIT})"
     if not res["ok"]:
-        return (name, None, None, {"window_iterations": [a["iterations"] for a in res["log"]],
-                                   "setup_seconds": res["setup"]})
+        return (
+            name,
+            None,
+            None,
+            {"window_iterations": [a["iterations"] for a in res["log"]], "setup_seconds": res["setup"]},
+        )
     J = wp.shape[1]
-    return (name, np.vstack([np.zeros(J), res["v_end"].T]), np.vstack([np.zeros(J), res["a_end"].T]),
-            {"window_iterations": res["per_window"], "setup_seconds": res["setup"]})
+    return (
+        name,
+        np.vstack([np.zeros(J), res["v_end"].T]),
+        np.vstack([np.zeros(J), res["a_end"].T]),
+        {"window_iterations": res["per_window"], "setup_seconds": res["setup"]},
+    )
 
 
 def _exact_result(task: Any, wp: np.ndarray, lim: np.ndarray, res: dict, K: int) -> tuple:
@@ -464,17 +533,21 @@ def _scaled_and_checked(task: Any, lim: np.ndarray, breaks: np.ndarray, C: np.nd
     s = max(1.0, float(ratios[:, 0].max()), math.sqrt(float(ratios[:, 1].max())), float(np.cbrt(ratios[:, 2].max())))
     if s - 1.0 > JERK_MAX_SCALE:
         j, k = np.unravel_index(int(np.argmax(ratios)), ratios.shape)
-        raise InfeasibleError(f"{task.source}: jerk planner: {what} exceeds "
-                              f"joint {j + 1} ({task.joints[j].name}) {('v_max', 'a_max', 'j_max')[k]} by a "
-                              f"factor {ratios[j, k]:.6g} under the exact check")
+        raise InfeasibleError(
+            f"{task.source}: jerk planner: {what} exceeds "
+            f"joint {j + 1} ({task.joints[j].name}) {('v_max', 'a_max', 'j_max')[k]} by a "
+            f"factor {ratios[j, k]:.6g} under the exact check"
+        )
     pos = pp.position_range()
     tol = RANGE_TOL * np.maximum(1.0, lim[4] - lim[3])
     bad = np.flatnonzero((pos[:, 0] < lim[3] - tol) | (pos[:, 1] > lim[4] + tol))
     if bad.size:
-        j = int(bad[0])
-        raise InfeasibleError(f"{task.source}: jerk planner: joint {j + 1} ({task.joints[j].name}) leaves its range "
-                              f"[{lim[3, j]:g}, {lim[4, j]:g}] under the exact check (from {pos[j, 0]:.9g} to "
-                              f"{pos[j, 1]:.9g})")
+        b = int(bad[0])
+        raise InfeasibleError(
+            f"{task.source}: jerk planner: joint {b + 1} ({task.joints[b].name}) leaves its range "
+            f"[{lim[3, b]:g}, {lim[4, b]:g}] under the exact check (from {pos[b, 0]:.9g} to "
+            f"{pos[b, 1]:.9g})"
+        )
     return breaks * s, C / s ** np.arange(4), s
 
 
@@ -483,5 +556,7 @@ def _failure(task: Any, res: dict) -> str:
     out, (s0, s1) = res["out"], res["window"]
     j, name, m = out["peak"]
     where = "" if (s0, s1) == (0, task.waypoints.shape[0] - 1) else f" in the window of path points {s0 + 1}-{s1 + 1}"
-    return (f"{task.source}: jerk planner: IPOPT {out['status']}{where}; at its last iterate joint {j + 1} "
-            f"({task.joints[j].name}) is at {m:.3g} x {name}")
+    return (
+        f"{task.source}: jerk planner: IPOPT {out['status']}{where}; at its last iterate joint {j + 1} "
+        f"({task.joints[j].name}) is at {m:.3g} x {name}"
+    )
