@@ -361,3 +361,21 @@ def test_bad_jerk_arguments(paper_task):
         plan_jerk(paper_task, K=0, jerk_scale=2.0)
     with pytest.raises(UsageError, match="--jerk-scale"):
         plan_jerk(paper_task, jerk_scale=-1.0)
+
+
+def test_no_start_with_finite_times_falls_back_to_the_fixed_point(paper_task, monkeypatch):
+    # the lean NLP's states leave a range in some segment even after the fixes (seen at 128 points with
+    # the lean K = 6): the search then starts from the spline/Ruckig fixed point instead of failing
+    task = _random_task(paper_task, 8, 1)
+    real, calls = _jerk_ruckig.finite_times, []
+
+    def first_infinite(wp, otg, V, A):
+        calls.append(1)
+        T = real(wp, otg, V, A)
+        return np.full_like(T, np.inf) if len(calls) == 1 else T
+
+    monkeypatch.setattr(_jerk_ruckig, "finite_times", first_infinite)
+    p = plan_jerk(task)
+    _check(p, task)
+    assert p.info["warm_start"] == "spline/Ruckig fixed point"
+    assert len(calls) == 2 and len(p.info["initial_totals"]) == 1

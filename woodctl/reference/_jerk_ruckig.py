@@ -236,17 +236,24 @@ def ruckig_solve(
         starts.insert(0, ("warm start",) + warm)
     best: tuple | None = None
     initial, history = [], []
-    for name, V, A in starts:
+    k = 0
+    while k < len(starts):
+        name, V, A = starts[k]
+        k += 1
         V, A = V.copy(), A.copy()
         T = finite_times(wp, otg, V, A)
-        if not np.all(np.isfinite(T)):
-            continue
-        initial.append(float(T.sum()))
-        stats = refine_states(wp, otg, V, A, T, mon)
-        history.append(stats["history"])
-        if best is None or T.sum() < best[0]:
-            best = (float(T.sum()), name, V, A, stats)
-    assert best is not None  # rest at every point always has finite times
+        if np.all(np.isfinite(T)):
+            initial.append(float(T.sum()))
+            stats = refine_states(wp, otg, V, A, T, mon)
+            history.append(stats["history"])
+            if best is None or T.sum() < best[0]:
+                best = (float(T.sum()), name, V, A, stats)
+        if best is None and k == len(starts) and not fixed_point:
+            # no start with finite times (each leaves a range somewhere): the fixed point, which begins
+            # at rest at every point (finite: rest to rest between two in-range points stays in range)
+            starts.append(("spline/Ruckig fixed point",) + initial_states(wp, otg)[:2])
+            fixed_point = True
+    assert best is not None  # the fixed point's times are finite
     _, name, V, A, stats = best
     stats["history"] = history
     mon.check()
