@@ -2,7 +2,7 @@
 
 Runs the demo (plan the paper's task, verify, stream the whole plan) several
 times per cycle in fresh processes and prints, per run, the metrics report
-(DESIGN 3.7): missed cycles, loop lateness p50/p99/max, executor CPU per
+(docs/design.md, 4.7): missed cycles, loop lateness p50/p99/max, executor CPU per
 cycle, late TPDOs, estimated peaks against the limits, final errors and the
 frame-log count.  The issue's goals (zero missed cycles, lateness p99 <= 100
 us, final error <= 1e-5, est. v <= 1.02 v_max, est. a <= 1.05 a_max) are

@@ -166,7 +166,7 @@ def ride_through_timeouts(cycle_s: float, heartbeat_ms: int, freeze_s: float = D
     gap and a silent drive of ``freeze_s`` plus two cycles (a freeze of ``freeze_s`` ends at most one
     cycle after a deadline).  The heartbeat consumer timeouts (both directions) must then be at least
     :func:`ride_through_heartbeat_ms`.  A host that freezes for longer than the demo's 100 ms is slower at
-    everything: the bring-up, enable and stop limits grow by ``freeze_s / DEMO_FREEZE_S``.
+    everything: the bring-up, enable, stop and NMT-state grace limits grow by ``freeze_s / DEMO_FREEZE_S``.
     """
     margin = 2 * cycle_s
     slow = max(1.0, freeze_s / DEMO_FREEZE_S)
@@ -182,6 +182,7 @@ def ride_through_timeouts(cycle_s: float, heartbeat_ms: int, freeze_s: float = D
         fault_reset_s=d.fault_reset_s * slow,
         bootup_s=d.bootup_s * slow,
         sdo_s=d.sdo_s * slow,
+        nmt_grace_s=d.nmt_grace_s * slow,
     )
 
 
