@@ -12,9 +12,9 @@ Writes into ``--out`` (each file atomically):
 ``limits_compare.png``  v and a over time, relative to the limits: 3-5-3 GoldS-PSO sync, jerk-limited at
                         j_max = 2 a_max and 10 a_max, TOPP-RA (bench/toppra_ref.py), on the paper's task
 
-The demo streams in real time; a run that a host stall ends in a fault stop
-(docs/results.md, executor section) is run again, up to three times, and
-every attempt is printed.  Exit 0 when every figure was written.
+The demo streams in real time and runs once per figure; a run that ends
+otherwise than expected fails with its faults named (never repeated).  Exit 0
+when every figure was written.
 """
 
 from __future__ import annotations
@@ -39,7 +39,6 @@ from woodctl.planner import plan  # noqa: E402
 from woodctl.task import load_task  # noqa: E402
 
 PAPER_TIMES = (2.3189, 2.9540, 2.6047)
-DEMO_ATTEMPTS = 3
 SAMPLES = 1500
 
 
@@ -50,25 +49,26 @@ def _woodctl(*args: str) -> subprocess.CompletedProcess[str]:
 
 
 def demo_figure(out: Path, name: str, inject: tuple[str, ...], want_exit: int) -> None:
-    """Run ``woodctl demo --out DIR`` (with the injections) and keep its tracking.png as ``out/name``."""
-    for attempt in range(1, DEMO_ATTEMPTS + 1):
-        with tempfile.TemporaryDirectory(prefix="woodctl-fig-") as tmp:
-            args = ["demo", "--out", tmp, *[x for spec in inject for x in ("--inject", spec)]]
-            proc = _woodctl(*args)
-            report = json.loads((Path(tmp) / "report.json").read_text()) if (Path(tmp) / "report.json").exists() else {}
-            faults = ", ".join(f"{f['kind']} (node {f['node']})" for f in report.get("faults", [])) or "none"
-            print(
-                f"{name}: woodctl {' '.join(args[:1] + args[3:])}: attempt {attempt}: exit {proc.returncode}, "
-                f"{report.get('exit_reason')}, faults: {faults}"
-            )
-            png = Path(tmp) / "tracking.png"
-            if proc.returncode == want_exit and png.exists():
-                write_bytes(out / name, png.read_bytes(), "--out")
-                return
-            if proc.returncode not in (0, 4, 130):
-                sys.stderr.write(proc.stderr)
-                raise SystemExit(f"figures: {name}: woodctl demo exited {proc.returncode}")
-    raise SystemExit(f"figures: {name}: woodctl demo did not exit {want_exit} in {DEMO_ATTEMPTS} attempts")
+    """Run ``woodctl demo --out DIR`` once (with the injections) and keep its tracking.png as ``out/name``.
+
+    A run that ends otherwise than ``want_exit`` (a host stall the demo does not ride through, see
+    docs/results.md section 4) fails the figure with its faults named: it is never run again.
+    """
+    with tempfile.TemporaryDirectory(prefix="woodctl-fig-") as tmp:
+        args = ["demo", "--out", tmp, *[x for spec in inject for x in ("--inject", spec)]]
+        proc = _woodctl(*args)
+        report = json.loads((Path(tmp) / "report.json").read_text()) if (Path(tmp) / "report.json").exists() else {}
+        faults = ", ".join(f"{f['kind']} (node {f['node']})" for f in report.get("faults", [])) or "none"
+        print(
+            f"{name}: woodctl {' '.join(args[:1] + args[3:])}: exit {proc.returncode}, "
+            f"{report.get('exit_reason')}, faults: {faults}"
+        )
+        png = Path(tmp) / "tracking.png"
+        if proc.returncode == want_exit and png.exists():
+            write_bytes(out / name, png.read_bytes(), "--out")
+            return
+        sys.stderr.write(proc.stderr)
+        raise SystemExit(f"figures: {name}: woodctl demo exited {proc.returncode}, not {want_exit} (faults: {faults})")
 
 
 def paper_figures(out: Path) -> None:
