@@ -70,23 +70,12 @@ def run_case(n: int, seed: int, case: str, K: int) -> dict:
         import ruckig  # noqa: F401
         import scipy.interpolate  # noqa: F401
 
-        import woodctl.reference.jerk as jm
-        from woodctl.spline import PiecewisePolynomial
-        from woodctl.trajectory import Plan, limits_of
+        from woodctl.planner import plan_jerk
 
         t = task.with_jerk_scale(2.0 if case.startswith("jerk2") else 10.0)
         t0 = time.perf_counter()
-        sol = jm.solve_jerk(t, K=K, strategy="window" if case.endswith("ref") else None)
+        p = plan_jerk(t, K=K, strategy="window" if case.endswith("ref") else None)
         sec = time.perf_counter() - t0
-        p = Plan(
-            PiecewisePolynomial(sol.breaks, sol.coeffs),
-            limits_of(t.joints),
-            t.waypoints.copy(),
-            sol.waypoint_times,
-            method="jerk",
-            mode="sync",
-            info=sol.info,
-        )
         rep = p.verify(t)
         lo, hi = np.array([j.range for j in t.joints]).T
         out.update(
@@ -95,11 +84,11 @@ def run_case(n: int, seed: int, case: str, K: int) -> dict:
             feasible=bool(rep.feasible),
             ratios=np.max(rep.ratios, axis=0).tolist(),
             range_margin=float(np.min(np.minimum(rep.position[:, 0] - lo, hi - rep.position[:, 1]))),
-            iterations=sol.info["window_iterations"],
-            setup=sol.info["setup_seconds"],
-            calls_per_point=sol.info.get("calls_per_point"),
-            repairs=len(sol.info.get("repairs", [])),
-            start=sol.info.get("warm_start"),
+            iterations=p.info["window_iterations"],
+            setup=p.info["setup_seconds"],
+            calls_per_point=p.info.get("calls_per_point"),
+            repairs=len(p.info.get("repairs", [])),
+            start=p.info.get("warm_start"),
         )
     out["rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
     return out

@@ -34,10 +34,8 @@ from woodctl.planner import plan_jerk
 from woodctl.reference import _casadi, _jerk_nlp, _jerk_ruckig, _jerk_states
 from woodctl.reference import jerk as jerk_mod
 from woodctl.reference.jerk import solve_jerk
-from woodctl.spline import PiecewisePolynomial
 from woodctl.task import load_task
 from woodctl.tolerance import REL_TOL
-from woodctl.trajectory import Plan, limits_of
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 SYNC_OPT = 7.4756  # the 3-5-3 synchronized optimum of the paper task
@@ -45,17 +43,8 @@ BANG_BANG_LOWER = 3.359  # v/a limits only, same points (lower bound for any jer
 
 
 def _plan(task, K=20, strategy=None):
-    """A Plan from solve_jerk with the given strategy (plan_jerk takes the default)."""
-    sol = solve_jerk(task, K=K, strategy=strategy)
-    return Plan(
-        PiecewisePolynomial(sol.breaks, sol.coeffs),
-        limits_of(task.joints),
-        task.waypoints.copy(),
-        sol.waypoint_times,
-        method="jerk",
-        mode="sync",
-        info=sol.info,
-    )
+    """The planner's jerk Plan with the given strategy (None: the default)."""
+    return plan_jerk(task, K=K, strategy=strategy)
 
 
 def _check(p, task, K=None):

@@ -359,7 +359,9 @@ def plan_ipopt(task: Task, mode: str = "sync") -> Plan:
     return plan_from_times(task, comb, "ipopt", "per-joint", per_joint=per_joint, info=info)
 
 
-def plan_jerk(task: Task, K: int = 20, jerk_scale: float | None = None, warm_start: Any = None) -> Plan:
+def plan_jerk(
+    task: Task, K: int = 20, jerk_scale: float | None = None, warm_start: Any = None, strategy: str | None = None
+) -> Plan:
     """Jerk-limited time-optimal plan (:func:`woodctl.reference.solve_jerk`), ``method="jerk"``.
 
     Parameters
@@ -373,11 +375,14 @@ def plan_jerk(task: Task, K: int = 20, jerk_scale: float | None = None, warm_sta
         The plan's joint limits carry these ``j_max``.
     warm_start : Plan or sequence of float, optional
         See :func:`woodctl.reference.solve_jerk`.
+    strategy : {"ruckig", "window", "global"}, optional
+        See :func:`woodctl.reference.solve_jerk` (default: its default, ``"ruckig"``).
 
     Returns
     -------
     Plan
-        ``mode="sync"``; all interval boundaries as breaks, ``waypoint_times = breaks[::K]``.
+        ``mode="sync"``; all piece boundaries as breaks; the NLP strategies have ``K`` pieces per segment
+        (``waypoint_times = breaks[::K]``), the Ruckig strategy as many as its phases need.
     """
     from .reference import solve_jerk
 
@@ -390,7 +395,7 @@ def plan_jerk(task: Task, K: int = 20, jerk_scale: float | None = None, warm_sta
         ):
             raise UsageError(f"--jerk-scale: must be a finite number > 0, got {jerk_scale!r}")
         task = task.with_jerk_scale(float(jerk_scale))
-    sol = solve_jerk(task, K=K, warm_start=warm_start)
+    sol = solve_jerk(task, K=K, warm_start=warm_start, strategy=strategy)
     return Plan(
         PiecewisePolynomial(sol.breaks, sol.coeffs),
         limits_of(task.joints),

@@ -166,7 +166,7 @@ def in_domain(c: np.ndarray, vmax: float, amax: float, jmax: float) -> np.ndarra
 
 def spline_states(wp: np.ndarray, T: np.ndarray, otg: Otg) -> tuple[np.ndarray, np.ndarray]:
     """Velocities and accelerations at the path points of the clamped cubic spline with durations ``T``."""
-    from scipy.interpolate import CubicSpline  # type: ignore[import-untyped]
+    from scipy.interpolate import CubicSpline
 
     t = np.concatenate([[0.0], np.cumsum(T)])
     cs = CubicSpline(t, wp, bc_type="clamped")
