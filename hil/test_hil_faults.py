@@ -5,8 +5,10 @@ faults: 1 s after the drive entered OPERATION_ENABLED, counted in SYNCs;
 sigint and master-stall: 1 s after streaming starts).  Checked: exit code
 (4, or 130 for a signal), the fault in the report with node, time and kind,
 every drive's final state QUICK_STOP_ACTIVE or SWITCH_ON_DISABLED (in the
-report), the stop
-latency, the quick stop in the very next cycle, and a complete frame log.
+report), the stop latency, the kind of stop (a drive-side fault: the quick
+stop in the very next cycle; a master-side one with healthy drives: the stop
+along the path, no QUICK_STOP ever sent, or, when a drive fails during it,
+the quick stop), and a complete frame log.
 The rig rides through host freezes up to ``FREEZE_S``: a drive fault must
 outlast it to be one (``tpdo-drop`` drops 100 TPDOs: 200 ms at 2 ms).
 No run is repeated.
@@ -19,22 +21,28 @@ import pytest
 from _hil import FREEZE_S, SHORT_TASK, VM, assert_controlled_stop, assert_log_complete, cycle_s
 
 _BELOW, _ABOVE = int(FREEZE_S * 500), int(FREEZE_S * 2000)      # master stalls: half and twice the ride-through
-# spec, exit code, kinds that may be the first detection, node
+_Q, _PQ = {"quick"}, {"path", "quick"}
+# spec, exit code, kinds that may be the first detection, node, the stops it may end in.  tpdo-drop: the drive
+# is silent 200 ms, the path stop falls back to the quick stop after two stale limits (208 ms): a TPDO late by
+# a few cycles decides; sync-loss: the drive's SYNC watchdog faults it during the path stop; master-stall: the
+# 200 ms stall outlasts the drives' SYNC watchdog (130 ms), they fault while the path stop starts.
 CASES = [
-    ("heartbeat-loss:node=3:at=1.0", 4, {"heartbeat-loss"}, 3),
-    ("emcy:node=2:at=1.0", 4, {"emcy", "drive-fault"}, 2),
-    ("emcy:node=4:at=1.0:code=0x2310", 4, {"emcy", "drive-fault"}, 4),
-    ("stall:node=1:at=1.0", 4, {"following-error", "emcy", "drive-fault"}, 1),
-    ("tpdo-drop:node=4:at=1.0:k=100", 4, {"tpdo-stale"}, 4),
-    ("sync-loss:node=2:at=1.0", 4, {"tpdo-stale", "emcy", "drive-fault"}, 2),
-    ("sigint:at=1.0", 130, {"sigint"}, None),
-    (f"master-stall:at=1.0:ms={_ABOVE}", 4, {"missed-cycles"}, None),
+    ("heartbeat-loss:node=3:at=1.0", 4, {"heartbeat-loss"}, 3, _Q),
+    ("emcy:node=2:at=1.0", 4, {"emcy", "drive-fault"}, 2, _Q),
+    ("emcy:node=4:at=1.0:code=0x2310", 4, {"emcy", "drive-fault"}, 4, _Q),
+    ("stall:node=1:at=1.0", 4, {"following-error", "emcy", "drive-fault"}, 1, _Q),
+    ("tpdo-drop:node=4:at=1.0:k=100", 4, {"tpdo-stale"}, 4, _PQ),
+    ("sync-loss:node=2:at=1.0", 4, {"tpdo-stale", "emcy", "drive-fault"}, 2, _PQ),
+    ("sigint:at=1.0", 130, {"sigint"}, None, {"path"}),
+    (f"master-stall:at=1.0:ms={_ABOVE}", 4, {"missed-cycles"}, None, _PQ),
 ]
+#: first faults after which the executor stops along the path when every drive is healthy
+PATH_KINDS = {"sigint", "sigterm", "operator-stop", "missed-cycles", "tpdo-stale", "send-error"}
 
 
-@pytest.mark.parametrize("spec,code,kinds,node", CASES, ids=[c[0].split(":")[0] + ("-code" if "code=" in c[0] else "")
-                                                             for c in CASES])
-def test_fault_injection_controlled_stop(rig, short_plan, short_task, spec, code, kinds, node):
+@pytest.mark.parametrize("spec,code,kinds,node,stop_kinds", CASES,
+                         ids=[c[0].split(":")[0] + ("-code" if "code=" in c[0] else "") for c in CASES])
+def test_fault_injection_controlled_stop(rig, short_plan, short_task, spec, code, kinds, node, stop_kinds):
     cyc = cycle_s(2.0)
     out, states = rig.run(short_plan, short_task, SHORT_TASK, cyc, inject=[spec])
     assert not isinstance(out, Exception), out
@@ -47,7 +55,14 @@ def test_fault_injection_controlled_stop(rig, short_plan, short_task, spec, code
     # detected after the injection (the plan starts streaming within a few cycles of OPERATION_ENABLED)
     assert first["time_s"] >= 0.9, r["faults"]
     frames = assert_log_complete(r)
-    _check_quick_stop_next_cycle(frames, r, short_task)
+    assert r["stop_kind"] in stop_kinds, (r["stop_kind"], r["faults"])
+    if first["kind"] not in PATH_KINDS:
+        _check_quick_stop_next_cycle(frames, r, short_task)
+    elif r["stop_kind"] == "path":
+        _check_path_stop(frames, r)
+    else:       # a drive was unhealthy at the first fault, or failed during the path stop: QUICK_STOP to all
+        assert any(f["kind"] not in PATH_KINDS for f in r["faults"][1:]), r["faults"]
+        _check_quick_stop_sent(frames, r)
     hb_timeout = r["info"]["heartbeat_timeout_ms"] * 1e-3
     if spec.startswith("heartbeat-loss"):
         if not VM:      # a timing bound: in the emulated VM TPDOs can be late by much more than a cycle
@@ -75,6 +90,33 @@ def test_master_stall_below_the_ride_through_completes(rig, short_plan, short_ta
     if states is not None:
         assert set(states.values()) == {"SWITCH_ON_DISABLED"}, states
     assert_log_complete(r)
+
+
+def _rpdo_controlwords(frames, report) -> dict:
+    from woodctl.bus import cia402
+    ids = {cia402.rpdo1_cob_id(j["node"]): j["node"] for j in report["joints"]}
+    out: dict = {n: [] for n in ids.values()}
+    for f in frames:
+        if not f.is_rx and f.arbitration_id in ids:
+            out[ids[f.arbitration_id]].append(cia402.unpack_rpdo(bytes(f.data))[0])
+    return out
+
+
+def _check_path_stop(frames, report) -> None:
+    """A stop along the path: no QUICK_STOP ever sent, every drive disabled, within the clock's bound."""
+    from woodctl.bus import cia402
+    qs = cia402.CONTROLWORD[cia402.Command.QUICK_STOP]
+    for node, cws in _rpdo_controlwords(frames, report).items():
+        assert qs not in cws, node
+    assert all(j["final_state"] == "SWITCH_ON_DISABLED" for j in report["joints"]), report["joints"]
+    assert report["stop_duration_s"] <= report["info"]["path_clock"]["stop_bound_s"], report["stop_duration_s"]
+
+
+def _check_quick_stop_sent(frames, report) -> None:
+    from woodctl.bus import cia402
+    qs = cia402.CONTROLWORD[cia402.Command.QUICK_STOP]
+    for node, cws in _rpdo_controlwords(frames, report).items():
+        assert qs in cws, node
 
 
 def _check_quick_stop_next_cycle(frames, report, task) -> None:

@@ -109,7 +109,7 @@ def test_short_plan_tracked_with_report_file(rig, short_plan, short_task, tmp_pa
     r = json.loads(rep.read_text())
     required = {"cycle_s", "cycles", "missed_cycles", "tpdo_late", "lateness_us", "cpu_us_per_cycle", "frames_sent",
                 "frames_received", "log_path", "log_frames", "faults", "stop_latency_s", "stop_kind", "host_freezes",
-                "exit_reason", "joints"}
+                "exit_reason", "joints", "stop_duration_s", "operator"}
     assert required <= set(r)
     assert set(r["lateness_us"]) == {"p50", "p99", "max"}
     assert set(r["cpu_us_per_cycle"]) == {"p50", "p99"}
@@ -117,6 +117,6 @@ def test_short_plan_tracked_with_report_file(rig, short_plan, short_task, tmp_pa
         assert set(h) == {"time_s", "ms", "steal_ms", "cpus"}
     for j in r["joints"]:
         assert set(j) == {"name", "node", "final_error", "max_following_error", "max_est_velocity",
-                          "max_est_acceleration", "v_max", "a_max", "final_state"}
+                          "max_est_acceleration", "v_max", "a_max", "final_state", "stop_path_deviation"}
     _check_tracking(r)
     assert_log_complete(r)

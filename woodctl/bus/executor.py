@@ -41,9 +41,12 @@ from .config import (
     ride_through_timeouts,
     strict_timeouts,
 )
+from .controls import OperatorControls, check_override
 from .cyclic import CyclicLoop
 from .faultlog import Fault, FaultKind
 from .hostwatch import HostWatch
+from .pathclock import MAX_OVERRIDE, PathClock, PathSampler
+from .pathsource import PathSetpoints
 from .phases import LoopLogic, LoopResult
 from .realtime import RealtimeSetup
 from .report import build_report, write_report
@@ -82,6 +85,12 @@ class StreamOptions:
     timeouts: LoopTimeouts | None = None
     sigint_at: float | None = None
     master_stalls: tuple[tuple[float, float], ...] = ()
+    #: feed override at the start, 0..MAX_OVERRIDE (the path clock ramps to it)
+    override: float = 1.0
+    #: scripted operator commands ``(at_s, "hold" | "resume" | "override", r)``, s after streaming starts
+    operator_events: tuple[tuple[float, str, float], ...] = ()
+    #: stream through the path clock (hold, resume, override, path stop); False: the plain table
+    path_clock: bool = True
     settle_hold_s: float = 0.0
     #: SCHED_FIFO this far below the loop for the threads named ``others_fifo_named`` (prefixes): simulated
     #: drives running in the executor's process; None: none (the receive thread is always set up)
@@ -140,6 +149,8 @@ class Prepared:
     load_at_task_bitrate: busload.BusLoad | None
     settings: list[DriveSettings]
     timeouts: LoopTimeouts
+    clock: PathClock | None = None
+    sampler: PathSampler | None = None
 
     @property
     def names(self) -> list[str]:
@@ -201,6 +212,7 @@ def prepare(plan: Any, options: StreamOptions, task_bitrate: int | None = None) 
     if len(set(o.nodes)) != J or not all(1 <= n <= 127 for n in o.nodes):
         raise UsageError(f"--nodes: need {J} distinct node ids in 1..127, got {','.join(map(str, o.nodes))}")
     cycle_us = _check_cycle(o)
+    check_override(o.override, "--override", MAX_OVERRIDE)
     hold = math.ceil(o.settle_hold_s / o.cycle_s) if o.settle_hold_s > 0 else 0
     check_table_size(float(plan.total_time), o.cycle_s, hold)
     rep = plan.verify()
@@ -221,7 +233,12 @@ def prepare(plan: Any, options: StreamOptions, task_bitrate: int | None = None) 
         )
         for a in o.axes
     ]
-    return Prepared(plan, o, table, load, load_ref, settings, loop_timeouts(o))
+    clock = sampler = None
+    if o.path_clock:
+        # the stop bound (simulated stops, ~0.6 s at 2 ms) is computed here, off the bus
+        clock = PathClock(plan, o.cycle_s, override=o.override)
+        sampler = PathSampler(plan, [a.counts_per_unit for a in o.axes], names=[a.name for a in o.axes])
+    return Prepared(plan, o, table, load, load_ref, settings, loop_timeouts(o), clock, sampler)
 
 
 @dataclass
@@ -296,14 +313,23 @@ def _release_drives(s: BusSession) -> None:
             pass
 
 
-def build_loop(s: BusSession, prep: Prepared, sig: SignalCatcher, rpdo_fmt: str) -> CyclicLoop:
+def setpoint_source(prep: Prepared) -> TableSetpoints:
+    """The STREAM phase's setpoints: through a fresh copy of the path clock, or the plain table."""
+    if prep.clock is not None and prep.sampler is not None:
+        return PathSetpoints(prep.table, prep.clock, prep.sampler)
+    return TableSetpoints(prep.table)
+
+
+def build_loop(
+    s: BusSession, prep: Prepared, sig: SignalCatcher, rpdo_fmt: str, controls: OperatorControls | None = None
+) -> CyclicLoop:
     """The cyclic loop over an open session."""
     o = prep.options
     logic = LoopLogic(
         o.axes,
         o.cycle_s,
         prep.timeouts,
-        TableSetpoints(prep.table),
+        setpoint_source(prep),
         s.feedback,
         o.heartbeat_timeout_ms,
         rx_alive=s.receiver.alive,
@@ -312,14 +338,22 @@ def build_loop(s: BusSession, prep: Prepared, sig: SignalCatcher, rpdo_fmt: str)
         sigint_at=o.sigint_at,
         master_stalls=o.master_stalls,
         hostwatch=HostWatch(None, s.probes),
+        controls=controls,
+        operator_events=o.operator_events,
     )
     loop = CyclicLoop(s.bus, s.log, s.feedback, logic, o.heartbeat_ms, rpdo_format=rpdo_fmt)
     s.log.gate = loop.gate
     return loop
 
 
-def execute(prep: Prepared, on_ready: Callable[[], None] | None = None) -> RunOutcome:
+def execute(
+    prep: Prepared, on_ready: Callable[[], None] | None = None, controls: OperatorControls | None = None
+) -> RunOutcome:
     """Open the bus, bring the drives up, stream, stop, report.
+
+    ``controls``: operator commands from other threads (:class:`~woodctl.bus.controls.OperatorControls`:
+    ``hold()``, ``resume()``, ``set_override(r)``, ``stop()``); SIGUSR1 toggles hold/resume.  One is made
+    when None (SIGUSR1 still works).
 
     Returns
     -------
@@ -345,7 +379,8 @@ def execute(prep: Prepared, on_ready: Callable[[], None] | None = None) -> RunOu
     faults: list[Fault] = []
     exit_reason = "fault"
     error: BaseException | None = None
-    with SignalCatcher() as sig:
+    controls = controls if controls is not None else OperatorControls()
+    with SignalCatcher(on_usr1=controls.toggle) as sig:
         session = BusSession(
             o.interface,
             o.channel,
@@ -363,7 +398,7 @@ def execute(prep: Prepared, on_ready: Callable[[], None] | None = None) -> RunOu
                     on_ready()
                 rpdo_fmt = _bring_up(s, prep, sig)
                 info["rpdo_format"] = rpdo_fmt
-                loop = build_loop(s, prep, sig, rpdo_fmt)
+                loop = build_loop(s, prep, sig, rpdo_fmt, controls)
                 res = loop.run(
                     RealtimeSetup(
                         enabled=o.realtime,
@@ -416,6 +451,10 @@ def _loop_info(info: dict[str, Any], res: LoopResult) -> None:
     info["t0_monotonic_ns"] = res.t0_ns
     info["first_fault_cycle"] = res.first_fault_cycle
     info["standstill_s"] = res.standstill_s
+    if res.path is not None:
+        info["path_clock"] = res.path
+    if res.path_stop_escalated:
+        info["path_stop_escalated"] = True
     info["freeze_probes"] = res.probe_cpus
     info["stalls"] = [
         {

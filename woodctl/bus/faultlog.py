@@ -32,12 +32,14 @@ class FaultKind(enum.StrEnum):
     MISSED_CYCLES = "missed-cycles"  # a SYNC gap longer than LoopTimeouts.ride_through_s
     ENABLE_TIMEOUT = "enable-timeout"  # drives did not reach OPERATION_ENABLED in time
     LOG_WRITE = "log-write"  # the frame log could not be written (full disk)
+    PATH_STOP_OVERRUN = "path-stop-overrun"  # a path stop not at standstill within its bound, or an axis blind
     SIGINT = "sigint"
     SIGTERM = "sigterm"
+    OPERATOR_STOP = "operator-stop"  # OperatorControls.stop() (the q key): a path stop, then exit 130
 
 
 #: kinds that end the run as "interrupted" (exit 130) instead of "fault" (exit 4)
-SIGNAL_KINDS = frozenset({FaultKind.SIGINT, FaultKind.SIGTERM})
+SIGNAL_KINDS = frozenset({FaultKind.SIGINT, FaultKind.SIGTERM, FaultKind.OPERATOR_STOP})
 
 
 @dataclass

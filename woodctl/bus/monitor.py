@@ -233,11 +233,19 @@ class Monitor:
         self.est[i].reset(counts / self.cpu[i])
 
     def step(
-        self, tr: TpdoTracker, lo: Sequence[int], mid: Sequence[int], hi: Sequence[int], check: bool = True
+        self,
+        tr: TpdoTracker,
+        lo: Sequence[int],
+        mid: Sequence[int],
+        hi: Sequence[int],
+        check: bool = True,
+        dev: list[float] | None = None,
     ) -> int:
         """Update every axis from the tracker's snapshot; returns the first axis over its window or -1.
 
-        ``lo``, ``mid``, ``hi``: the targets sent in cycles k-4, k-3, k-2 (counts).
+        ``lo``, ``mid``, ``hi``: the targets sent in cycles k-4, k-3, k-2 (counts).  With ``dev`` (a stop
+        is running) the nominal |target - actual| goes to ``dev[i]`` (largest, counts) instead of the
+        streaming figure ``max_following_error``.
         """
         over = -1
         for i, e in enumerate(self.est):
@@ -252,10 +260,14 @@ class Monitor:
                 st.max_est_velocity = av
             if aa > st.max_est_acceleration:
                 st.max_est_acceleration = aa
+            if sample and dev is not None:
+                d = abs(mid[i] - tr.pos[i])
+                if d > dev[i]:
+                    dev[i] = d
             if sample and check:
                 p = tr.pos[i]
                 fe_u = abs(mid[i] - p) / self.cpu[i]
-                if fe_u > st.max_following_error:
+                if fe_u > st.max_following_error and dev is None:
                     st.max_following_error = fe_u
                 a, b, c = lo[i], mid[i], hi[i]
                 low = a if a < b else b

@@ -8,7 +8,8 @@ __all__ = ["Phase", "MOTION_PHASES", "STOP_PHASES", "WATCHED_PHASES"]
 
 
 class Phase(enum.StrEnum):
-    """The loop's phases, in the order of a clean run; STOP and STOP_DISABLE follow a fault."""
+    """The loop's phases, in the order of a clean run; after a fault PATH_STOP (along the path) or STOP
+    (quick stop), then STOP_DISABLE."""
 
     START = "start"
     WAIT_FEEDBACK = "wait-feedback"
@@ -17,12 +18,13 @@ class Phase(enum.StrEnum):
     STREAM = "stream"
     SETTLE = "settle"
     FINISH = "finish"
+    PATH_STOP = "path-stop"
     STOP = "stop"
     STOP_DISABLE = "stop-disable"
     DONE = "done"
 
 
-MOTION_PHASES = frozenset({Phase.PREROLL, Phase.STREAM, Phase.SETTLE})
+MOTION_PHASES = frozenset({Phase.PREROLL, Phase.STREAM, Phase.SETTLE, Phase.PATH_STOP})
 STOP_PHASES = frozenset({Phase.STOP, Phase.STOP_DISABLE})
 #: phases whose drives must answer every SYNC and stay enabled
 WATCHED_PHASES = MOTION_PHASES | {Phase.ENABLE}

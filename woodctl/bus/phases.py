@@ -7,12 +7,13 @@ calls :meth:`LoopLogic.step` once per cycle, after the cycle's frames went
 out; a unit test calls it with lock-step simulated drives and its own clock.
 One handler per phase (:class:`~woodctl.bus.phase.Phase`): START, WAIT_FEEDBACK
 (start-tolerance check), ENABLE, PREROLL (quintic blend to the plan's first
-point), STREAM (one setpoint per SYNC from
-:class:`~woodctl.bus.setpoints.TableSetpoints`), SETTLE, FINISH, DONE; after a
-fault STOP (QUICK_STOP to every axis) and STOP_DISABLE.  A fault found in
-cycle k gives quick-stop controlwords in the RPDOs of cycle k+1.  A drive
-whose TPDOs stopped is read and reset by SDO.  docs/executor.md has the
-phases and their exits.
+point), STREAM (one setpoint per SYNC from a table or the path clock,
+:mod:`woodctl.bus.pathsource`, which also takes the operator's commands),
+SETTLE, FINISH, DONE; after a fault PATH_STOP (along the path) or STOP
+(QUICK_STOP to every axis), then STOP_DISABLE (:mod:`woodctl.bus.stops`).  A
+fault that needs the quick stop, found in cycle k, gives quick-stop
+controlwords in the RPDOs of cycle k+1.  docs/executor.md has the phases and
+their exits.
 """
 
 from __future__ import annotations
@@ -20,19 +21,22 @@ from __future__ import annotations
 import math
 import os
 import signal
+from array import array
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
-from . import cia402, watchdogs
+from . import cia402, stops, watchdogs
 from .cia402 import Command, State
 from .config import AxisConfig, LoopTimeouts
+from .controls import OperatorControls
 from .faultlog import FaultKind, FaultLog
 from .history import History
 from .hostwatch import HostWatch, Stall
 from .monitor import AxisStats, Monitor
+from .pathsource import STATE_CODES, PathSetpoints
 from .phase import MOTION_PHASES, STOP_PHASES, WATCHED_PHASES, Phase
-from .receiver import Feedback, sdo_read_request, sdo_write_u16_request
+from .receiver import Feedback
 from .setpoints import TableSetpoints
 from .tracking import TpdoTracker
 
@@ -41,12 +45,8 @@ __all__ = ["Phase", "LoopLogic", "LoopResult", "MOTION_PHASES", "STOP_PHASES", "
 #: Settling: every axis within this many counts for SETTLE_CONSECUTIVE cycles in a row.
 SETTLE_TOL_COUNTS = 2
 SETTLE_CONSECUTIVE = 10
-#: Read the statusword of a drive without TPDOs by SDO every this many cycles (stop phases).
-SDO_POLL_CYCLES = 10
-_STOPPED = frozenset({State.QUICK_STOP_ACTIVE, State.SWITCH_ON_DISABLED, State.FAULT})
-#: the controlled stop disables the drives once every axis has stood still for this many cycles
-STANDSTILL_CYCLES = 10
 _CW = cia402.CONTROLWORD
+_NO_STOP_DEV = (Phase.PATH_STOP, Phase.STOP)
 
 
 @dataclass
@@ -77,6 +77,12 @@ class LoopResult:
     lateness_ns: Any = None  # array('q') per cycle: wake-up minus deadline
     cpu_ns: Any = None  # array('q') per cycle: the loop thread's CPU time
     history: dict[str, Any] | None = None
+    stop_kind: str | None = None  # "path" or "quick" after a fault, else None
+    stop_duration_s: float | None = None  # the stop's start to every axis standing still
+    path_stop_escalated: bool = False  # a path stop fell back to the quick stop
+    stop_deviation: list[float] = field(default_factory=list)  # per axis, m or rad (docs/executor.md)
+    events: list[tuple[float, str, float]] = field(default_factory=list)  # (stream time, command, value)
+    path: dict[str, Any] | None = None  # the path clock's figures (PathSetpoints.describe)
 
 
 class LoopLogic:
@@ -100,6 +106,10 @@ class LoopLogic:
         The first SIGINT/SIGTERM as ``(kind, ns)``, or None.
     sigint_at, master_stalls :
         Executor-side injections: SIGINT and loop stalls ``(at_s, ms)``, seconds after streaming starts.
+    controls : OperatorControls, optional
+        Commands from other threads, taken every cycle (needs a :class:`PathSetpoints` source).
+    operator_events : sequence of (at_s, command, value)
+        Scripted commands (the ``hold``/``resume``/``override`` injections), seconds after streaming starts.
     """
 
     def __init__(
@@ -117,6 +127,8 @@ class LoopLogic:
         master_stalls: Sequence[tuple[float, float]] = (),
         record_history: bool = True,
         hostwatch: HostWatch | None = None,
+        controls: OperatorControls | None = None,
+        operator_events: Sequence[tuple[float, str, float]] = (),
     ):
         n = len(axes)
         self.n = n
@@ -125,6 +137,9 @@ class LoopLogic:
         self.cycle_s = float(cycle_s)
         self.to = timeouts
         self.setpoints = setpoints
+        self.path = setpoints if isinstance(setpoints, PathSetpoints) else None
+        self.controls = controls
+        self.operator_events = sorted(operator_events)
         self.fb = feedback
         self.hb_timeout_ns = int(heartbeat_timeout_ms * 1e6)
         self.rx_alive, self.log_error, self.signal_flag = rx_alive, log_error, signal_flag
@@ -152,6 +167,12 @@ class LoopLogic:
         self.last_cw = list(self.cw)
         self.target = [0] * n
         self.ring = [[0] * n for _ in range(5)]  # targets sent at SYNC k (index k % 5)
+        nan = math.nan if self.path is None else 0.0
+        self.tau_ring = array("d", [nan] * 5)  # path time and rate of those targets
+        self.rate_ring = array("d", [nan] * 5)
+        self.stop_dev = [0.0] * n  # largest |target - actual| during the stop, counts
+        self.stop_k: int | None = None
+        self.path_stop_rows = 0
         self.plan_start = [0] * n
         setpoints.first(self.plan_start)
         self.outbox: list = []  # extra frames to send this cycle (NMT, SDO)
@@ -169,8 +190,9 @@ class LoopLogic:
             Phase.STREAM: self._stream,
             Phase.SETTLE: self._settle,
             Phase.FINISH: self._finish,
-            Phase.STOP: self._stop,
-            Phase.STOP_DISABLE: self._stop_disable,
+            Phase.PATH_STOP: lambda k, now: stops.path_stop(self, k, now),
+            Phase.STOP: lambda k, now: stops.quick_stop(self, k, now),
+            Phase.STOP_DISABLE: lambda k, now: stops.stop_disable(self, k, now),
         }
 
     # ------------------------------------------------------------------ driver interface
@@ -206,6 +228,10 @@ class LoopLogic:
         if self.rpdo_on:
             for i in range(self.n):
                 ring[i] = self.target[i]
+            path = self.path
+            if path is not None:
+                self.tau_ring[k % 5] = path.tau
+                self.rate_ring[k % 5] = path.rate if self.k_stream0 is not None else 0.0
         tr = self.tr
         tr.update(k, self.phase in WATCHED_PHASES)
         for i, (sw, _ns) in self.fb.sdo_status.items():
@@ -214,13 +240,16 @@ class LoopLogic:
             self._monitor(k, now_ns)
         if self.phase is not Phase.START:
             watchdogs.check(self, k, now_ns)
-        self._injections(k)
+        self._injections(k, now_ns)
         if self.faults.any and self.phase not in STOP_PHASES:
-            self._enter(Phase.STOP, k)
+            stops.on_faults(self, k)
         self._handlers[self.phase](k, now_ns)
         for i in range(self.n):
             self.last_cw[i] = self.cw[i]
         self.host.tick(now_ns)
+        if self.controls is not None and self.path is not None:
+            p = self.path
+            self.controls.publish(p.tau, p.rate, STATE_CODES.get(p.state, -1), self.phase.value)
 
     # ------------------------------------------------------------------ pieces of a cycle
     def fault(self, kind: str, axis: int | None, detail: str, now_ns: int, k: int) -> None:
@@ -233,7 +262,10 @@ class LoopLogic:
     def _monitor(self, k: int, now_ns: int) -> None:
         r = self.ring
         lo, mid, hi = r[(k - 4) % 5], r[(k - 3) % 5], r[(k - 2) % 5]
-        over = self.mon.step(self.tr, lo, mid, hi, check=self.phase in MOTION_PHASES)
+        stopping = self.phase in _NO_STOP_DEV
+        over = self.mon.step(
+            self.tr, lo, mid, hi, check=self.phase in MOTION_PHASES, dev=self.stop_dev if stopping else None
+        )
         if over >= 0:
             fe = self.mon.following_error(over, mid, self.tr.pos)
             self.fault(
@@ -244,12 +276,19 @@ class LoopLogic:
                 k,
             )
         if self.history is not None and self.k_ref is not None:
+            j = (k - 1) % 5
             self.history.add(
-                (k - 2 - self.k_ref) * self.cycle_s, r[(k - 1) % 5], self.tr.pos, self.mon.est, self.tr.fresh
+                (k - 2 - self.k_ref) * self.cycle_s,
+                r[j],
+                self.tr.pos,
+                self.mon.est,
+                self.tr.fresh,
+                self.tau_ring[(k - 2) % 5],  # the path time of stream time t (sent at SYNC k - 2)
+                self.rate_ring[(k - 2) % 5],
             )
 
-    def _injections(self, k: int) -> None:
-        if self.k_stream0 is None or self.phase in STOP_PHASES:
+    def _injections(self, k: int, now_ns: int) -> None:
+        if self.k_stream0 is None or self.phase in STOP_PHASES or self.phase is Phase.PATH_STOP:
             return
         t = (k - self.k_stream0) * self.cycle_s
         if self.sigint_at is not None and not self.sigint_sent and t >= self.sigint_at:
@@ -257,6 +296,38 @@ class LoopLogic:
             os.kill(os.getpid(), signal.SIGINT)
         if self.master_stalls and t >= self.master_stalls[0][0]:
             self.stall_request_ms = self.master_stalls.pop(0)[1]
+        ev = self.operator_events
+        while ev and t >= ev[0][0]:
+            _at, cmd, value = ev.pop(0)
+            self._command(k, now_ns, cmd, value)
+        q = self.controls.queue if self.controls is not None else None
+        while q:
+            cmd, value = q.popleft()
+            self._command(k, now_ns, cmd, value)
+
+    def _command(self, k: int, now_ns: int, cmd: str, value: float) -> None:
+        """An operator command at cycle ``k`` (ignored without a path clock or after the plan's end)."""
+        path = self.path
+        if path is None or self.phase is not Phase.STREAM:
+            return
+        if cmd == "stop":
+            self.fault(FaultKind.OPERATOR_STOP, None, "operator stop", now_ns, k)
+            return
+        if cmd == "hold":
+            path.hold()
+        elif cmd == "resume":
+            path.resume()
+        elif cmd == "toggle":
+            cmd = "resume" if path.holding else "hold"
+            path.toggle()
+        elif cmd == "override":
+            path.set_override(value)
+        self.event(k, cmd, value)
+
+    def event(self, k: int, cmd: str, value: float = math.nan) -> None:
+        """Record an operator event or the stop's start (stream time, command, value) for the report."""
+        t = (k - self.k_stream0) * self.cycle_s if self.k_stream0 is not None else 0.0
+        self.res.events.append((t, cmd, value))
 
     def _enter(self, phase: Phase, k: int) -> None:
         self.phase, self.phase_k = phase, k
@@ -350,7 +421,7 @@ class LoopLogic:
                 k,
             )
             self._enter(Phase.STOP, k)
-            self._stop(k, now_ns)
+            stops.quick_stop(self, k, now_ns)
         else:
             self._cw_all(State.OPERATION_ENABLED)
 
@@ -405,55 +476,6 @@ class LoopLogic:
             self._nmt(0x80)
             self._enter(Phase.DONE, k)
 
-    def _stop(self, k: int, now_ns: int) -> None:
-        """QUICK_STOP to every axis; disable only once every axis stands still (or the time is up)."""
-        self._cw_all(State.QUICK_STOP_ACTIVE)
-        self._poll_blind(k, resets=False)
-        tr = self.tr
-        states = tr.states
-        all_stopped = all(s in _STOPPED for s in states)
-        if all_stopped and self.stopped_ns is None:
-            self.stopped_ns = now_ns
-        still = all_stopped and all(self._standing(i) for i in range(self.n))
-        self.still_cycles = self.still_cycles + 1 if still else 0
-        if self.still_cycles == 1:
-            self.res.standstill_s = (now_ns - (self.faults.first_ns or now_ns)) / 1e9
-        if self.still_cycles >= STANDSTILL_CYCLES or self._elapsed(k) > self.to.quick_stop_s:
-            self.res.unconfirmed_nodes = [self.nodes[i] for i, s in enumerate(states) if s not in _STOPPED]
-            self.res.stop_states = {self.nodes[i]: (s.name if s else "UNKNOWN") for i, s in enumerate(states)}
-            self._enter(Phase.STOP_DISABLE, k)
-
-    def _standing(self, i: int) -> bool:
-        """Axis ``i`` stands still: its position unchanged since the last cycle, and, in QUICK_STOP_ACTIVE,
-        the statusword's bit 10 (target reached: the quick-stop ramp is over) set."""
-        tr = self.tr
-        moved = tr.pos[i] != self.last_pos[i]
-        self.last_pos[i] = tr.pos[i]
-        if tr.states[i] is State.QUICK_STOP_ACTIVE and not tr.sw[i] & cia402.SW_TARGET_REACHED:
-            return False
-        return not moved
-
-    def _stop_disable(self, k: int, now_ns: int) -> None:
-        self._cw_all(State.SWITCH_ON_DISABLED)
-        self._poll_blind(k, resets=True)
-        done = self._all_states(State.SWITCH_ON_DISABLED) and k > self.phase_k + 1
-        if done or self._elapsed(k) > self.to.disable_s + self.to.fault_reset_s:
-            self._nmt(0x80)
-            self._enter(Phase.DONE, k)
-
-    def _poll_blind(self, k: int, resets: bool) -> None:
-        """Drives whose TPDOs stopped: read 0x6041 by SDO; in FAULT, reset by SDO (0x6040 = 0, then 0x80)."""
-        j = k - self.phase_k
-        for i in range(self.n):
-            if self.tr.age[i] < self._stale or self.tr.sync[i] < 0:
-                continue
-            node = self.nodes[i]
-            if resets and self.tr.states[i] is State.FAULT and j % 25 in (1, 3):
-                value = _CW[Command.DISABLE_VOLTAGE] if j % 25 == 1 else _CW[Command.FAULT_RESET]
-                self.outbox.append(sdo_write_u16_request(node, 0x6040, 0, value))
-            elif j % SDO_POLL_CYCLES == 0:
-                self.outbox.append(sdo_read_request(node, 0x6041, 0))
-
     # ------------------------------------------------------------------ end
     def finish(self, cycles: int) -> LoopResult:
         """Close the run: attribution of stalls, final states and errors, exit reason, stop latency."""
@@ -477,6 +499,11 @@ class LoopLogic:
         if not self.faults.any and res.refusal is not None:
             res.exit_reason = "refused"
         res.history = self.history.arrays() if self.history is not None else None
+        if self.faults.any and res.stop_kind is None:
+            res.stop_kind = "quick"
+        res.stop_deviation = [d / a.counts_per_unit for d, a in zip(self.stop_dev, self.axes, strict=True)]
+        if self.path is not None:
+            res.path = self.path.describe()
         return res
 
 

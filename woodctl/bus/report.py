@@ -3,8 +3,10 @@
 Fields: ``cycle_s, cycles, missed_cycles, tpdo_late, lateness_us {p50, p99,
 max}, cpu_us_per_cycle {p50, p99}, frames_sent, frames_received, log_path,
 log_frames, faults [{time_s, node, kind, detail}], stop_latency_s,
-stop_kind, host_freezes [{time_s, ms, steal_ms, cpus}], exit_reason, joints
-[...]`` and ``info`` (context: bus, realtime set-up, stalls, thread names).
+stop_kind, stop_duration_s, host_freezes [{time_s, ms, steal_ms, cpus}],
+operator {override, events, intervals}, exit_reason, joints [...]`` and
+``info`` (context: bus, realtime set-up, stalls, thread names, path clock);
+docs/executor.md ("Report") defines each.
 The file is written atomically (:mod:`woodctl._io`).
 """
 
@@ -53,6 +55,9 @@ def build_report(
                 "v_max": float(ax.v_max),
                 "a_max": float(ax.a_max),
                 "final_state": fs.name if fs is not None else None,
+                "stop_path_deviation": (
+                    float(res.stop_deviation[i]) if res is not None and res.stop_kind and res.stop_deviation else None
+                ),
             }
         )
     written = log is not None and log.written
@@ -70,15 +75,44 @@ def build_report(
         "log_frames": log.n_written if log is not None and written else 0,
         "faults": [f.as_dict() for f in faults],
         "stop_latency_s": res.stop_latency_s if res else None,
-        "stop_kind": "quick" if faults and res is not None and res.stop_latency_s is not None else None,
+        "stop_kind": res.stop_kind if res is not None else ("quick" if faults else None),
+        "stop_duration_s": res.stop_duration_s if res is not None else None,
         "host_freezes": [
             {"time_s": round(s.time_s, 6), "ms": round(s.ms, 3), "steal_ms": round(s.steal_ms, 1), "cpus": s.cpus}
             for s in stalls
             if s.cause == "host"
         ],
+        "operator": operator_summary(res, prep.options.override),
         "exit_reason": exit_reason,
         "joints": joints,
         "info": info,
+    }
+
+
+def operator_summary(res: Any, override: float) -> dict[str, Any]:
+    """The operator's commands and the intervals they made (stream time, s): ``hold`` from a hold to its
+    resume (None: to the end), ``stop`` from the stop's start to every axis standing still."""
+    events = list(res.events) if res is not None else []
+    intervals: list[list[Any]] = []
+    held: float | None = None
+    for t, cmd, _v in events:
+        if cmd == "hold" and held is None:
+            held = t
+        elif cmd == "resume" and held is not None:
+            intervals.append([round(held, 6), round(t, 6), "hold"])
+            held = None
+        elif cmd == "stop":
+            if held is not None:
+                intervals.append([round(held, 6), round(t, 6), "hold"])
+                held = None
+            dur = res.stop_duration_s
+            intervals.append([round(t, 6), None if dur is None else round(t + dur, 6), "stop"])
+    if held is not None:
+        intervals.append([round(held, 6), None, "hold"])
+    return {
+        "override": override,
+        "events": [{"time_s": round(t, 6), "command": c, "r": None if v != v else float(v)} for t, c, v in events],
+        "intervals": intervals,
     }
 
 

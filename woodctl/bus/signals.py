@@ -1,7 +1,8 @@
 """SIGINT and SIGTERM during a run: remembered, never raised, so the controlled stop can run.
 
 :class:`SignalCatcher` is the one place the executor installs its handlers
-(main thread only; elsewhere it does nothing).  The first signal is kept as
+(main thread only; elsewhere it does nothing), and SIGUSR1 when asked to
+(the operator's hold/resume toggle).  The first signal is kept as
 ``(kind, perf_counter_ns)``; bring-up checks it between steps
 (:meth:`SignalCatcher.check` raises :class:`~woodctl.errors.Interrupted`,
 nothing enabled yet), the loop polls it every cycle and stops the axes.
@@ -13,6 +14,7 @@ from __future__ import annotations
 import signal
 import threading
 import time
+from collections.abc import Callable
 from typing import Any
 
 from ..errors import Interrupted
@@ -23,16 +25,23 @@ _KINDS = {signal.SIGINT: "sigint", signal.SIGTERM: "sigterm"}
 
 
 class SignalCatcher:
-    """Context manager: remember the first SIGINT/SIGTERM (see the module docstring)."""
+    """Context manager: remember the first SIGINT/SIGTERM (see the module docstring).
 
-    def __init__(self) -> None:
+    ``on_usr1``: called on SIGUSR1 (the operator's hold/resume toggle for scripts); None leaves SIGUSR1 alone.
+    """
+
+    def __init__(self, on_usr1: Callable[[], None] | None = None) -> None:
         self.first: tuple[str, int] | None = None
         self._old: dict[int, Any] = {}
+        self._usr1 = on_usr1
 
     def __enter__(self) -> SignalCatcher:
         if threading.current_thread() is threading.main_thread():
             for s in _KINDS:
                 self._old[s] = signal.signal(s, self._on_signal)
+            if self._usr1 is not None:
+                usr1 = self._usr1
+                self._old[signal.SIGUSR1] = signal.signal(signal.SIGUSR1, lambda _s, _f: usr1())
         return self
 
     def __exit__(self, *exc: object) -> None:
