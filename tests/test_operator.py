@@ -267,3 +267,46 @@ def test_override_start_value_is_validated(plan):
     table = build_table(plan, 2e-3, [CPU] * 4)
     src = PathSetpoints(table, PathClock(plan, 2e-3, override=0.5, stop_bound=False), PathSampler(plan, [CPU] * 4))
     assert not src.nominal and src.rate == 0.5
+
+
+def test_terminal_keys_on_a_pty_and_nothing_without_one():
+    import io
+    import os
+    import time
+
+    from woodctl.bus.terminal import KeyControls
+
+    ctl = OperatorControls()
+    err = io.StringIO()
+    with KeyControls(ctl, 1.0, stdin=io.StringIO(), stderr=err) as kc:      # not a terminal: nothing
+        assert not kc.active
+    assert err.getvalue() == "" and not ctl.queue
+    master, slave = os.openpty()
+    try:
+        with os.fdopen(slave, "r", closefd=False) as tty, KeyControls(ctl, 1.0, stdin=tty, stderr=err) as kc:
+            assert kc.active
+            os.write(master, b" ++-q")
+            t_end = time.monotonic() + 5
+            while len(ctl.queue) < 5 and time.monotonic() < t_end:
+                time.sleep(0.01)
+        assert list(ctl.queue) == [("toggle", 0.0), ("override", 1.1), ("override", 1.2), ("override", 1.1),
+                                   ("stop", 0.0)]
+        assert "space hold/resume" in err.getvalue() and "tau " in err.getvalue()
+    finally:
+        os.close(master)
+        os.close(slave)
+
+
+@pytest.mark.parametrize("cmd", ["demo", "stream"])
+@pytest.mark.parametrize("value", ["1.3", "-0.1", "nan", "fast"])
+def test_override_flag_outside_its_range_is_one_line_exit_2(cmd, value, tmp_path):
+    import subprocess
+    import sys
+
+    extra = [] if cmd == "demo" else [str(tmp_path / "p.json"), "--task", "t.toml", "--interface", "virtual",
+                                      "--channel", "x"]
+    r = subprocess.run([sys.executable, "-m", "woodctl.cli", cmd, *extra, "--override", value],
+                       capture_output=True, text=True, cwd=ROOT, timeout=60)
+    assert r.returncode == 2, (r.stdout, r.stderr)
+    assert r.stdout == "" and r.stderr.count("\n") == 1 and "--override" in r.stderr and value in r.stderr
+    assert "[0, 1.2]" in r.stderr and "Traceback" not in r.stderr

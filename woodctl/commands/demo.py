@@ -27,7 +27,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from .stream import _bitrate, _cycle_ms
+from .stream import _bitrate, _cycle_ms, add_operator_arguments
 
 #: SCHED_FIFO priority of the simulated drives' process (below the executor's loop, 50, and receive thread, 40)
 DRIVES_RT_PRIORITY = 30
@@ -56,8 +56,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         action="append",
         default=[],
         metavar="FAULT",
-        help="fault injection, e.g. heartbeat-loss:node=3:at=2.0 (repeatable; kinds: heartbeat-loss, "
-        "emcy, stall, tpdo-drop, sync-loss, sigint, master-stall)",
+        help="fault injection or operator command, e.g. heartbeat-loss:node=3:at=2.0, hold:at=2.0, "
+        "override:at=1.0:r=0.5 (repeatable; kinds: " + ", ".join(_kinds()) + "; docs/sim.md)",
     )
     p.add_argument(
         "--out", default=None, metavar="DIR", help="also write frames.blf, tracking.png, plan.json, report.json here"
@@ -75,6 +75,22 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         action="store_true",
         help="run the simulated drives in the executor's process on python-can's virtual bus (the "
         "layout before localcan; for comparison)",
+    )
+    add_operator_arguments(p)
+
+
+def _kinds() -> tuple[str, ...]:
+    from ..sim.faults import KINDS
+
+    return KINDS
+
+
+def operator_events(injections: Sequence) -> tuple[tuple[float, str, float], ...]:
+    """The ``hold`` / ``resume`` / ``override`` injections as the executor's scripted commands."""
+    return tuple(
+        (i.at, i.kind, float("nan") if i.r is None else float(i.r))
+        for i in injections
+        if i.kind in ("hold", "resume", "override")
     )
 
 
@@ -130,6 +146,8 @@ def demo_options(
         log_flag="--out",
         sigint_at=min(sigint) if sigint else None,
         master_stalls=tuple(stalls),
+        override=getattr(ns, "override", 1.0),
+        operator_events=operator_events(injections),
         realtime=not ns.no_realtime,
         others_fifo_below=IN_PROCESS_DRIVES_FIFO_BELOW if ns.in_process_drives else None,
         others_fifo_named=IN_PROCESS_DRIVE_THREADS if ns.in_process_drives else (),
@@ -140,10 +158,10 @@ def run(ns: argparse.Namespace) -> int:
     """Entry point of ``woodctl demo``."""
     injections, stalls = split_injections(ns.inject)  # bad --inject: exit 2 before any work
     out_dir = check_outputs(ns)
-    from ..bus.executor import execute, prepare
+    from ..bus.executor import prepare
     from ..planner import plan as make_plan
     from ..task import load_task
-    from .stream import finish, summary_lines
+    from .stream import finish, run_with_controls, summary_lines
 
     task = load_task()
     t0 = time.perf_counter()
@@ -170,7 +188,7 @@ def run(ns: argparse.Namespace) -> int:
     factor = drive_sync_factor(prep.timeouts, opts.cycle_s)
     drives = start_sim(opts, task.waypoints[0], injections, task.can.heartbeat_ms, factor)
     try:
-        result = execute(prep)
+        result = run_with_controls(prep)
     finally:
         drives.stop()
     report = result.report
@@ -217,6 +235,8 @@ def _write_outputs(
                 out_dir / "tracking.png",
                 units=[j.unit for j in task.joints],
                 faults=report["faults"],
+                intervals=[tuple(iv) for iv in report["operator"]["intervals"]],
+                stop_latency_s=report["stop_latency_s"],
                 title=f"woodctl demo: planned vs. actual ({report['exit_reason']}, {opts.cycle_s * 1e3:g} ms cycle)",
             )
             print(f"figure: {fig}")

@@ -42,6 +42,41 @@ def _ride_ms(text: str) -> float:
     return v
 
 
+def _override(text: str) -> float:
+    """``--override``: the feed override at the start, a number in [0, 1.2] (woodctl.bus.pathclock.MAX_OVERRIDE)."""
+    hi = 1.2
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--override must be a number in [0, {hi:g}], got {text!r}") from None
+    if not math.isfinite(v) or not 0.0 <= v <= hi:
+        raise argparse.ArgumentTypeError(f"--override must be a number in [0, {hi:g}], got {text!r}")
+    return v
+
+
+def add_operator_arguments(p: argparse.ArgumentParser) -> None:
+    """``--override`` (stream and demo)."""
+    p.add_argument(
+        "--override",
+        type=_override,
+        default=1.0,
+        metavar="R",
+        help="feed override at the start, 0..1.2 (default 1: the plan as planned). While streaming: SIGUSR1 "
+        "toggles hold/resume; on a terminal, space hold/resume, + / - override by 10 %%, q stop along the path",
+    )
+
+
+def run_with_controls(prep: Any) -> Any:
+    """``execute`` with the operator controls: SIGUSR1, and the terminal keys and live status on a TTY."""
+    from ..bus.controls import OperatorControls
+    from ..bus.executor import execute
+    from ..bus.terminal import KeyControls
+
+    controls = OperatorControls()
+    with KeyControls(controls, prep.options.override):
+        return execute(prep, controls=controls)
+
+
 def _bitrate(text: str) -> int:
     try:
         v = int(text)
@@ -96,6 +131,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "tolerates it, e.g. simulated ones; the heartbeat consumer timeout written to the drives "
         "grows to allow it). Default: the strict limits of 0x1006 x 1.5 and 0x1016",
     )
+    add_operator_arguments(p)
 
 
 def load_inputs(ns: argparse.Namespace) -> tuple[Any, Any]:
@@ -135,6 +171,11 @@ def summary_lines(prep, heading: str = "") -> list[str]:
         f"setpoints: {len(prep.table)} at {o.cycle_s * 1e3:g} ms ({prep.table.n_plan} sampling the plan, "
         f"{len(prep.table) - prep.table.n_plan} hold), int32 counts, steps within limits"
     )
+    if prep.clock is not None:
+        lines.append(
+            f"path clock: override {o.override:g} at the start (0..{prep.clock.max_override:g}), path stop within "
+            f"{prep.clock.stop_bound_s:.3f} s from anywhere on the plan"
+        )
     if prep.load is not None:
         lines.append(f"bus load: {prep.load.describe()} (limit 70 %)")
     else:
@@ -161,7 +202,7 @@ def run(ns: argparse.Namespace) -> int:
     """Entry point of ``woodctl stream``."""
     check_outputs(ns)
     from ..bus.config import ride_through_heartbeat_ms
-    from ..bus.executor import execute, options_from_task, prepare
+    from ..bus.executor import options_from_task, prepare
 
     plan, task = load_inputs(ns)
     cycle_s = task.can.cycle_ms * 1e-3 if ns.cycle_ms is None else ns.cycle_ms * 1e-3
@@ -184,6 +225,7 @@ def run(ns: argparse.Namespace) -> int:
         realtime=not ns.no_realtime,
         ride_through_s=ride,
         heartbeat_timeout_ms=hbt,
+        override=ns.override,
     )
     check_eds(opts)
     prep = prepare(plan, opts, task_bitrate=task.can.bitrate)
@@ -202,7 +244,7 @@ def run(ns: argparse.Namespace) -> int:
     for line in summary_lines(prep):
         print(line, file=out)
     out.flush()
-    result = execute(prep)
+    result = run_with_controls(prep)
     return finish(result, "woodctl stream", out)
 
 
@@ -289,6 +331,14 @@ def print_result(r: dict[str, Any], out=sys.stdout) -> None:
             f"host freezes: {len(freezes)} missed deadlines the host caused (the longest {worst['ms']:.0f} ms at "
             f"{worst['time_s']:.3f} s, {worst['cpus']} CPU(s) stalled, steal {worst['steal_ms']:.0f} ms): this "
             f"host cannot hold a SYNC watchdog shorter than that",
+            file=out,
+        )
+    if r.get("stop_kind") == "path":
+        devs = ", ".join(
+            "-" if j["stop_path_deviation"] is None else f"{j['stop_path_deviation']:.4g}" for j in r["joints"]
+        )
+        print(
+            f"path stop: {r['stop_duration_s']:.3f} s along the path, largest deviation from it per joint {devs}",
             file=out,
         )
     if r["stop_latency_s"] is not None:
