@@ -24,18 +24,29 @@ import signal
 import sys
 import threading
 import time
+from collections.abc import Iterator
 from contextlib import contextmanager
-from typing import Any, Iterator
+from typing import Any
 
-os.environ.setdefault("OMP_NUM_THREADS", "1")     # MUMPS/BLAS threads only load the second core (docs/results.md)
+os.environ.setdefault("OMP_NUM_THREADS", "1")  # MUMPS/BLAS threads only load the second core (docs/results.md)
 
-import casadi as ca  # noqa: E402
-import numpy as np  # noqa: E402
+import casadi as ca
+import numpy as np
 
-from ..errors import Interrupted  # noqa: E402
+from ..errors import Interrupted
 
-__all__ = ["ca", "IPOPT_BASE", "OK_STATUS", "CACHE", "nlpsol", "interruptible", "ipopt_call", "SolveMonitor",
-           "PROGRESS_AFTER", "PROGRESS_EVERY"]
+__all__ = [
+    "ca",
+    "IPOPT_BASE",
+    "OK_STATUS",
+    "CACHE",
+    "nlpsol",
+    "interruptible",
+    "ipopt_call",
+    "SolveMonitor",
+    "PROGRESS_AFTER",
+    "PROGRESS_EVERY",
+]
 
 #: IPOPT options every reference solver starts from.
 IPOPT_BASE: dict[str, Any] = {
@@ -48,14 +59,17 @@ IPOPT_BASE: dict[str, Any] = {
 OK_STATUS = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
 #: Solvers and grids built once per structure (number of joints, segments, intervals).
 CACHE: dict[tuple, Any] = {}
-#: A guarded region prints progress once it has run this long, s.
-PROGRESS_AFTER = 1.0
+#: A guarded region prints progress once it has run this long, s (environment ``WOODCTL_PROGRESS_AFTER`` overrides).
+try:
+    PROGRESS_AFTER = max(0.0, float(os.environ.get("WOODCTL_PROGRESS_AFTER", "1.0")))
+except ValueError:
+    PROGRESS_AFTER = 1.0
 #: At most one progress line per this many seconds.
 PROGRESS_EVERY = 1.0
 
 _SIGNALS = (signal.SIGINT, signal.SIGTERM)
-_ACTIVE: list["SolveMonitor"] = []
-_CALLBACKS: list[Any] = []        # keep the Python callback objects alive as long as their solvers
+_ACTIVE: list[SolveMonitor] = []
+_CALLBACKS: list[Any] = []  # keep the Python callback objects alive as long as their solvers
 
 
 class SolveMonitor:
@@ -93,8 +107,10 @@ class SolveMonitor:
         """Raise :class:`Interrupted` when a signal arrived (call between solves, in long loops)."""
         if self.signum is not None:
             name = signal.Signals(self.signum).name
-            raise Interrupted(f"{self.label}: interrupted by {name} after {time.perf_counter() - self.t0:.1f} s "
-                              f"({self.iterations} IPOPT iterations); nothing written")
+            raise Interrupted(
+                f"{self.label}: interrupted by {name} after {time.perf_counter() - self.t0:.1f} s "
+                f"({self.iterations} IPOPT iterations); nothing written"
+            )
 
     def _iteration(self, f: Any, g: Any) -> int:
         """Called by the IPOPT callback each iteration: 1 = stop the solve, 0 = go on."""
@@ -105,16 +121,31 @@ class SolveMonitor:
             self._progress(now, float(f), g)
         return 1 if self.signum is not None else 0
 
-    def _progress(self, now: float, f: float, g: Any) -> None:
+    def step(self, stage: str, objective: float) -> None:
+        """Progress from a Python loop (no IPOPT iteration): sets ``stage``, prints as an iteration would."""
+        self.stage = stage
+        now = time.perf_counter()
+        if now - self.t0 >= PROGRESS_AFTER and now - self._last >= PROGRESS_EVERY and self.signum is None:
+            self._last = now
+            self._progress(now, objective, None)
+
+    def _line(self, now: float, f: float, g: Any) -> str:
+        stage = f", {self.stage}" if self.stage else ""
+        if g is None:
+            return f"woodctl: {self.label}{stage}: {now - self.t0:.1f} s, objective {f:.6g}"
         inf = float("nan")
-        if self._bounds is not None and g is not None:
+        if self._bounds is not None:
             gv = np.asarray(g, float).ravel()
             lo, hi = self._bounds
             if gv.size == lo.size:
                 inf = float(np.max(np.maximum(lo - gv, gv - hi), initial=0.0))
-        stage = f", {self.stage}" if self.stage else ""
-        line = (f"woodctl: {self.label}{stage}: {now - self.t0:.1f} s, iteration {self.iterations}, "
-                f"objective {f:.6g}, primal infeasibility {inf:.1e}")
+        return (
+            f"woodctl: {self.label}{stage}: {now - self.t0:.1f} s, iteration {self.iterations}, "
+            f"objective {f:.6g}, primal infeasibility {inf:.1e}"
+        )
+
+    def _progress(self, now: float, f: float, g: Any) -> None:
+        line = self._line(now, f, g)
         sys.stderr.write(f"\r{line}\x1b[K" if self._tty else line + "\n")
         sys.stderr.flush()
         self._printed = True
@@ -193,7 +224,7 @@ class _IterationCallback(ca.Callback):
             return ca.Sparsity.dense(self._ng, 1)
         return ca.Sparsity(0, 0)
 
-    def eval(self, arg: list) -> list:
+    def eval(self, arg: Any) -> list:
         return [_ACTIVE[0]._iteration(arg[1], arg[2]) if _ACTIVE else 0]
 
 
