@@ -59,11 +59,19 @@ class PathRig(Rig):
         self.sig = None
         self.signal_at_cycle = signal_at_cycle
         self.logic = LoopLogic(
-            self.logic.axes, self.cycle_s, self.logic.to, self.source, self.fb, 10**6,
-            signal_flag=lambda: self.sig, controls=controls, operator_events=events,
+            self.logic.axes,
+            self.cycle_s,
+            self.logic.to,
+            self.source,
+            self.fb,
+            10**6,
+            signal_flag=lambda: self.sig,
+            controls=controls,
+            operator_events=events,
         )
-        self.loop = CyclicLoop(self.bus, self.log, self.fb, self.logic, heartbeat_ms=50,
-                               clock=lambda: self.t_ns, cpu_clock=lambda: 0)
+        self.loop = CyclicLoop(
+            self.bus, self.log, self.fb, self.logic, heartbeat_ms=50, clock=lambda: self.t_ns, cpu_clock=lambda: 0
+        )
         self.loop.start(self.t_ns)
 
     def cycle(self, late_ns=0):
@@ -106,7 +114,7 @@ def test_nominal_rate_streams_the_table_exactly(prig, plan):
         assert sent == table[: len(sent)] and len(sent) == len(table) - 1
     h = res.history
     s = h["t"] >= 0
-    assert np.allclose(h["tau"][s][: len(ks) - 5], h["t"][s][: len(ks) - 5], atol=1e-9)   # tau = t at r = 1
+    assert np.allclose(h["tau"][s][: len(ks) - 5], h["t"][s][: len(ks) - 5], atol=1e-9)  # tau = t at r = 1
     assert np.all(h["rate"][s][: len(ks) - 5] == 1.0)
 
 
@@ -135,7 +143,7 @@ def test_hold_and_resume_follow_the_clock_and_finish_at_the_plan_end(prig, plan,
     for j, node in enumerate(NODES):
         sent = [t for _k, _cw, t in _sent(r, node, ks[0] + 2, ks[-1] + 1)]
         want = [sampler.counts(tau, [0] * 4)[j] for tau in taus[: len(sent)]]
-        assert sent == want                                 # the plan at tau_k, SYNC by SYNC
+        assert sent == want  # the plan at tau_k, SYNC by SYNC
     # held: every drive enabled, the setpoint constant, the axis still
     for node in NODES:
         cws = {cw for _k, cw, _t in _sent(r, node, ks[0] + 1, ks[-1] + 1)}
@@ -153,7 +161,7 @@ def test_override_half_takes_the_time_the_clock_predicts(prig, plan, clock):
     taus = _replay(clock, events, 10000)
     n_clock = next(i for i, t in enumerate(taus) if t >= plan.total_time) + 1
     n_stream = len(_stream_cycles(r))
-    assert n_stream == n_clock                               # one setpoint per SYNC until tau reaches T
+    assert n_stream == n_clock  # one setpoint per SYNC until tau reaches T
     # between the plan time and the whole rest at half speed (the ramp down to 0.5 runs faster than 0.5)
     assert plan.total_time + 1.0 < n_stream * 2e-3 < 0.5 + (plan.total_time - 0.5) / 0.5
 
@@ -187,9 +195,13 @@ def _check_path_stop(r, res, kind):
     assert res.stop_kind == "path" and not res.path_stop_escalated, [f.line() for f in res.faults]
     assert res.faults[0].kind == kind
     assert Phase.PATH_STOP in r.phases and Phase.STOP not in r.phases
-    for node in NODES:                                      # never a quick stop: enabled, then disabled
-        assert {cw for _k, _t, cw, _ in r.rpdos(node)} <= {EN, DIS, cia402.CONTROLWORD[cia402.Command.SHUTDOWN],
-                                                            cia402.CONTROLWORD[cia402.Command.SWITCH_ON]}
+    for node in NODES:  # never a quick stop: enabled, then disabled
+        assert {cw for _k, _t, cw, _ in r.rpdos(node)} <= {
+            EN,
+            DIS,
+            cia402.CONTROLWORD[cia402.Command.SHUTDOWN],
+            cia402.CONTROLWORD[cia402.Command.SWITCH_ON],
+        }
         assert QS not in [cw for _k, _t, cw, _ in r.rpdos(node)]
     assert all(s is State.SWITCH_ON_DISABLED for s in res.final_states)
     assert res.stop_duration_s is not None and res.stop_duration_s <= r.source.stop_bound_s
@@ -203,7 +215,7 @@ def test_signal_while_streaming_is_a_path_stop(prig, plan):
     assert res.exit_reason == "interrupted"
     _check_path_stop(r, res, FaultKind.SIGINT)
     tau = res.history["tau"]
-    assert np.all(np.diff(tau) >= 0) and tau[-1] < plan.total_time      # stopped on the path, before its end
+    assert np.all(np.diff(tau) >= 0) and tau[-1] < plan.total_time  # stopped on the path, before its end
 
 
 def test_stall_beyond_the_ride_through_with_healthy_drives_is_a_path_stop(prig):
@@ -240,7 +252,7 @@ def test_drive_fault_during_the_path_stop_falls_back_to_the_quick_stop(prig):
 
 def test_path_stop_over_its_bound_falls_back_to_the_quick_stop(prig):
     r = prig(signal_at_cycle=700)
-    r.source.clock._stop_bound = 0.05                       # a bound the stop cannot meet
+    r.source.clock._stop_bound = 0.05  # a bound the stop cannot meet
     res = r.run(max_cycles=20000)
     assert res.stop_kind == "quick" and res.path_stop_escalated
     over = next(f for f in res.faults if f.kind == FaultKind.PATH_STOP_OVERRUN)
@@ -278,7 +290,7 @@ def test_terminal_keys_on_a_pty_and_nothing_without_one():
 
     ctl = OperatorControls()
     err = io.StringIO()
-    with KeyControls(ctl, 1.0, stdin=io.StringIO(), stderr=err) as kc:      # not a terminal: nothing
+    with KeyControls(ctl, 1.0, stdin=io.StringIO(), stderr=err) as kc:  # not a terminal: nothing
         assert not kc.active
     assert err.getvalue() == "" and not ctl.queue
     master, slave = os.openpty()
@@ -289,8 +301,13 @@ def test_terminal_keys_on_a_pty_and_nothing_without_one():
             t_end = time.monotonic() + 5
             while len(ctl.queue) < 5 and time.monotonic() < t_end:
                 time.sleep(0.01)
-        assert list(ctl.queue) == [("toggle", 0.0), ("override", 1.1), ("override", 1.2), ("override", 1.1),
-                                   ("stop", 0.0)]
+        assert list(ctl.queue) == [
+            ("toggle", 0.0),
+            ("override", 1.1),
+            ("override", 1.2),
+            ("override", 1.1),
+            ("stop", 0.0),
+        ]
         assert "space hold/resume" in err.getvalue() and "tau " in err.getvalue()
     finally:
         os.close(master)
@@ -303,10 +320,34 @@ def test_override_flag_outside_its_range_is_one_line_exit_2(cmd, value, tmp_path
     import subprocess
     import sys
 
-    extra = [] if cmd == "demo" else [str(tmp_path / "p.json"), "--task", "t.toml", "--interface", "virtual",
-                                      "--channel", "x"]
-    r = subprocess.run([sys.executable, "-m", "woodctl.cli", cmd, *extra, "--override", value],
-                       capture_output=True, text=True, cwd=ROOT, timeout=60)
+    extra = (
+        []
+        if cmd == "demo"
+        else [str(tmp_path / "p.json"), "--task", "t.toml", "--interface", "virtual", "--channel", "x"]
+    )
+    r = subprocess.run(
+        [sys.executable, "-m", "woodctl.cli", cmd, *extra, "--override", value],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        timeout=60,
+    )
     assert r.returncode == 2, (r.stdout, r.stderr)
     assert r.stdout == "" and r.stderr.count("\n") == 1 and "--override" in r.stderr and value in r.stderr
     assert "[0, 1.2]" in r.stderr and "Traceback" not in r.stderr
+
+
+def test_sigusr1_before_streaming_is_ignored_not_fatal():
+    """A script's SIGUSR1 while the plan is made or the bus comes up is dropped; its default would end woodctl."""
+    import os
+    import signal
+
+    from woodctl.commands.stream import ignore_usr1_until_streaming
+
+    old = signal.getsignal(signal.SIGUSR1)
+    try:
+        ignore_usr1_until_streaming()
+        assert signal.getsignal(signal.SIGUSR1) is signal.SIG_IGN
+        os.kill(os.getpid(), signal.SIGUSR1)  # with the default action this test process would end here
+    finally:
+        signal.signal(signal.SIGUSR1, old)

@@ -27,7 +27,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from .stream import _bitrate, _cycle_ms, add_operator_arguments
+from .stream import _bitrate, _cycle_ms, add_operator_arguments, ignore_usr1_until_streaming
 
 #: SCHED_FIFO priority of the simulated drives' process (below the executor's loop, 50, and receive thread, 40)
 DRIVES_RT_PRIORITY = 30
@@ -156,6 +156,7 @@ def demo_options(
 
 def run(ns: argparse.Namespace) -> int:
     """Entry point of ``woodctl demo``."""
+    ignore_usr1_until_streaming()
     injections, stalls = split_injections(ns.inject)  # bad --inject: exit 2 before any work
     out_dir = check_outputs(ns)
     from ..bus.executor import prepare

@@ -66,6 +66,17 @@ def add_operator_arguments(p: argparse.ArgumentParser) -> None:
     )
 
 
+def ignore_usr1_until_streaming() -> None:
+    """Ignore SIGUSR1 until ``execute`` installs the hold/resume toggle (the default action ends the process).
+
+    A script's SIGUSR1 that comes while the plan is made or the bus is brought up is then dropped, not fatal.
+    """
+    import signal
+
+    if hasattr(signal, "SIGUSR1"):
+        signal.signal(signal.SIGUSR1, signal.SIG_IGN)
+
+
 def run_with_controls(prep: Any) -> Any:
     """``execute`` with the operator controls: SIGUSR1, and the terminal keys and live status on a TTY."""
     from ..bus.controls import OperatorControls
@@ -200,6 +211,7 @@ def check_outputs(ns: argparse.Namespace) -> None:
 
 def run(ns: argparse.Namespace) -> int:
     """Entry point of ``woodctl stream``."""
+    ignore_usr1_until_streaming()
     check_outputs(ns)
     from ..bus.config import ride_through_heartbeat_ms
     from ..bus.executor import options_from_task, prepare
