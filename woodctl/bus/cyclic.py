@@ -25,7 +25,7 @@ from collections.abc import Callable
 import can
 
 from . import cia402
-from .hostwatch import grid_time
+from .hostwatch import deadline_phase, grid_time
 from .log import FrameLog
 from .phases import LoopLogic, LoopResult
 from .realtime import RealtimeSetup
@@ -174,8 +174,9 @@ class CyclicLoop:
         rt = realtime if realtime is not None else RealtimeSetup(enabled=False)
         with rt:
             self.logic.host.loop_cpu = rt.loop_cpu
-            # deadlines on the grid k * cycle of CLOCK_MONOTONIC: the freeze probes wake half a cycle off it
-            self.start(grid_time(self.clock() + self.cycle_ns, self.cycle_ns))
+            # deadlines on the grid k * cycle + phase of CLOCK_MONOTONIC, off the kernel's tick; the freeze
+            # probes wake half a cycle later
+            self.start(grid_time(self.clock() + self.cycle_ns, self.cycle_ns, deadline_phase(self.cycle_ns)))
             self.running = True
             try:
                 logic = self.logic

@@ -26,7 +26,17 @@ import time
 from collections.abc import Sequence
 from dataclasses import dataclass
 
-__all__ = ["FreezeProbe", "HostWatch", "Stall", "read_steal_ms", "PROBE_PERIOD_NS", "PROBE_RECORD_NS"]
+__all__ = [
+    "FreezeProbe",
+    "HostWatch",
+    "Stall",
+    "read_steal_ms",
+    "PROBE_PERIOD_NS",
+    "PROBE_RECORD_NS",
+    "DEADLINE_PHASE_NS",
+    "deadline_phase",
+    "probe_phase",
+]
 
 #: probe period and the lateness from which it reports a wake-up (ns)
 PROBE_PERIOD_NS = 1_000_000
@@ -36,6 +46,22 @@ ATTRIBUTE_AFTER_NS = 5_000_000
 _REC = struct.Struct("<qq")  # deadline ns, lateness ns (CLOCK_MONOTONIC = perf_counter_ns)
 _READY = _REC.pack(0, 0)
 _FAILED = _REC.pack(-1, 0)
+
+
+#: The loop's deadlines sit this far after the grid k x cycle of CLOCK_MONOTONIC: the kernel's scheduler tick
+#: fires on multiples of its period on the same clock (4 ms at HZ=250, 1 ms at HZ=1000), and a deadline on a
+#: tick waits for its interrupt (in a VM, an exit to the host): docs/results.md section 4.
+DEADLINE_PHASE_NS = 500_000
+
+
+def deadline_phase(cycle_ns: int) -> int:
+    """Phase (ns) of the loop's deadlines on the grid ``k * cycle_ns``: off the scheduler tick."""
+    return DEADLINE_PHASE_NS % cycle_ns
+
+
+def probe_phase(cycle_ns: int) -> int:
+    """Phase (ns) of the executor's freeze probes: half a cycle after the deadlines, when the loop sleeps."""
+    return (deadline_phase(cycle_ns) + cycle_ns // 2) % cycle_ns
 
 
 def grid_time(now_ns: int, period_ns: int, phase_ns: int = 0) -> int:

@@ -17,7 +17,7 @@ from typing import Any
 import can
 
 from ..errors import UsageError
-from .hostwatch import FreezeProbe
+from .hostwatch import FreezeProbe, probe_phase
 from .log import CountingBus, FrameLog
 from .receiver import Feedback, Receiver
 
@@ -92,7 +92,7 @@ class BusSession:
             self.receiver = Receiver(self.bus, self.feedback, self.log, self.network).start()
             if self.want_probes:
                 for cpu in sorted(os.sched_getaffinity(0)):
-                    p = FreezeProbe.start(cpu, self.cycle_ns, self.cycle_ns // 2)  # mid-cycle: the loop sleeps
+                    p = FreezeProbe.start(cpu, self.cycle_ns, probe_phase(self.cycle_ns))  # the loop sleeps then
                     if p is not None:
                         self.probes.append(p)
         except BaseException:
