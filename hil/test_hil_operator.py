@@ -73,7 +73,17 @@ def test_hold_and_resume_completes_at_the_plan_end(rig, full_plan, paper_task, t
     vmax = np.array([j.v_max for j in paper_task.joints])
     print(f"\n  hold: {held.sum() * cyc:.3f} s at rate 0, tau {tau_held[0]:.4f} s; |v_est| in its last 100 ms / "
           f"v_max: {np.round(v_tail / vmax, 6).tolist()}")
-    assert (v_tail <= 1e-3 * vmax).all(), v_tail                       # every axis settled to standstill
+    if VM:
+        # at the guest's 20 ms cycle the estimator settles over many more cycles than the 2 ms ones above: the
+        # drives' own positions show standstill instead (average speed over the last 100 ms, same bound)
+        cpu = np.asarray(paper_task.can.counts_per_unit, float)
+        pos = h["actual_counts"][late] / cpu
+        span = h["t"][late][-1] - h["t"][late][0]
+        v_avg = np.ptp(pos, axis=0) / max(span, cyc)
+        print(f"  drives' average speed over it / v_max: {np.round(v_avg / vmax, 6).tolist()}")
+        assert (v_avg <= 1e-3 * vmax).all(), v_avg
+    else:
+        assert (v_tail <= 1e-3 * vmax).all(), v_tail                   # every axis settled to standstill
     if not VM:          # estimates depend on TPDO timing (see test_hil_stream)
         v, a = _ramp_peaks(out, paper_task)
         print(f"  ramps: peak |v_est| / v_max {np.round(v, 4).tolist()}, |a_est| / a_max {np.round(a, 4).tolist()}")
