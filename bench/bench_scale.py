@@ -11,9 +11,10 @@ NLP at K = 20 (the first round's planner; equal to the global NLP up to 8 points
 reference, peak RSS, exact peak ratios (v, a, j) and range margin, the NLP iterations per window
 and the Ruckig calls per path point; fits the growth exponent over N = 8..256.  ``--rows`` keeps
 every case as a JSON line (append), ``--render`` makes the table and the log-log figure from such
-files, so a long series can run in chunks.
+files, so a long series can run in chunks.  ``--repeats R`` runs every case but the reference R times,
+in rounds (TOPP-RA, jerk2, jerk10, then again), and reports the median time with its spread.
 
-    .venv/bin/python bench/bench_scale.py [--quick] [--ns 4,8,...] [--seed 1] [--rows F] [--render F ...]
+    .venv/bin/python bench/bench_scale.py [--quick] [--ns 4,8,...] [--seed 1] [--repeats R] [--rows F] [--render F ...]
     .venv/bin/python bench/bench_scale.py --paper 21      # the paper's task, interleaved with TOPP-RA
     .venv/bin/python bench/bench_scale.py --interrupt 10  # SIGINT to exit, 256 points
 """
@@ -175,6 +176,28 @@ def spawn(n: int, seed: int, case: str, K: int, timeout: float) -> dict:
     return json.loads(r.stdout.strip().splitlines()[-1])
 
 
+def merge(runs: list) -> dict:
+    """Runs (dicts) grouped by (N, case): the first run's fields, ``seconds`` the median over the runs
+    (``runs_seconds`` all of them), ``rss_mb`` the largest; a case with a failed run keeps the error."""
+    groups: dict = {}
+    for r in runs:
+        groups.setdefault((r["n"], r["case"]), []).append(r)
+    rows = {}
+    for key, rs in groups.items():
+        bad = [r for r in rs if "error" in r]
+        if bad:
+            rows[key] = bad[0]
+            continue
+        r = dict(rs[0])
+        r["runs_seconds"] = [x["seconds"] for x in rs]
+        r["seconds"] = float(np.median(r["runs_seconds"]))
+        r["rss_mb"] = max(x["rss_mb"] for x in rs)
+        if any(x["motion"] != r["motion"] for x in rs):
+            r["error"] = "motion differs between runs: " + ", ".join(f"{x['motion']:.6f}" for x in rs)
+        rows[key] = r
+    return rows
+
+
 def fit_exponent(ns, ts) -> float:
     m = [(n, t) for n, t in zip(ns, ts, strict=True) if n >= 8 and t and np.isfinite(t)]
     if len(m) < 2:
@@ -207,9 +230,11 @@ def table(rows: dict, ns, out) -> None:
             rm = f"{r['range_margin']:.3g}" if "range_margin" in r else ""
             cpp = f"{r['calls_per_point']:.0f}" if r.get("calls_per_point") else ""
             feas = "" if r.get("feasible", True) else " **infeasible**"
+            runs = r.get("runs_seconds", [])
+            spread = f" ({min(runs):.3f}-{max(runs):.3f}, {len(runs)} runs)" if len(runs) > 1 else ""
             out(
-                f"| {n} | {c} | {r['seconds']:.3f} | {ratio} | {r['motion']:.4f}{feas} | {vs} | {r['rss_mb']:.0f} | "
-                f"{rat} | {rm} | {its} | {cpp} |"
+                f"| {n} | {c} | {r['seconds']:.3f}{spread} | {ratio} | {r['motion']:.4f}{feas} | {vs} | "
+                f"{r['rss_mb']:.0f} | {rat} | {rm} | {its} | {cpp} |"
             )
 
 
@@ -295,6 +320,7 @@ def main(argv=None) -> int:
     ap.add_argument("--ref-timeout", type=float, default=600.0, help="reference case given up after this, s")
     ap.add_argument("--timeout", type=float, default=600.0, help="other cases, s")
     ap.add_argument("--cases", default=",".join(CASES), help="comma-separated subset of " + ", ".join(CASES))
+    ap.add_argument("--repeats", type=int, default=1, help="rounds per N (interleaved; the reference runs once)")
     ap.add_argument("--rows", default=None, help="append every case to this JSON-lines file")
     ap.add_argument("--render", nargs="*", default=None, help="only make the table and figure from these rows files")
     ap.add_argument("--out", default=None, help="table (default bench-out/results_scale.md, quick: bench-out/quick/)")
@@ -317,27 +343,26 @@ def main(argv=None) -> int:
     out_path = Path(a.out) if a.out else base / "results_scale.md"
     fig_path = Path(a.figure) if a.figure else (None if a.quick else ROOT / "docs" / "figures" / "jerk_scale.png")
     command = ".venv/bin/python bench/bench_scale.py" + "".join(" " + x for x in (argv or sys.argv[1:]))
-    rows: dict = {}
+    runs: list = []
     if a.render is not None:
         for f in a.render:
-            for line in Path(f).read_text().splitlines():
-                if line.strip():
-                    r = json.loads(line)
-                    rows[(r["n"], r["case"])] = r
-        render(rows, command, a.seed, out_path, fig_path)
+            runs += [json.loads(line) for line in Path(f).read_text().splitlines() if line.strip()]
+        render(merge(runs), command, a.seed, out_path, fig_path)
         return 0
     ns = tuple(int(x) for x in a.ns.split(",")) if a.ns else (NS_QUICK if a.quick else NS_FULL)
     ref_max = a.ref_max_n if a.ref_max_n is not None else (8 if a.quick else max(ns))
     for n in ns:
-        for c in (c for c in CASES if c in a.cases.split(",")):
-            if c.endswith("ref") and n > ref_max:
-                continue
-            rows[(n, c)] = r = spawn(n, a.seed, c, a.k, a.ref_timeout if c.endswith("ref") else a.timeout)
-            print(json.dumps(r), flush=True)
-            if a.rows:
-                with open(a.rows, "a") as f:
-                    f.write(json.dumps(r) + "\n")
-    render(rows, command, a.seed, out_path, fig_path)
+        for rep in range(max(1, a.repeats)):
+            for c in (c for c in CASES if c in a.cases.split(",")):
+                if c.endswith("ref") and (n > ref_max or rep > 0):
+                    continue
+                r = spawn(n, a.seed, c, a.k, a.ref_timeout if c.endswith("ref") else a.timeout)
+                runs.append(r)
+                print(json.dumps(r), flush=True)
+                if a.rows:
+                    with open(a.rows, "a") as f:
+                        f.write(json.dumps(r) + "\n")
+    render(merge(runs), command, a.seed, out_path, fig_path)
     return 0
 
 

@@ -30,7 +30,7 @@ __all__ = [
 ]
 
 #: Grid levels of the refinement (the step halves from level to level) and the first step (of v_max, a_max).
-LEVELS = 5
+LEVELS = 4
 R0 = 0.05
 #: Point moves on a 5x5 grid per joint before this level, 3x3 from it on.
 FINE_GRID_FROM = 2
@@ -40,6 +40,9 @@ JOINT_MOVES_FROM = 3
 NEAR = 0.9
 #: Scalings toward rest tried for a start segment that leaves the range (0 = rest).
 FIX_FACTORS = (0.9, 0.75, 0.5, 0.25, 0.0)
+#: The fix's grid of one joint's states (offsets in v_max, a_max) and how many of its best it keeps.
+_FIX_GRID = np.array([(dv, da) for dv in (-0.4, -0.2, -0.1, 0, 0.1, 0.2, 0.4) for da in (-0.5, -0.25, 0, 0.25, 0.5)])
+FIX_KEEP = 4
 #: States are kept this fraction inside ``|a| <= a_max``, ``|v| + a^2 / (2 j_max) <= v_max``.
 MARGIN = 1e-9
 #: Segments are kept this fraction of the range's width inside it (more than Ruckig's position precision, 1e-8).
@@ -180,31 +183,95 @@ def spline_states(wp: np.ndarray, T: np.ndarray, otg: Otg) -> tuple[np.ndarray, 
 def finite_times(wp: np.ndarray, otg: Otg, V: np.ndarray, A: np.ndarray) -> np.ndarray:
     """Ruckig's durations (S,) after fixing every segment without a finite in-range one (in place).
 
-    The states of the joints that leave the range (all joints if there is no profile) are scaled
-    toward rest at the segment's start, end or both by one of :data:`FIX_FACTORS`: the option with
-    the shortest three segments around it is kept; rest at both ends (factor 0) is always finite.
+    The interior path points at the ends of such segments get candidate states: the current ones,
+    and the offending joints' (all joints' where Ruckig found no profile) or all joints' states
+    scaled toward rest by each of :data:`FIX_FACTORS`; dynamic programming along the chain picks the
+    combination with the shortest total (every other point keeps its states).  While some segment
+    stays infinite the neighbouring points get candidates too: in the end every segment can be at
+    rest at both ends (factor 0), which is finite (rest to rest between two in-range points stays in
+    range), so this ends with finite times unless Ruckig fails (the callers then drop this start).
     """
-    S = wp.shape[0] - 1
+    P = wp.shape[0]
     T = otg.times(wp, V, A)
-    for s in np.flatnonzero(~np.isfinite(T)):
-        if np.isfinite(T[s]):  # fixed on the way
-            continue
-        otg.sync(wp[s], V[s], A[s], wp[s + 1], V[s + 1], A[s + 1])
-        joints = otg.out_of_range or list(range(otg.J))
-        segs = [m for m in (s - 1, s, s + 1) if 0 <= m < S]
-        best = (np.inf, V, A)
-        for f in FIX_FACTORS:
-            for ends in ((s, s + 1), (s,), (s + 1,)):
-                V2, A2 = V.copy(), A.copy()
-                for e in ends:
-                    V2[e, joints] *= f
-                    A2[e, joints] *= f
-                tot = float(otg.times(wp, V2, A2, segs).sum())
-                if tot < best[0]:
-                    best = (tot, V2, A2)
-        V[:], A[:] = best[1], best[2]
-        T[segs] = otg.times(wp, V, A, segs)
+    free = np.zeros(P, bool)
+    joints: list[set[int]] = [set() for _ in range(P)]
+    for _ in range(P):  # at most P rounds (every point free); infinite durations left mean Ruckig failed
+        if np.all(np.isfinite(T)):
+            break
+        for s in np.flatnonzero(~np.isfinite(T)):
+            otg.sync(wp[s], V[s], A[s], wp[s + 1], V[s + 1], A[s + 1])
+            bad = otg.out_of_range or list(range(otg.J))
+            for p in (s, s + 1):
+                joints[p].update(bad)
+                if free[p]:  # already free and still infinite: free the neighbours too
+                    for n in (p - 1, p + 1):
+                        if 0 <= n < P:
+                            free[n] = True
+                            joints[n].update(range(otg.J))
+                free[p] = True
+        free[[0, -1]] = False  # rest at both ends, fixed
+        cands = [_fix_candidates(otg, wp, V, A, p, sorted(joints[p])) if free[p] else [(V[p], A[p])] for p in range(P)]
+        T = _chain_dp(wp, otg, V, A, T, cands)
     return T
+
+
+def _fix_candidates(
+    otg: Otg, wp: np.ndarray, V: np.ndarray, A: np.ndarray, p: int, joints: list[int]
+) -> list[tuple[np.ndarray, np.ndarray]]:
+    """States of point ``p`` for the fix: the current ones; ``joints`` and all joints scaled toward rest by
+    each of :data:`FIX_FACTORS`; and per joint of ``joints``, the :data:`FIX_KEEP` states of the grid
+    :data:`_FIX_GRID` (offsets of v_max, a_max) with the shortest own incoming plus outgoing duration
+    (1-DOF Ruckig, neighbours as they are; scaling v and a together can leave a state that no short
+    motion joins to the next point)."""
+    v, a = V[p].copy(), A[p].copy()
+    out = [(v, a)]
+    for f in FIX_FACTORS:
+        for js in (joints, slice(None)):
+            v2, a2 = v.copy(), a.copy()
+            v2[js] *= f
+            a2[js] *= f
+            out.append((v2, a2))
+    for j in joints:
+        vm, am, jm = otg.vmax[j], otg.amax[j], otg.jmax[j]
+        c = in_domain(np.c_[v[j] + _FIX_GRID[:, 0] * vm, a[j] + _FIX_GRID[:, 1] * am], vm, am, jm)
+        cost = np.array(
+            [
+                otg.one(j, wp[p - 1, j], V[p - 1, j], A[p - 1, j], wp[p, j], cv, ca)
+                + otg.one(j, wp[p, j], cv, ca, wp[p + 1, j], V[p + 1, j], A[p + 1, j])
+                for cv, ca in c
+            ]
+        )
+        for k in np.argsort(cost)[:FIX_KEEP]:
+            if np.isfinite(cost[k]):
+                v2, a2 = v.copy(), a.copy()
+                v2[j], a2[j] = c[k]
+                out.append((v2, a2))
+    return out
+
+
+def _chain_dp(wp: np.ndarray, otg: Otg, V: np.ndarray, A: np.ndarray, T: np.ndarray, cands: list) -> np.ndarray:
+    """The states from ``cands`` (per point a list of (v, a)) with the shortest synchronized total, set in
+    ``V``, ``A`` (in place); returns the durations (S,) (a segment between two single candidates keeps ``T``)."""
+    P = wp.shape[0]
+    cost = np.zeros(1)
+    back, seg = [], []
+    for s in range(P - 1):
+        c0, c1 = cands[s], cands[s + 1]
+        if len(c0) == len(c1) == 1:
+            M = np.array([[T[s]]])
+        else:
+            M = np.array([[otg.sync(wp[s], x0[0], x0[1], wp[s + 1], x1[0], x1[1]) for x1 in c1] for x0 in c0])
+        tot = cost[:, None] + M
+        back.append(np.argmin(tot, axis=0))
+        cost = tot.min(axis=0)
+        seg.append(M)
+    idx = [0]
+    for s in range(P - 2, -1, -1):
+        idx.append(int(back[s][idx[-1]]))
+    idx.reverse()
+    for p in range(P):
+        V[p], A[p] = cands[p][idx[p]]
+    return np.array([seg[s][idx[s], idx[s + 1]] for s in range(P - 1)])
 
 
 def initial_states(wp: np.ndarray, otg: Otg, iterations: int = 12) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

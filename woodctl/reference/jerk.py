@@ -57,13 +57,13 @@ NLP_BYTES_PER_JOINT_INTERVAL = 100_000
 #: Result and post-processing memory per joint and interval, bytes.
 RESULT_BYTES_PER_JOINT_INTERVAL = 400
 #: The Ruckig strategy starts from the states of a lean windowed NLP: K, window and committed segments.
-LEAN_K = 3
+LEAN_K = 5
 #: K of the lean NLP for small tasks: (at most this many segments, K), first match (cheap there, better starts).
 LEAN_K_SMALL = ((4, 6), (12, 4))
-LEAN_WINDOW = 12
-LEAN_COMMIT = 8
+LEAN_WINDOW = 20
+LEAN_COMMIT = 16
 #: Tasks of at most this many segments are one window (one NLP instead of two overlapping ones).
-LEAN_ONE_WINDOW = 16
+LEAN_ONE_WINDOW = 32
 #: Tasks of at most this many segments are also refined from the spline/Ruckig fixed point.
 FIXED_POINT_SEGMENTS = 0
 #: Memory of the Ruckig strategy per joint and path point (states, up to 30 pieces per segment), bytes.
@@ -262,7 +262,7 @@ def _solve_one(
     """Solve the NLP through ``wp`` from ``start = (q0, v0, a0)``: the guesses in turn, first without the
     range certificate; when the exact check finds the range left, again with it (from that point first).
     Every attempt is logged; ``setup`` is the NLP construction time.  ``lean``: the NLP without
-    certificates, solved once (states for the Ruckig strategy)."""
+    certificates (the range bounded at sample points instead), solved once (states for the Ruckig strategy)."""
     W = wp.shape[0] - 1
     setup = 0.0
     for with_range in (False, True):
