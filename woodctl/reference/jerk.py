@@ -26,6 +26,7 @@ from ._casadi import interruptible
 from ._jerk_nlp import jerk_solver, solve_segments
 from ._jerk_ruckig import correct_onto, ruckig_solve
 from ._jerk_ruckig import propagate as _propagate
+from ._jerk_states import in_domain
 from .ipopt353 import solve_353
 
 __all__ = [
@@ -340,6 +341,9 @@ def _windows(
         if last:
             break
         start = (wp[i + c], out["v_end"][:, c - 1], out["a_end"][:, c - 1])
+        if lean:  # IPOPT meets the state domain to its tolerance; the next window starts strictly inside
+            va = [in_domain(np.c_[start[1][j], start[2][j]], *lim[:3, j]) for j in range(J)]
+            start = (start[0], np.array([x[0, 0] for x in va]), np.array([x[0, 1] for x in va]))
         # next window's first guess: this window's tail, then rest-to-rest through the new points
         tail = (out["T"][c:], q[:, c * K :], v[:, c * K :], a[:, c * K :])
         new = _sub_guess(guesses[-2][1], i + W, min(i + c + WINDOW, S), K)
