@@ -17,6 +17,7 @@ in rounds (TOPP-RA, jerk2, jerk10, then again), and reports the median time with
     .venv/bin/python bench/bench_scale.py [--quick] [--ns 4,8,...] [--seed 1] [--repeats R] [--rows F] [--render F ...]
     .venv/bin/python bench/bench_scale.py --paper 21      # the paper's task, interleaved with TOPP-RA
     .venv/bin/python bench/bench_scale.py --interrupt 10  # SIGINT to exit, 256 points
+    .venv/bin/python bench/bench_scale.py --threads 4     # IPOPT with 1 and 2 threads, 128 points
 """
 
 from __future__ import annotations
@@ -74,13 +75,14 @@ def run_case(n: int, seed: int, case: str, K: int) -> dict:
         from woodctl.planner import plan_jerk
 
         t = task.with_jerk_scale(2.0 if case.startswith("jerk2") else 10.0)
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         p = plan_jerk(t, K=K, strategy="window" if case.endswith("ref") else None)
-        sec = time.perf_counter() - t0
+        sec, cpu = time.perf_counter() - t0, time.process_time() - c0
         rep = p.verify(t)
         lo, hi = np.array([j.range for j in t.joints]).T
         out.update(
             seconds=sec,
+            cpu_seconds=cpu,
             motion=p.total_time,
             feasible=bool(rep.feasible),
             ratios=np.max(rep.ratios, axis=0).tolist(),
@@ -165,10 +167,29 @@ def interrupt(repeats: int, n: int, seed: int, out) -> None:
     )
 
 
-def spawn(n: int, seed: int, case: str, K: int, timeout: float) -> dict:
+def threads(repeats: int, n: int, seed: int, out) -> None:
+    """IPOPT threads: the default (2 a_max) on ``n`` random points in fresh processes with
+    ``OMP_NUM_THREADS`` 1 and 2, interleaved; median wall and CPU time of each."""
+    runs: dict = {"1": [], "2": []}
+    for _ in range(repeats):
+        for th in runs:
+            r = spawn(n, seed, "jerk2", 20, 600.0, {"OMP_NUM_THREADS": th})
+            if "error" in r:
+                raise SystemExit(f"bench_scale: --threads: {r['error']}")
+            runs[th].append((r["seconds"], r["cpu_seconds"]))
+    for th, v in runs.items():
+        w, c = np.median(np.asarray(v), axis=0)
+        out(f"OMP_NUM_THREADS={th}, {n} points, {repeats} runs: wall median {w:.3f} s, CPU median {c:.3f} s")
+
+
+def spawn(n: int, seed: int, case: str, K: int, timeout: float, env: dict | None = None) -> dict:
+    import os
+
     cmd = [sys.executable, __file__, "--case", case, "--n", str(n), "--seed", str(seed), "--k", str(K)]
     try:
-        r = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, cwd=ROOT)
+        r = subprocess.run(
+            cmd, capture_output=True, text=True, timeout=timeout, cwd=ROOT, env=dict(os.environ, **(env or {}))
+        )
     except subprocess.TimeoutExpired:
         return {"n": n, "case": case, "seed": seed, "error": f"not finished within {timeout:g} s"}
     if r.returncode != 0:
@@ -327,6 +348,7 @@ def main(argv=None) -> int:
     ap.add_argument("--figure", default=None, help="figure (default docs/figures/jerk_scale.png; quick: none)")
     ap.add_argument("--paper", type=int, default=None, metavar="R", help="only the paper task, R interleaved repeats")
     ap.add_argument("--interrupt", type=int, default=None, metavar="R", help="only the stop latency, R runs (N=256)")
+    ap.add_argument("--threads", type=int, default=None, metavar="R", help="only IPOPT threads 1 vs 2, R runs (N=128)")
     ap.add_argument("--case", help=argparse.SUPPRESS)
     ap.add_argument("--n", type=int, help=argparse.SUPPRESS)
     a = ap.parse_args(argv)
@@ -338,6 +360,9 @@ def main(argv=None) -> int:
         return 0
     if a.interrupt is not None:
         interrupt(a.interrupt, 256, a.seed, print)
+        return 0
+    if a.threads is not None:
+        threads(a.threads, 128, a.seed, print)
         return 0
     base = ROOT / "bench-out" / ("quick" if a.quick else "")
     out_path = Path(a.out) if a.out else base / "results_scale.md"

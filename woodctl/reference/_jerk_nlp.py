@@ -25,7 +25,7 @@ NB = 10
 OPTS_OVERRIDE: dict = {}
 #: The range is shrunk by this fraction of its width in the NLP (IPOPT's residual stays inside).
 RANGE_MARGIN = 1e-9
-#: Tolerance and iteration limit of the lean NLP (states only; no certificates; median 22, max 34 iterations
+#: Tolerance and iteration limit of the lean NLP (states only; no certificates; median 21, max 27 iterations
 #: per window over the bench tasks, docs/results.md).
 LEAN_TOL = 1e-4
 LEAN_MAX_ITER = 200
@@ -37,7 +37,7 @@ LEAN_IPOPT: dict[str, Any] = {
     "ipopt.min_refinement_steps": 0,
     "ipopt.nlp_scaling_method": "none",
 }
-#: Where the lean NLP with the range bounds the position inside each interval (shares of its length).
+#: Where the lean NLP bounds the position inside each interval (shares of its length).
 LEAN_RANGE_SAMPLES = (0.5,)
 #: Rows of the lean NLP per joint and interval.
 LEAN_ROWS = 5 + 2 * len(LEAN_RANGE_SAMPLES)
@@ -236,6 +236,9 @@ def _start_point(guess: tuple, lim: np.ndarray, K: int, lean: bool = False) -> t
         vh = np.clip(v0[j] / vmax[j], -1, 1)
         ah = np.clip(a0[j] / amax[j], -1, 1)
         uh = np.clip(np.diff(a0[j]) / h0 / jmax[j], -1, 1)
+        if lean:  # no certificate multipliers
+            blocks.append(np.concatenate([q0[j], vh, ah, uh]))
+            continue
         alpha = ah[:-1] * amax[j] / vmax[j]
         # Lukacs multipliers of |v|: the maximiser of each determinant, clipped to G11 >= 0
         mp = np.maximum((2.0 * (1.0 - vh[:-1]) / h0 - alpha) / (c[j] * h0), np.maximum(uh, 0.0))
@@ -246,7 +249,7 @@ def _start_point(guess: tuple, lim: np.ndarray, K: int, lean: bool = False) -> t
         ub11 = np.maximum(0.0, d3) + (hi[j] - qn) / w  # B01 = 0: det B >= 0, A11 >= 0
         lb11 = np.maximum(0.0, -d3) + (qn - lo[j]) / w
         z = np.zeros_like(uh)
-        blocks.append(np.concatenate([q0[j], vh, ah, uh] + ([] if lean else [mp, mm, z, ub11, z, lb11])))
+        blocks.append(np.concatenate([q0[j], vh, ah, uh, mp, mm, z, ub11, z, lb11]))
     return np.asarray(T0, float), blocks
 
 
