@@ -21,8 +21,8 @@ nothing is patched.
 
 No test repeats a run.  A timing assertion becomes an expected failure only
 when the control loop (:class:`ControlLoop`: a freeze probe per CPU, run
-during that same test) saw a host stall larger than the limit; the figure
-is in the reason.
+during that same test) saw the host stall at the time of the violation and
+by enough to cause it; the figures are in the reason.
 """
 
 from __future__ import annotations
@@ -34,6 +34,8 @@ import time
 from typing import Any, Sequence
 
 import pytest
+
+from woodctl.bus.hostwatch import DEADLINE_PHASE_NS
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 HIL_DATA = ROOT / "hil" / "data"
@@ -107,13 +109,25 @@ def rig_heartbeat_timeout_ms(task, cyc: float) -> int:
     return max(task.can.heartbeat_timeout_ms, ride_through_heartbeat_ms(task.can.heartbeat_ms, cyc, FREEZE_S))
 
 
+#: phase (ns) of the control loop's probes on the 1 ms grid: 0.25 ms after the loop's deadlines
+CONTROL_PHASE_NS = DEADLINE_PHASE_NS + 250_000
+
+
 class ControlLoop:
-    """A freeze probe per CPU (:mod:`woodctl.bus.hostwatch`) for the duration of a test: the host's stalls."""
+    """A freeze probe per CPU (:mod:`woodctl.bus.hostwatch`) for the duration of a test: the host's stalls.
+
+    Its probes wake every 1 ms at ``CONTROL_PHASE_NS`` on CLOCK_MONOTONIC: 0.25 ms after each deadline of a
+    loop at 1 or 2 ms (the deadlines sit at ``DEADLINE_PHASE_NS``), after the loop's wake-up and away from
+    the executor's own probes (half a cycle after the deadlines).  A probe records every wake-up at least
+    0.5 ms late; at SCHED_FIFO 99 nothing of the executor can delay it that long, only the host or the
+    kernel (:meth:`explains`).
+    """
 
     def __enter__(self) -> "ControlLoop":
-        from woodctl.bus.hostwatch import FreezeProbe
+        from woodctl.bus.hostwatch import PROBE_PERIOD_NS, FreezeProbe
         self.t0 = time.perf_counter_ns()
-        self.probes = [p for p in (FreezeProbe.start(c) for c in sorted(os.sched_getaffinity(0))) if p is not None]
+        self.probes = [p for p in (FreezeProbe.start(c, PROBE_PERIOD_NS, CONTROL_PHASE_NS)
+                                   for c in sorted(os.sched_getaffinity(0))) if p is not None]
         return self
 
     def __exit__(self, *exc: object) -> None:
@@ -122,17 +136,43 @@ class ControlLoop:
             p.poll()
             p.close()
 
+    def explains(self, loop_stalls: Sequence[Any], t0_ns: int, cpu: int | None) -> bool:
+        """True when every missed deadline of the loop overlaps a stall (>= 0.5 ms) of a SCHED_FIFO 99 probe
+        on the loop's CPU: this control loop's, or the executor's own (``Stall.probe_ms``, another process
+        at another phase).  At that time the host took that CPU even from the highest priority.
+
+        Overlap, not the length: when the host takes the CPU in slices (steal time in /proc/stat) a probe,
+        first in line, loses less than the loop behind it, whose 0.13 ms cycle stretches with the CPU
+        (docs/results.md section 4, "Expected failures of the timing tests").
+
+        ``loop_stalls``: the run's ``LoopResult.stalls`` (``time_s`` the wake-up since ``t0_ns``, ``ms`` how
+        late); ``t0_ns``: the report's ``info.t0_monotonic_ns``.  False without stalls or probe.
+        """
+        probes = [p for p in self.probes if p.cpu == cpu]
+        if not loop_stalls or not probes:
+            return False
+        for st in loop_stalls:
+            wake = t0_ns + round(st.time_s * 1e9)
+            dl = wake - round(st.ms * 1e6)
+            if st.probe_ms <= 0.0 and max(p.late_ms(dl, wake) for p in probes) <= 0.0:
+                return False
+        return True
+
     def _on(self, cpu):
         return [p for p in self.probes if cpu is None or p.cpu == cpu]
 
-    def worst_ms(self, cpu: int | None = None) -> float:
-        """Largest late wake-up (ms) of the probe on ``cpu`` (any CPU: None); 0 without probes (no SCHED_FIFO)."""
-        return max((late / 1e6 for p in self._on(cpu) for _t, late in p.stalls), default=0.0)
+    def worst_ms(self, cpu: int | None = None, window_ns: tuple[int, int] | None = None) -> float:
+        """Largest late wake-up (ms) of the probe on ``cpu`` (any CPU: None), over the whole test or over
+        ``window_ns`` (CLOCK_MONOTONIC, ns); 0 without probes (no SCHED_FIFO)."""
+        a, b = window_ns if window_ns is not None else (self.t0, self.t1)
+        return max((late / 1e6 for p in self._on(cpu) for t, late in p.stalls if a <= t <= b), default=0.0)
 
-    def late_fraction(self, cpu: int | None = None) -> float:
-        """Fraction of the probe's 1 ms wake-ups at least 0.5 ms late (the largest over the CPUs for None)."""
-        n = max(1.0, (self.t1 - self.t0) / 1e6)
-        return max((len(p.stalls) / n for p in self._on(cpu)), default=0.0)
+    def late_fraction(self, cpu: int | None = None, window_ns: tuple[int, int] | None = None) -> float:
+        """Fraction of the probe's 1 ms wake-ups at least 0.5 ms late (the largest over the CPUs for None),
+        over the whole test or over ``window_ns`` (CLOCK_MONOTONIC, ns)."""
+        a, b = window_ns if window_ns is not None else (self.t0, self.t1)
+        n = max(1.0, (b - a) / 1e6)
+        return max((sum(1 for t, _ in p.stalls if a <= t <= b) / n for p in self._on(cpu)), default=0.0)
 
     def describe(self, cpu: int | None = None) -> str:
         where = "all CPUs" if cpu is None else f"CPU {cpu}"

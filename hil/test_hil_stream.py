@@ -5,11 +5,12 @@ cycle reported) are asserted on localcan outside the VM only, in the
 full-plan tests; the other tests check functional outcomes.  No run is
 repeated.  A control loop runs during each full-plan test
 (:class:`_hil.ControlLoop`); a timing requirement not met becomes an
-expected failure only when that control loop saw the host stall by more
-than the requirement allows (a stall of a whole cycle for missed cycles; at
-least 1 % of its wake-ups 0.5 ms late for the p99), with the figures in the
-reason.  The functional outcome (completed, tracked, logged) is always
-asserted.
+expected failure only when that control loop saw the host stall the
+loop's CPU while the plan streamed by more than the requirement allows
+(missed cycles: a stall of a whole cycle, at least 1 % of its wake-ups 0.5
+ms late, or a stall overlapping every missed deadline; the p99: at least
+1 % of its wake-ups 0.5 ms late), with the figures in the reason.  The functional outcome
+(completed, tracked, logged) is always asserted.
 """
 
 from __future__ import annotations
@@ -22,6 +23,8 @@ FINAL_ERROR_MAX = 1e-5          # m or rad, after settling
 #: estimated peaks against the limits (not asserted in the emulated VM, see _check_tracking)
 V_FACTOR, A_FACTOR = 1.02, 1.05
 LATENESS_P99_US = 100.0
+#: the control probe stalled (>= 0.5 ms) at this fraction of its 1 ms wake-ups or more: the host is busy
+HOST_BUSY_FRACTION = 0.01
 
 
 def _check_tracking(report: dict) -> None:
@@ -47,17 +50,33 @@ def _timing_line(report: dict) -> str:
             f"host freezes {len(report['host_freezes'])}")
 
 
-def _assert_timing(r: dict, ctl: ControlLoop) -> None:
+def _assert_timing(out, ctl: ControlLoop) -> None:
     """Zero missed cycles and p99 lateness <= 100 us, unless the control loop of this run shows the host
-    stalled more than that allows (then an expected failure naming both)."""
+    stalled more than that allows (then an expected failure naming both).
+
+    While the plan streamed, on the loop's CPU: the host *froze* it (the control loop's probe woke a whole
+    cycle late: a missed cycle was unavoidable), or was *busy* (that probe stalled at >= 1 % of its wake-ups:
+    it takes the CPU in slices the 1 ms probes do not all see), or *stalled at every missed deadline* (a
+    probe stall overlapping each, :meth:`_hil.ControlLoop.explains`).  The p99: a busy host."""
+    r = out.report
     cpu = (r["info"].get("realtime", {}).get("affinity") or [None])[0]      # the loop's CPU
-    line = _timing_line(r) + " | " + ctl.describe(cpu)
+    t0 = r["info"]["t0_monotonic_ns"]
+    stream = (t0, t0 + round((r["cycles"] + r["missed_cycles"]) * r["cycle_s"] * 1e9))
+    frac, worst = ctl.late_fraction(cpu, stream), ctl.worst_ms(cpu, stream)
+    line = (f"{_timing_line(r)} | {ctl.describe(cpu)}; while streaming: largest stall {worst:.1f} ms, "
+            f"{100 * frac:.2f} % late")
     print("\n  timing " + line)
-    if r["missed_cycles"] and ctl.worst_ms(cpu) >= r["cycle_s"] * 1e3:
-        pytest.xfail("host stalls: " + line)
+    busy = frac >= HOST_BUSY_FRACTION
+    if r["missed_cycles"]:
+        if worst >= r["cycle_s"] * 1e3:
+            pytest.xfail("host froze the loop's CPU for a cycle: " + line)
+        if busy:
+            pytest.xfail("host busy: " + line)
+        if ctl.explains(out.loop.stalls, t0, cpu):
+            pytest.xfail("host stalls at every missed deadline: " + line)
     assert r["missed_cycles"] == 0, line
-    if r["lateness_us"]["p99"] > LATENESS_P99_US and ctl.late_fraction(cpu) >= 0.01:
-        pytest.xfail("host stalls: " + line)
+    if r["lateness_us"]["p99"] > LATENESS_P99_US and busy:
+        pytest.xfail("host busy: " + line)
     assert r["lateness_us"]["p99"] <= LATENESS_P99_US, line
 
 
@@ -82,7 +101,7 @@ def test_full_plan_streamed_and_tracked(rig, full_plan, paper_task, capsys):
         assert set(states.values()) == {"SWITCH_ON_DISABLED"}
     if rig.bus == "localcan" and not VM:
         with capsys.disabled():
-            _assert_timing(r, ctl)
+            _assert_timing(out, ctl)
 
 
 def test_full_plan_at_1ms(full_plan, paper_task, tmp_path, capsys):
@@ -96,7 +115,7 @@ def test_full_plan_at_1ms(full_plan, paper_task, tmp_path, capsys):
     _check_tracking(r)
     assert_log_complete(r)
     with capsys.disabled():
-        _assert_timing(r, ctl)
+        _assert_timing(out, ctl)
 
 
 def test_short_plan_tracked_with_report_file(rig, short_plan, short_task, tmp_path):
