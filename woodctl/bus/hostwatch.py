@@ -223,6 +223,11 @@ class Stall:
                 f"(run-queue wait {self.wait_ms:.0f} ms)"
             )
         if self.cause == "own":
+            if self.probe_ms > 0.0:  # the host took the CPU for less than half of it (slices: docs/executor.md)
+                return (
+                    f"stall of {self.ms:.1f} ms in this process (its CPU ran, but the host also took it from the "
+                    f"freeze probe for {self.probe_ms:.1f} ms meanwhile; steal {self.steal_ms:.0f} ms)"
+                )
             return f"stall of {self.ms:.0f} ms in this process (its CPU ran; steal {self.steal_ms:.0f} ms)"
         return f"stall of {self.ms:.0f} ms (no freeze probe ran; steal {self.steal_ms:.0f} ms)"
 
