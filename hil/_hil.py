@@ -109,6 +109,41 @@ def rig_heartbeat_timeout_ms(task, cyc: float) -> int:
     return max(task.can.heartbeat_timeout_ms, ride_through_heartbeat_ms(task.can.heartbeat_ms, cyc, FREEZE_S))
 
 
+def fifo_permitted() -> bool:
+    """True when this process may use SCHED_FIFO (then the executor's loop runs at it too)."""
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(1))
+        os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+    except (OSError, AttributeError):
+        return False
+    return True
+
+
+def realtime_thread(pid: int) -> bool:
+    """True when a thread of process ``pid`` runs at SCHED_FIFO (policy 1, field 41 of /proc/PID/task/TID/stat)."""
+    for tid in os.listdir(f"/proc/{pid}/task"):
+        try:
+            with open(f"/proc/{pid}/task/{tid}/stat") as f:
+                fields = f.read().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        if int(fields[38]) == 1:  # fields after "(comm)" start at field 3: policy is field 41
+            return True
+    return False
+
+
+def wait_until_cycling(proc, timeout_s: float) -> None:
+    """Until the executor in ``proc`` runs its cycles: its loop raises itself to SCHED_FIFO when they begin
+    (bring-up, with its SDO exchanges, comes before; in the VM it took from 2 s to more than 6 s)."""
+    t_end = time.monotonic() + timeout_s
+    while not realtime_thread(proc.pid):
+        if proc.poll() is not None:
+            raise AssertionError(f"exited early: {proc.returncode} {proc.stderr.read() if proc.stderr else ''}")
+        if time.monotonic() > t_end:
+            raise AssertionError(f"no SCHED_FIFO thread after {timeout_s:g} s: the cycles never began")
+        time.sleep(0.01)
+
+
 #: phase (ns) of the control loop's probes on the 1 ms grid: 0.25 ms after the loop's deadlines
 CONTROL_PHASE_NS = DEADLINE_PHASE_NS + 250_000
 

@@ -171,21 +171,6 @@ def test_heartbeat_loss_is_still_the_quick_stop(rig, full_plan, paper_task):
     assert math.isfinite(r["stop_latency_s"])
 
 
-def _realtime_thread(pid: int) -> bool:
-    """True when a thread of process ``pid`` runs at SCHED_FIFO (policy 1, field 41 of /proc/PID/task/TID/stat)."""
-    import os
-
-    for tid in os.listdir(f"/proc/{pid}/task"):
-        try:
-            with open(f"/proc/{pid}/task/{tid}/stat") as f:
-                fields = f.read().rsplit(")", 1)[1].split()
-        except OSError:
-            continue
-        if int(fields[38]) == 1:  # fields after "(comm)" start at field 3: policy is field 41
-            return True
-    return False
-
-
 def test_sigusr1_toggles_hold_and_resume_in_the_demo(tmp_path):
     """``woodctl demo`` as its own process (stdin not a terminal): SIGUSR1 holds, the next one resumes."""
     import json
@@ -194,23 +179,17 @@ def test_sigusr1_toggles_hold_and_resume_in_the_demo(tmp_path):
     import subprocess
     import time
 
-    from _hil import PY, ROOT
+    from _hil import PY, ROOT, fifo_permitted, wait_until_cycling
     if VM:
         pytest.skip("timed signals into a 20-50x slower guest")
-    try:
-        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(1))
-        os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
-    except (OSError, AttributeError):
+    if not fifo_permitted():
         pytest.skip("SCHED_FIFO not permitted: the test sees the stream start by the loop's priority")
     rep = tmp_path / "r.json"
     out_dir = tmp_path / "demo"
     proc = subprocess.Popen([PY, "-m", "woodctl.cli", "demo", "--out", str(out_dir), "--json", str(rep)],
                             stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             cwd=ROOT, env=dict(os.environ, MPLBACKEND="Agg"))
-    t_end = time.monotonic() + 60
-    while not _realtime_thread(proc.pid):   # the cyclic loop raises its priority when the cycles begin
-        assert proc.poll() is None and time.monotonic() < t_end, proc.stderr.read() if proc.stderr else ""
-        time.sleep(0.01)
+    wait_until_cycling(proc, 60)
     time.sleep(0.5)                     # past the enable steps, into the stream
     proc.send_signal(signal.SIGUSR1)
     time.sleep(2.5)

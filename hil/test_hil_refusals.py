@@ -19,8 +19,7 @@ import time
 import pytest
 
 from _hil import (FREEZE_S, HAS_VCAN, PAPER_TASK, PY, ROOT, SHORT_TASK, VM, assert_log_complete, cycle_s,
-                  start_drives_process,
-                  socketcan_param)
+                  fifo_permitted, socketcan_param, start_drives_process, wait_until_cycling)
 
 
 def test_refuse_plan_far_from_actual_position(rig, short_plan, short_task):
@@ -107,6 +106,17 @@ def _wait_for_streaming(proc, report_probe, timeout: float) -> None:
     raise AssertionError("never started streaming")
 
 
+def _wait_for_stream_start(proc, tmp_path, timeout: float) -> None:
+    """Until the cycles of ``woodctl stream`` began (its loop at SCHED_FIFO).  Where SCHED_FIFO is refused:
+    the log's temporary file (created when the bus opens, before the bring-up) and 6 s (VM) or 2 s for the
+    bring-up; a SIGTERM during the bring-up ends the run with nothing enabled and no final states."""
+    if fifo_permitted():
+        wait_until_cycling(proc, timeout)
+        return
+    _wait_for_streaming(proc, lambda: any(tmp_path.glob(".frames.*.blf")), timeout)
+    time.sleep(6.0 if VM else 2.0)
+
+
 def test_sigterm_demo_is_a_controlled_stop(tmp_path):
     """``woodctl demo --out DIR --json FILE``, SIGTERM while streaming: 130, report, log and figure."""
     env = dict(os.environ, MPLBACKEND="Agg")
@@ -114,9 +124,12 @@ def test_sigterm_demo_is_a_controlled_stop(tmp_path):
     out_dir = tmp_path / "demo"
     proc = subprocess.Popen([PY, "-m", "woodctl.cli", "demo", "--out", str(out_dir), "--json", str(rep)],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT, env=env)
-    # plan.json is written just before the drives start; give the bring-up a moment
-    _wait_for_streaming(proc, lambda: (out_dir / "plan.json").exists(), 600 if VM else 60)
-    time.sleep(10.0 if VM else 4.0)   # bring-up (drive start, SDO, enable) takes 1-3 s here; the plan 7.5 s
+    if fifo_permitted():
+        wait_until_cycling(proc, 600 if VM else 60)
+        time.sleep(2.0 if VM else 0.5)             # past the enable steps, into the 7.5 s stream
+    else:   # plan.json is written just before the drives start; bring-up (drive start, SDO, enable) 1-3 s here
+        _wait_for_streaming(proc, lambda: (out_dir / "plan.json").exists(), 600 if VM else 60)
+        time.sleep(10.0 if VM else 4.0)
     proc.send_signal(signal.SIGTERM)
     stdout, stderr = proc.communicate(timeout=600 if VM else 60)
     assert proc.returncode == 130, (stdout, stderr)
@@ -149,10 +162,8 @@ def test_sigterm_stream_on_vcan0(full_plan, paper_task, tmp_path):
                                  "--cycle-ms", f"{cyc * 1e3:g}", "--log", str(log), "--report", str(rep),
                                  "--ride-through-ms", f"{FREEZE_S * 1e3:g}"],
                                 stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT)
-        # the log's temporary file is created when the bus is opened, before the bring-up (< 1 s here, a few s
-        # in the VM); it is renamed to frames.blf when the run ends
-        _wait_for_streaming(proc, lambda: any(tmp_path.glob(".frames.*.blf")), 600 if VM else 60)
-        time.sleep(6.0 if VM else 2.0)
+        _wait_for_stream_start(proc, tmp_path, 600 if VM else 60)
+        time.sleep(2.0 if VM else 0.5)                 # past the enable steps, into the stream
         proc.send_signal(signal.SIGTERM)
         stdout, stderr = proc.communicate(timeout=600 if VM else 60)
     finally:
