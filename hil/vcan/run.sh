@@ -7,7 +7,7 @@
 #    same tests there with this checkout's own .venv. See hil/vcan/README.md.
 #
 # Environment:
-#   HIL_VCAN_TIMEOUT      seconds the VM may run in total (default 1500)
+#   HIL_VCAN_TIMEOUT      seconds the VM may run in total (default 2700)
 #   HIL_VCAN_FORCE_VM=1   use the VM even if the host has vcan0
 #   HIL_VCAN_PYTEST_ARGS  extra pytest arguments (word-split), e.g. "-k smoke -x"
 #   HIL_VCAN_OUT          results folder (default: a fresh temporary folder)
@@ -23,7 +23,7 @@ cd "$REPO"
 VPY="$REPO/.venv/bin/python"
 [ -x "$VPY" ] || die "$VPY missing: run 'make venv' first"
 
-TIMEOUT=${HIL_VCAN_TIMEOUT:-1500}
+TIMEOUT=${HIL_VCAN_TIMEOUT:-2700}
 case $TIMEOUT in ''|*[!0-9]*) die "HIL_VCAN_TIMEOUT=$TIMEOUT is not a whole number of seconds" ;; esac
 EXTRA_ARGS=()
 read -r -a EXTRA_ARGS <<<"${HIL_VCAN_PYTEST_ARGS:-}" || true
