@@ -144,6 +144,33 @@ def wait_until_cycling(proc, timeout_s: float) -> None:
         time.sleep(0.01)
 
 
+#: the control probe stalled (>= 0.5 ms) at this fraction of its 1 ms wake-ups or more: the host is busy
+HOST_BUSY_FRACTION = 0.01
+
+
+def host_disturbance(ctl: ControlLoop, cpu: int | None, window_ns: tuple[int, int], cycle_s: float) -> str | None:
+    """What the control loop saw the host do to ``cpu`` (any CPU: None) within ``window_ns``, when it is
+    enough to spoil timing: it *froze* it for a whole cycle, or was *busy* (the probe stalled at >= 1 % of
+    its wake-ups, a host that takes the CPU in slices the 1 ms probe does not all see); else None."""
+    worst, frac = ctl.worst_ms(cpu, window_ns), ctl.late_fraction(cpu, window_ns)
+    where = "any CPU" if cpu is None else f"CPU {cpu}"
+    if worst >= cycle_s * 1e3:
+        return f"host froze {where} for {worst:.1f} ms (cycle {cycle_s * 1e3:g} ms)"
+    if frac >= HOST_BUSY_FRACTION:
+        return f"host busy on {where}: {100 * frac:.2f} % of the control probe's wake-ups >= 0.5 ms late"
+    return None
+
+
+def excuse_or_fail(unmet: Sequence[tuple[str, str | None]], line: str) -> None:
+    """Requirements not met, each with the host's disturbance that excuses it (None: nothing does): an
+    expected failure when every one is excused, an assertion error naming those that are not otherwise."""
+    if not unmet:
+        return
+    bare = [name for name, why in unmet if why is None]
+    assert not bare, f"not met, and no host stall to explain it: {', '.join(bare)} | {line}"
+    pytest.xfail("; ".join(f"{name}: {why}" for name, why in unmet) + " | " + line)
+
+
 #: phase (ns) of the control loop's probes on the 1 ms grid: 0.25 ms after the loop's deadlines
 CONTROL_PHASE_NS = DEADLINE_PHASE_NS + 250_000
 

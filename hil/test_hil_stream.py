@@ -17,29 +17,41 @@ from __future__ import annotations
 
 import pytest
 
-from _hil import PAPER_TASK, SHORT_TASK, VM, ControlLoop, assert_log_complete, cycle_s
+from _hil import (PAPER_TASK, SHORT_TASK, VM, ControlLoop, assert_log_complete, cycle_s, excuse_or_fail,
+                  host_disturbance)
 
 FINAL_ERROR_MAX = 1e-5          # m or rad, after settling
-#: estimated peaks against the limits (not asserted in the emulated VM, see _check_tracking)
+#: estimated peaks against the limits (not asserted in the emulated VM, see _peaks_unmet)
 V_FACTOR, A_FACTOR = 1.02, 1.05
 LATENESS_P99_US = 100.0
-#: the control probe stalled (>= 0.5 ms) at this fraction of its 1 ms wake-ups or more: the host is busy
-HOST_BUSY_FRACTION = 0.01
 
 
 def _check_tracking(report: dict) -> None:
+    """The functional outcome: completed, settled, moved, disabled in order (the estimated peaks: _peaks_unmet)."""
     assert report["exit_reason"] == "completed", report["faults"]
     assert report["faults"] == [] and report["stop_latency_s"] is None
     for j in report["joints"]:
         assert j["final_error"] <= FINAL_ERROR_MAX, j
         if not VM:
-            # the estimates depend on TPDO timing: in the emulated VM (20 ms cycles, Python 20-50x slower,
-            # TPDOs often a cycle or more late) they are timing, not function, and are not asserted
-            assert j["max_est_velocity"] <= V_FACTOR * j["v_max"], j
-            assert j["max_est_acceleration"] <= A_FACTOR * j["a_max"], j
             assert j["max_est_velocity"] > 0.1 * j["v_max"] or j["name"] == "X", j   # it did move
         assert j["final_state"] == "SWITCH_ON_DISABLED", j       # disabled in order at the end
     assert report["cpu_us_per_cycle"]["p50"] is not None and report["cpu_us_per_cycle"]["p50"] > 0
+
+
+def _peaks_unmet(report: dict) -> str | None:
+    """Estimated peaks over 1.02 v_max / 1.05 a_max, named; None when within.  They depend on the feedback's
+    timing (a TPDO late, a SYNC gap after which the setpoint steps by the cycles missed), so they are timing,
+    not function: not asserted in the emulated VM (20 ms cycles, TPDOs often a cycle or more late), excused
+    by a disturbed host elsewhere."""
+    over = [f"{j['name']} v {j['max_est_velocity'] / j['v_max']:.3f} a {j['max_est_acceleration'] / j['a_max']:.3f}"
+            for j in report["joints"]
+            if j["max_est_velocity"] > V_FACTOR * j["v_max"] or j["max_est_acceleration"] > A_FACTOR * j["a_max"]]
+    return f"estimated peaks over the limits ({', '.join(over)} x limit)" if over else None
+
+
+def _stream_window(report: dict) -> tuple[int, int]:
+    t0 = report["info"]["t0_monotonic_ns"]
+    return t0, t0 + round((report["cycles"] + report["missed_cycles"]) * report["cycle_s"] * 1e9)
 
 
 def _timing_line(report: dict) -> str:
@@ -51,33 +63,41 @@ def _timing_line(report: dict) -> str:
 
 
 def _assert_timing(out, ctl: ControlLoop) -> None:
-    """Zero missed cycles and p99 lateness <= 100 us, unless the control loop of this run shows the host
-    stalled more than that allows (then an expected failure naming both).
+    """Zero missed cycles, p99 lateness <= 100 us and the estimated peaks within their limits, unless the
+    control loop of this run shows the host stalled more than that allows (then an expected failure naming
+    both).  While the plan streamed:
 
-    While the plan streamed, on the loop's CPU: the host *froze* it (the control loop's probe woke a whole
-    cycle late: a missed cycle was unavoidable), or was *busy* (that probe stalled at >= 1 % of its wake-ups:
-    it takes the CPU in slices the 1 ms probes do not all see), or *stalled at every missed deadline* (a
-    probe stall overlapping each, :meth:`_hil.ControlLoop.explains`).  The p99: a busy host."""
+    * missed cycles: the host froze the loop's CPU for a whole cycle (a miss was unavoidable), or was busy
+      on it (:func:`_hil.host_disturbance`), or a probe stall overlaps every missed deadline
+      (:meth:`_hil.ControlLoop.explains`);
+    * the p99: the host busy on the loop's CPU;
+    * the estimated peaks: the host froze or was busy on any CPU (the drives' too), or the missed cycles
+      were excused (the setpoint steps after a gap)."""
     r = out.report
     cpu = (r["info"].get("realtime", {}).get("affinity") or [None])[0]      # the loop's CPU
-    t0 = r["info"]["t0_monotonic_ns"]
-    stream = (t0, t0 + round((r["cycles"] + r["missed_cycles"]) * r["cycle_s"] * 1e9))
-    frac, worst = ctl.late_fraction(cpu, stream), ctl.worst_ms(cpu, stream)
-    line = (f"{_timing_line(r)} | {ctl.describe(cpu)}; while streaming: largest stall {worst:.1f} ms, "
-            f"{100 * frac:.2f} % late")
+    stream = _stream_window(r)
+    on_loop = host_disturbance(ctl, cpu, stream, r["cycle_s"])
+    line = (f"{_timing_line(r)} | {ctl.describe(cpu)}; while streaming: largest stall "
+            f"{ctl.worst_ms(cpu, stream):.1f} ms, {100 * ctl.late_fraction(cpu, stream):.2f} % late")
     print("\n  timing " + line)
-    busy = frac >= HOST_BUSY_FRACTION
+    unmet: list[tuple[str, str | None]] = []
+    gap = None
     if r["missed_cycles"]:
-        if worst >= r["cycle_s"] * 1e3:
-            pytest.xfail("host froze the loop's CPU for a cycle: " + line)
-        if busy:
-            pytest.xfail("host busy: " + line)
-        if ctl.explains(out.loop.stalls, t0, cpu):
-            pytest.xfail("host stalls at every missed deadline: " + line)
-    assert r["missed_cycles"] == 0, line
-    if r["lateness_us"]["p99"] > LATENESS_P99_US and busy:
-        pytest.xfail("host busy: " + line)
-    assert r["lateness_us"]["p99"] <= LATENESS_P99_US, line
+        explained = ctl.explains(out.loop.stalls, stream[0], cpu)
+        why = on_loop or ("host stalls at every missed deadline" if explained else None)
+        unmet.append(("missed cycles", why))
+        gap = "the missed cycles, excused (the setpoint steps after a gap)" if why else None
+    if r["lateness_us"]["p99"] > LATENESS_P99_US:
+        unmet.append((f"p99 lateness > {LATENESS_P99_US:g} us", on_loop if on_loop and "busy" in on_loop else None))
+    excuse_or_fail(unmet + _peaks_check(r, ctl, gap), line)
+
+
+def _peaks_check(r: dict, ctl: ControlLoop, gap: str | None = None) -> list[tuple[str, str | None]]:
+    """The estimated peaks as an unmet requirement with its excuse (see _assert_timing); [] when within."""
+    peaks = _peaks_unmet(r)
+    if not peaks:
+        return []
+    return [(peaks, host_disturbance(ctl, None, _stream_window(r), r["cycle_s"]) or gap)]
 
 
 def _stream_full(rig, full_plan, paper_task, cyc):
@@ -102,6 +122,8 @@ def test_full_plan_streamed_and_tracked(rig, full_plan, paper_task, capsys):
     if rig.bus == "localcan" and not VM:
         with capsys.disabled():
             _assert_timing(out, ctl)
+    elif not VM:
+        excuse_or_fail(_peaks_check(r, ctl), _timing_line(r))
 
 
 def test_full_plan_at_1ms(full_plan, paper_task, tmp_path, capsys):
@@ -122,7 +144,8 @@ def test_short_plan_tracked_with_report_file(rig, short_plan, short_task, tmp_pa
     """A short plan; the report written to a file has the report's fields, exactly."""
     import json
     rep = tmp_path / "report.json"
-    out, _ = rig.run(short_plan, short_task, SHORT_TASK, cycle_s(2.0), report_path=str(rep))
+    with ControlLoop() as ctl:
+        out, _ = rig.run(short_plan, short_task, SHORT_TASK, cycle_s(2.0), report_path=str(rep))
     assert not isinstance(out, Exception), out
     assert out.exit_code == 0, out.report["faults"]
     r = json.loads(rep.read_text())
@@ -139,3 +162,5 @@ def test_short_plan_tracked_with_report_file(rig, short_plan, short_task, tmp_pa
                           "max_est_acceleration", "v_max", "a_max", "final_state", "stop_path_deviation"}
     _check_tracking(r)
     assert_log_complete(r)
+    if not VM:
+        excuse_or_fail(_peaks_check(out.report, ctl), _timing_line(out.report))
