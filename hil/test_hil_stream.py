@@ -40,9 +40,9 @@ def _check_tracking(report: dict) -> None:
 
 def _peaks_unmet(report: dict) -> str | None:
     """Estimated peaks over 1.02 v_max / 1.05 a_max, named; None when within.  They depend on the feedback's
-    timing (a TPDO late, a SYNC gap after which the setpoint steps by the cycles missed), so they are timing,
-    not function: not asserted in the emulated VM (20 ms cycles, TPDOs often a cycle or more late), excused
-    by a disturbed host elsewhere."""
+    timing (a TPDO late; a SYNC gap, over which the monitor predicts in wall time while the simulated drive
+    steps once per SYNC), so they are timing, not function: not asserted in the emulated VM (20 ms cycles,
+    TPDOs often a cycle or more late), excused by a disturbed host elsewhere."""
     over = [f"{j['name']} v {j['max_est_velocity'] / j['v_max']:.3f} a {j['max_est_acceleration'] / j['a_max']:.3f}"
             for j in report["joints"]
             if j["max_est_velocity"] > V_FACTOR * j["v_max"] or j["max_est_acceleration"] > A_FACTOR * j["a_max"]]
@@ -72,7 +72,7 @@ def _assert_timing(out, ctl: ControlLoop) -> None:
       (:meth:`_hil.ControlLoop.explains`);
     * the p99: the host busy on the loop's CPU;
     * the estimated peaks: the host froze or was busy on any CPU (the drives' too), or the missed cycles
-      were excused (the setpoint steps after a gap)."""
+      were excused (see _peaks_unmet)."""
     r = out.report
     cpu = (r["info"].get("realtime", {}).get("affinity") or [None])[0]      # the loop's CPU
     stream = _stream_window(r)
@@ -86,7 +86,8 @@ def _assert_timing(out, ctl: ControlLoop) -> None:
         explained = ctl.explains(out.loop.stalls, stream[0], cpu)
         why = on_loop or ("host stalls at every missed deadline" if explained else None)
         unmet.append(("missed cycles", why))
-        gap = "the missed cycles, excused (the setpoint steps after a gap)" if why else None
+        gap = ("the missed cycles, excused (the monitor predicts over a SYNC gap, the drive steps per SYNC)"
+               if why else None)
     if r["lateness_us"]["p99"] > LATENESS_P99_US:
         unmet.append((f"p99 lateness > {LATENESS_P99_US:g} us", on_loop if on_loop and "busy" in on_loop else None))
     excuse_or_fail(unmet + _peaks_check(r, ctl, gap), line)
