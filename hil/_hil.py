@@ -171,6 +171,25 @@ def excuse_or_fail(unmet: Sequence[tuple[str, str | None]], line: str) -> None:
     pytest.xfail("; ".join(f"{name}: {why}" for name, why in unmet) + " | " + line)
 
 
+def path_stop_overrun_excuse(r: dict, ctl: ControlLoop | None, excuse_in_vm: bool = False) -> str | None:
+    """Why a path stop that overran its bound (and fell back to the quick stop, still a controlled stop) is
+    timing, not function: the control loop saw the host frozen or busy on any CPU between the first fault and
+    the overrun (standstill is read from TPDOs the host delayed), or, with ``excuse_in_vm``, the emulated VM
+    (TPDOs cycles late).  None: not such an overrun, or not excused."""
+    overrun = next((f for f in r["faults"] if f["kind"] == "path-stop-overrun"), None)
+    if r["stop_kind"] != "quick" or overrun is None:
+        return None
+    first_s = r["faults"][0]["time_s"]
+    figures = f"{overrun['detail']} after {overrun['time_s'] - first_s:.3f} s; {r['tpdo_late']} late TPDOs"
+    if VM:
+        return f"emulated VM: {figures}" if excuse_in_vm else None
+    if ctl is None:
+        return None
+    t0 = r["info"]["t0_monotonic_ns"]
+    why = host_disturbance(ctl, None, (t0 + round(first_s * 1e9), t0 + round(overrun["time_s"] * 1e9)), r["cycle_s"])
+    return f"{why}: {figures}" if why else None
+
+
 #: phase (ns) of the control loop's probes on the 1 ms grid: 0.25 ms after the loop's deadlines
 CONTROL_PHASE_NS = DEADLINE_PHASE_NS + 250_000
 

@@ -19,7 +19,7 @@ from __future__ import annotations
 import pytest
 
 from _hil import (FREEZE_S, SHORT_TASK, VM, ControlLoop, assert_controlled_stop, assert_log_complete, cycle_s,
-                  excuse_or_fail, host_disturbance)
+                  excuse_or_fail, path_stop_overrun_excuse)
 
 _BELOW, _ABOVE = int(FREEZE_S * 500), int(FREEZE_S * 2000)      # master stalls: half and twice the ride-through
 _Q, _PQ = {"quick"}, {"path", "quick"}
@@ -57,8 +57,8 @@ def test_fault_injection_controlled_stop(rig, short_plan, short_task, spec, code
     # detected after the injection (the plan starts streaming within a few cycles of OPERATION_ENABLED)
     assert first["time_s"] >= 0.9, r["faults"]
     frames = assert_log_complete(r)
-    if r["stop_kind"] not in stop_kinds:
-        _excuse_overrun(r, ctl, cyc)
+    if r["stop_kind"] not in stop_kinds and (why := path_stop_overrun_excuse(r, ctl)):
+        excuse_or_fail([("the path stop", why)], f"{r['missed_cycles']} missed cycles | {ctl.describe()}")
     assert r["stop_kind"] in stop_kinds, (r["stop_kind"], r["faults"])
     if first["kind"] not in PATH_KINDS:
         _check_quick_stop_next_cycle(frames, r, short_task)
@@ -77,20 +77,6 @@ def test_fault_injection_controlled_stop(rig, short_plan, short_task, spec, code
         assert first["time_s"] - stream0 - 1.0 <= hb_timeout + r["info"]["heartbeat_ms"] * 1e-3 + slack
     if spec.startswith("master-stall"):
         assert r["missed_cycles"] >= _ABOVE * 1e-3 / cyc - 2 and "ridden through" in first["detail"], first
-
-
-def _excuse_overrun(r: dict, ctl: ControlLoop, cyc: float) -> None:
-    """A path stop that overran its bound and fell back to the quick stop (still a controlled stop, asserted
-    above) is an expected failure when the control loop saw the host freeze or busy on any CPU between the
-    first fault and the overrun: standstill is read from TPDOs the host delayed (:func:`_hil.host_disturbance`)."""
-    overrun = next((f for f in r["faults"] if f["kind"] == "path-stop-overrun"), None)
-    if r["stop_kind"] != "quick" or overrun is None or VM:
-        return
-    t0 = r["info"]["t0_monotonic_ns"]
-    window = (t0 + round(r["faults"][0]["time_s"] * 1e9), t0 + round(overrun["time_s"] * 1e9))
-    why = host_disturbance(ctl, None, window, cyc)
-    excuse_or_fail([(f"path stop overran its bound ({overrun['detail']})", why)],
-                   f"{r['missed_cycles']} missed cycles, {r['tpdo_late']} late TPDOs | {ctl.describe()}")
 
 
 def test_master_stall_below_the_ride_through_completes(rig, short_plan, short_task):

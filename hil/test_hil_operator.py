@@ -18,7 +18,7 @@ import math
 import numpy as np
 import pytest
 
-from _hil import PAPER_TASK, VM, ControlLoop, assert_log_complete, cycle_s, excuse_or_fail, host_disturbance
+from _hil import PAPER_TASK, VM, ControlLoop, assert_log_complete, cycle_s, excuse_or_fail, path_stop_overrun_excuse
 
 V_FACTOR, A_FACTOR = 1.02, 1.05
 FINAL_ERROR_MAX = 1e-5
@@ -125,23 +125,6 @@ def test_override_half_completes_in_the_time_the_path_clock_predicts(rig, full_p
     _figure(out, full_plan, paper_task, tmp_path, "override")
 
 
-def _overrun_excuse(r: dict, ctl: ControlLoop | None) -> str | None:
-    """Why a path stop that overran its bound (and fell back to the quick stop) is timing, not function: in
-    the emulated VM TPDOs are cycles late and standstill is read from them; on the host, the control loop's
-    evidence of a frozen or busy host between the SIGINT and the overrun.  None: not excused."""
-    overrun = next((f for f in r["faults"] if f["kind"] == "path-stop-overrun"), None)
-    if r["stop_kind"] != "quick" or overrun is None:
-        return None
-    late = overrun["time_s"] - r["faults"][0]["time_s"]
-    figures = f"{overrun['detail']} after {late:.3f} s; {r['tpdo_late']} late TPDOs"
-    if VM:
-        return f"emulated VM: {figures}"
-    t0 = r["info"]["t0_monotonic_ns"]
-    why = host_disturbance(ctl, None, (t0 + round(r["faults"][0]["time_s"] * 1e9), t0 + round(overrun["time_s"] * 1e9)),
-                           r["cycle_s"]) if ctl is not None else None
-    return f"{why}: {figures}" if why else None
-
-
 def test_sigint_is_a_stop_along_the_path(rig, full_plan, paper_task, tmp_path):
     from woodctl.bus import cia402
     with ControlLoop() if not VM else contextlib.nullcontext() as ctl:
@@ -152,7 +135,7 @@ def test_sigint_is_a_stop_along_the_path(rig, full_plan, paper_task, tmp_path):
     if r["stop_kind"] != "path":       # still a controlled stop: every drive disabled, the log complete
         assert all(j["final_state"] == "SWITCH_ON_DISABLED" for j in r["joints"]), r["joints"]
         assert_log_complete(r)
-        excuse_or_fail([("the path stop", _overrun_excuse(r, ctl))], str(r["faults"]))
+        excuse_or_fail([("the path stop", path_stop_overrun_excuse(r, ctl, excuse_in_vm=True))], str(r["faults"]))
     assert r["stop_kind"] == "path", (r["stop_kind"], r["faults"])
     assert r["stop_duration_s"] <= r["info"]["path_clock"]["stop_bound_s"]
     cpu = list(paper_task.can.counts_per_unit)

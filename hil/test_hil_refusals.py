@@ -106,15 +106,16 @@ def _wait_for_streaming(proc, report_probe, timeout: float) -> None:
     raise AssertionError("never started streaming")
 
 
-def _wait_for_stream_start(proc, tmp_path, timeout: float) -> None:
-    """Until the cycles of ``woodctl stream`` began (its loop at SCHED_FIFO).  Where SCHED_FIFO is refused:
-    the log's temporary file (created when the bus opens, before the bring-up) and 6 s (VM) or 2 s for the
+def _wait_into_stream(proc, started, fallback_s: float, timeout: float) -> None:
+    """Until ``proc`` streams: its loop at SCHED_FIFO (its cycles began), then past the enable steps.  Where
+    SCHED_FIFO is refused: ``started()`` (a file written before the bring-up), then ``fallback_s`` for the
     bring-up; a SIGTERM during the bring-up ends the run with nothing enabled and no final states."""
     if fifo_permitted():
         wait_until_cycling(proc, timeout)
+        time.sleep(2.0 if VM else 0.5)
         return
-    _wait_for_streaming(proc, lambda: any(tmp_path.glob(".frames.*.blf")), timeout)
-    time.sleep(6.0 if VM else 2.0)
+    _wait_for_streaming(proc, started, timeout)
+    time.sleep(fallback_s)
 
 
 def test_sigterm_demo_is_a_controlled_stop(tmp_path):
@@ -124,12 +125,8 @@ def test_sigterm_demo_is_a_controlled_stop(tmp_path):
     out_dir = tmp_path / "demo"
     proc = subprocess.Popen([PY, "-m", "woodctl.cli", "demo", "--out", str(out_dir), "--json", str(rep)],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT, env=env)
-    if fifo_permitted():
-        wait_until_cycling(proc, 600 if VM else 60)
-        time.sleep(2.0 if VM else 0.5)             # past the enable steps, into the 7.5 s stream
-    else:   # plan.json is written just before the drives start; bring-up (drive start, SDO, enable) 1-3 s here
-        _wait_for_streaming(proc, lambda: (out_dir / "plan.json").exists(), 600 if VM else 60)
-        time.sleep(10.0 if VM else 4.0)
+    # plan.json is written just before the drives start; bring-up (drive start, SDO, enable) 1-3 s here
+    _wait_into_stream(proc, lambda: (out_dir / "plan.json").exists(), 10.0 if VM else 4.0, 600 if VM else 60)
     proc.send_signal(signal.SIGTERM)
     stdout, stderr = proc.communicate(timeout=600 if VM else 60)
     assert proc.returncode == 130, (stdout, stderr)
@@ -162,8 +159,8 @@ def test_sigterm_stream_on_vcan0(full_plan, paper_task, tmp_path):
                                  "--cycle-ms", f"{cyc * 1e3:g}", "--log", str(log), "--report", str(rep),
                                  "--ride-through-ms", f"{FREEZE_S * 1e3:g}"],
                                 stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT)
-        _wait_for_stream_start(proc, tmp_path, 600 if VM else 60)
-        time.sleep(2.0 if VM else 0.5)                 # past the enable steps, into the stream
+        # the log's temporary file is created when the bus opens, before the bring-up
+        _wait_into_stream(proc, lambda: any(tmp_path.glob(".frames.*.blf")), 6.0 if VM else 2.0, 600 if VM else 60)
         proc.send_signal(signal.SIGTERM)
         stdout, stderr = proc.communicate(timeout=600 if VM else 60)
     finally:
