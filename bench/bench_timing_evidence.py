@@ -1,7 +1,9 @@
 """The HIL timing tests' evidence rule, run as a series: the full default plan on localcan beside the control loop.
 
 Per run: the decision ``hil/test_hil_stream.py`` makes (pass, expected failure and which rule, or fail), the
-missed cycles, the executor's attribution of the missed-deadline events (host / cpu / own), and how many of
+missed cycles, the executor's p99 lateness beside the control probe's share of wake-ups >= 0.25 ms late on the
+loop's CPU, and how many of the cycles over 100 us late overlap such a wake-up against the same windows moved
+to random times (the p99 rules), the executor's attribution of the missed-deadline events (host / cpu / own), and how many of
 them overlap a stall of the control loop's probe on the loop's CPU against as many random 1.5 ms windows of
 the same run (the association the overlap rule rests on).  Figures in docs/results.md section 4, "Expected
 failures of the timing tests".
@@ -27,8 +29,9 @@ sys.path.insert(0, str(ROOT / "hil"))
 def main() -> int:
     import pytest
     import test_hil_stream as T
-    from _hil import PAPER_TASK, ControlLoop, Rig
+    from _hil import PAPER_TASK, WITHHELD_MS, ControlLoop, Rig, cycle_windows
 
+    from woodctl.bus.hostwatch import PROBE_RECORD_NS
     from woodctl.planner import plan
     from woodctl.task import load_task
 
@@ -58,14 +61,22 @@ def main() -> int:
         cpu = r["info"]["realtime"]["affinity"][0]
         probes = [q for q in ctl.probes if q.cpu == cpu]
         hit = sum(1 for s in out.loop.stalls
-                  if any(q.late_ms(t0 + round(s.time_s * 1e9) - round(s.ms * 1e6), t0 + round(s.time_s * 1e9))
-                         for q in probes))
+                  if any(q.late_ms(t0 + round(s.time_s * 1e9) - round(s.ms * 1e6), t0 + round(s.time_s * 1e9),
+                                   PROBE_RECORD_NS) for q in probes))
         rnd = [rng.randint(t0, t1) for _ in range(200)]
-        rnd_hit = sum(1 for x in rnd if any(q.late_ms(x, x + 1_500_000) for q in probes))
+        rnd_hit = sum(1 for x in rnd if any(q.late_ms(x, x + 1_500_000, PROBE_RECORD_NS) for q in probes))
+        withheld = 100 * ctl.late_fraction(cpu, (t0, t1), WITHHELD_MS)
+        dl, wk = cycle_windows(out.loop)
+        slow = [(int(d), int(w)) for d, w in zip(dl, wk) if w - d > T.LATENESS_P99_US * 1e3]
+        over = sum(1 for d, w in slow if any(q.late_ms(d, w) for q in probes))
+        moved = [(x, x + w - d) for (d, w), x in zip(slow, (rng.randint(t0, t1) for _ in slow))]
+        over_rnd = sum(1 for d, w in moved if any(q.late_ms(d, w) for q in probes))
         causes = Counter(s.cause for s in out.loop.stalls)
         print(f"{time.strftime('%H:%M:%S')} {a.cycle_ms:g} ms run {k + 1}: {verdict}; missed {r['missed_cycles']}, "
               f"events host/cpu/own {causes['host']}/{causes['cpu']}/{causes['own']}, overlapping a control-probe "
-              f"stall {hit}/{len(out.loop.stalls)}, random 1.5 ms windows {rnd_hit}/200", flush=True)
+              f"stall {hit}/{len(out.loop.stalls)}, random 1.5 ms windows {rnd_hit}/200; p99 "
+              f"{r['lateness_us']['p99']:.1f} us, control probe >= {WITHHELD_MS:g} ms at {withheld:.2f} %, cycles "
+              f"> 100 us late overlapping it {over}/{len(slow)} (moved at random {over_rnd}/{len(slow)})", flush=True)
     print(dict(decisions))
     return 0
 

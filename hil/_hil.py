@@ -35,7 +35,7 @@ from typing import Any, Sequence
 
 import pytest
 
-from woodctl.bus.hostwatch import DEADLINE_PHASE_NS
+from woodctl.bus.hostwatch import DEADLINE_PHASE_NS, PROBE_RECORD_NS
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 HIL_DATA = ROOT / "hil" / "data"
@@ -146,6 +146,12 @@ def wait_until_cycling(proc, timeout_s: float) -> None:
 
 #: the control probe stalled (>= 0.5 ms) at this fraction of its 1 ms wake-ups or more: the host is busy
 HOST_BUSY_FRACTION = 0.01
+#: a control-probe stall: a wake-up at least this late (ms), as the executor's probes record them
+STALL_MS = PROBE_RECORD_NS / 1e6
+#: the control probes also record wake-ups this late (ms): 2.5x the p99 requirement (100 us) and well beyond
+#: the probe's own wake-up from a sleep (p50 about 0.05 ms, p99 about 0.11 ms on a calm host; docs/results.md
+#: section 4), so such a wake-up is the host withholding the CPU
+WITHHELD_MS = 0.25
 
 
 def host_disturbance(ctl: ControlLoop, cpu: int | None, window_ns: tuple[int, int], cycle_s: float) -> str | None:
@@ -159,6 +165,64 @@ def host_disturbance(ctl: ControlLoop, cpu: int | None, window_ns: tuple[int, in
     if frac >= HOST_BUSY_FRACTION:
         return f"host busy on {where}: {100 * frac:.2f} % of the control probe's wake-ups >= 0.5 ms late"
     return None
+
+
+def host_withheld(ctl: ControlLoop, cpu: int | None, window_ns: tuple[int, int]) -> str | None:
+    """Why no loop on ``cpu`` could keep a p99 lateness of 100 us within ``window_ns``: the control probe
+    there, at SCHED_FIFO 99, woke >= 0.25 ms late at >= 1 % of its wake-ups (its own p99 was >= 0.25 ms:
+    the host withheld the CPU at more than 1 % of instants); else None."""
+    frac = ctl.late_fraction(cpu, window_ns, WITHHELD_MS)
+    if frac < HOST_BUSY_FRACTION:
+        return None
+    return (f"host withheld CPU {cpu}: the control probe's own p99 lateness >= {WITHHELD_MS:g} ms "
+            f"({100 * frac:.2f} % of its wake-ups)")
+
+
+def cycle_windows(loop: Any) -> tuple[Any, Any]:
+    """Each cycle's deadline and wake-up (CLOCK_MONOTONIC, ns; arrays of the run's cycles) from a run's
+    ``LoopResult``: deadline k sits on the grid ``t0 + m * cycle``, where m runs one ahead of k per cycle
+    and jumps by the deadlines skipped at each missed one (``loop.stalls``); the wake-up adds the cycle's
+    lateness.  Checked against the wake-ups the stalls recorded (AssertionError when they disagree)."""
+    import numpy as np
+    cyc = round(loop.cycle_s * 1e9)
+    late = np.asarray(loop.lateness_ns, dtype=np.int64)
+    jump = np.zeros(late.size + 1, dtype=np.int64)
+    at = []
+    off = 0
+    for st in loop.stalls:
+        wake = loop.t0_ns + round(st.time_s * 1e9)
+        missed = wake - round(st.ms * 1e6)
+        k = round((missed - loop.t0_ns) / cyc) - off
+        if not 0 <= k < late.size:
+            raise AssertionError(f"missed deadline at {st.time_s:.6f} s lies outside the run's {late.size} cycles")
+        skipped = round((wake - missed - late[k]) / cyc)
+        jump[k] += skipped
+        off += skipped
+        at.append((k, wake))
+    deadline = loop.t0_ns + (np.arange(late.size) + np.cumsum(jump[:-1])) * cyc
+    wake = deadline + late
+    bad = [(k, w) for k, w in at if abs(int(wake[k]) - w) > 2_000]
+    if bad:
+        raise AssertionError(f"cycle windows disagree with the recorded missed deadlines at cycles {bad[:3]}")
+    return deadline, wake
+
+
+def p99_undisturbed(ctl: ControlLoop, loop: Any, cpu: int | None, limit_us: float) -> str | None:
+    """Why a p99 lateness over ``limit_us`` is the host's: the cycles that woke more than ``limit_us`` late
+    and whose interval [deadline, wake-up] overlaps no record of the control probe on ``cpu`` (a wake-up of
+    it >= 0.25 ms late) are at most 1 % of the cycles, so the cycles the host left alone meet the p99.
+    None when more are left, or without a probe there."""
+    probes = [p for p in ctl.probes if p.cpu == cpu]
+    if not probes:
+        return None
+    deadline, wake = cycle_windows(loop)
+    late = [k for k in range(len(wake)) if wake[k] - deadline[k] > limit_us * 1e3]
+    alone = [k for k in late if max(p.late_ms(int(deadline[k]), int(wake[k])) for p in probes) <= 0.0]
+    if len(alone) > 0.01 * len(wake):
+        return None
+    return (f"{len(late) - len(alone)} of the {len(late)} cycles > {limit_us:g} us late overlap a control-probe "
+            f"wake-up >= {WITHHELD_MS:g} ms late on CPU {cpu}; the other {len(alone)} are "
+            f"{100 * len(alone) / max(1, len(wake)):.2f} % of the {len(wake)} cycles (the p99 allows 1 %)")
 
 
 def excuse_or_fail(unmet: Sequence[tuple[str, str | None]], line: str) -> None:
@@ -200,15 +264,24 @@ class ControlLoop:
     Its probes wake every 1 ms at ``CONTROL_PHASE_NS`` on CLOCK_MONOTONIC: 0.25 ms after each deadline of a
     loop at 1 or 2 ms (the deadlines sit at ``DEADLINE_PHASE_NS``), after the loop's wake-up and away from
     the executor's own probes (half a cycle after the deadlines).  A probe records every wake-up at least
-    0.5 ms late; at SCHED_FIFO 99 nothing of the executor can delay it that long, only the host or the
-    kernel (:meth:`explains`).
+    0.25 ms late (``WITHHELD_MS``); a *stall* is one at least 0.5 ms late (``STALL_MS``, as the executor's
+    probes record).  At SCHED_FIFO 99 nothing of the executor (SCHED_FIFO 80) can delay it, only the host
+    or the kernel (:meth:`explains`).
     """
 
     def __enter__(self) -> "ControlLoop":
+        import fcntl
+
         from woodctl.bus.hostwatch import PROBE_PERIOD_NS, FreezeProbe
         self.t0 = time.perf_counter_ns()
-        self.probes = [p for p in (FreezeProbe.start(c, PROBE_PERIOD_NS, CONTROL_PHASE_NS)
+        self.probes = [p for p in (FreezeProbe.start(c, PROBE_PERIOD_NS, CONTROL_PHASE_NS,
+                                                     record_ns=round(WITHHELD_MS * 1e6), keep=1 << 20)
                                    for c in sorted(os.sched_getaffinity(0))) if p is not None]
+        for p in self.probes:       # read once at the end: room for every record of a busy test (16 B each)
+            try:
+                fcntl.fcntl(p.fd, fcntl.F_SETPIPE_SZ, 1 << 20)
+            except OSError:
+                pass
         return self
 
     def __exit__(self, *exc: object) -> None:
@@ -235,7 +308,7 @@ class ControlLoop:
         for st in loop_stalls:
             wake = t0_ns + round(st.time_s * 1e9)
             dl = wake - round(st.ms * 1e6)
-            if st.probe_ms <= 0.0 and max(p.late_ms(dl, wake) for p in probes) <= 0.0:
+            if st.probe_ms <= 0.0 and max(p.late_ms(dl, wake, PROBE_RECORD_NS) for p in probes) <= 0.0:
                 return False
         return True
 
@@ -248,17 +321,20 @@ class ControlLoop:
         a, b = window_ns if window_ns is not None else (self.t0, self.t1)
         return max((late / 1e6 for p in self._on(cpu) for t, late in p.stalls if a <= t <= b), default=0.0)
 
-    def late_fraction(self, cpu: int | None = None, window_ns: tuple[int, int] | None = None) -> float:
-        """Fraction of the probe's 1 ms wake-ups at least 0.5 ms late (the largest over the CPUs for None),
-        over the whole test or over ``window_ns`` (CLOCK_MONOTONIC, ns)."""
+    def late_fraction(self, cpu: int | None = None, window_ns: tuple[int, int] | None = None,
+                      min_ms: float = STALL_MS) -> float:
+        """Fraction of the probe's 1 ms wake-ups at least ``min_ms`` late (>= 0.25; the largest over the CPUs
+        for None), over the whole test or over ``window_ns`` (CLOCK_MONOTONIC, ns)."""
         a, b = window_ns if window_ns is not None else (self.t0, self.t1)
-        n = max(1.0, (b - a) / 1e6)
-        return max((sum(1 for t, _ in p.stalls if a <= t <= b) / n for p in self._on(cpu)), default=0.0)
+        n, least = max(1.0, (b - a) / 1e6), round(min_ms * 1e6)
+        return max((sum(1 for t, late in p.stalls if a <= t <= b and late >= least) / n for p in self._on(cpu)),
+                   default=0.0)
 
     def describe(self, cpu: int | None = None) -> str:
         where = "all CPUs" if cpu is None else f"CPU {cpu}"
         return (f"control loop (SCHED_FIFO 99, {where}): largest stall {self.worst_ms(cpu):.1f} ms, "
-                f"{100 * self.late_fraction(cpu):.2f} % of wake-ups >= 0.5 ms late")
+                f"{100 * self.late_fraction(cpu):.2f} % of wake-ups >= 0.5 ms late, "
+                f"{100 * self.late_fraction(cpu, min_ms=WITHHELD_MS):.2f} % >= {WITHHELD_MS:g} ms")
 
 
 def start_drives_process(bus: str, task, cyc: float, injections: Sequence = (), initial: Sequence[float] | None = None,

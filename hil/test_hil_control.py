@@ -1,10 +1,11 @@
-"""The control loop's evidence rule (:meth:`_hil.ControlLoop.explains`) against a real stall of a CPU.
+"""The control loop's evidence rules (:meth:`_hil.ControlLoop.explains`, :func:`_hil.host_withheld`) against
+real stalls of a CPU.
 
 A process spinning at SCHED_FIFO 99 on one CPU stalls that CPU for everything of its priority or lower, as a
 host freeze does, for a known interval: the control loop's probe on that CPU must explain a missed deadline
 inside it, and must not explain one at a time its probe ran, nor one of a loop on another CPU.  The host
 stalls CPUs too, at times of its choosing: the times the negative cases use are picked where the probes
-recorded nothing.
+recorded nothing.  For the p99 rule the hog takes the CPU in short bursts, as a host that slices it does.
 """
 
 from __future__ import annotations
@@ -15,8 +16,9 @@ import sys
 
 import pytest
 
-from _hil import ControlLoop
+from _hil import WITHHELD_MS, ControlLoop, cycle_windows, host_withheld
 from woodctl.bus.hostwatch import Stall
+from woodctl.bus.phases import LoopResult
 
 HOG_MS = 6.0
 _HOG = """
@@ -32,10 +34,30 @@ while time.perf_counter_ns() < t1:
     pass
 print(t0, time.perf_counter_ns())
 """
+#: bursts: 1.3 ms every 20 ms for 1 s; each holds one 1 ms wake-up of the probe at least 0.3 ms before its end
+BURST_MS, BURST_PERIOD_MS, BURSTS = 1.3, 20.0, 50
+_BURSTS = """
+import os, sys, time
+os.sched_setaffinity(0, {int(sys.argv[1])})
+try:
+    os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(os.sched_get_priority_max(os.SCHED_FIFO)))
+except OSError:
+    print("refused"); sys.exit(0)
+time.sleep(0.2)
+burst, period, n = int(float(sys.argv[2]) * 1e6), int(float(sys.argv[3]) * 1e6), int(sys.argv[4])
+t0 = time.perf_counter_ns()
+for k in range(n):
+    t = t0 + k * period
+    while time.perf_counter_ns() < t + burst:
+        pass
+    time.sleep(max(0.0, (t + period - time.perf_counter_ns()) * 1e-9))
+print(t0, time.perf_counter_ns())
+"""
 
 
-def _hog(cpu: int) -> tuple[int, int]:
-    out = subprocess.run([sys.executable, "-c", _HOG, str(cpu), str(HOG_MS)], capture_output=True, text=True,
+def _hog(cpu: int, script: str = _HOG, *args: float) -> tuple[int, int]:
+    argv = [str(a) for a in (args or (HOG_MS,))]
+    out = subprocess.run([sys.executable, "-c", script, str(cpu), *argv], capture_output=True, text=True,
                          check=True, timeout=30).stdout.split()
     if out == ["refused"]:
         pytest.skip("SCHED_FIFO refused: no probe can run (the timing tests then assert without evidence)")
@@ -74,3 +96,30 @@ def test_explains_a_stall_of_the_cpu_and_nothing_else():
     other = next((p for p in ctl.probes if p.cpu != cpu), None)
     if other is not None and other.late_ms(a, b) == 0.0:    # the loop on a CPU that ran meanwhile
         assert not ctl.explains([hogged], t0, other.cpu)
+
+
+def test_withheld_by_bursts_and_not_in_a_quiet_window():
+    """The p99 rule: bursts that take the CPU at 1 of 20 probe wake-ups make the control probe's own p99
+    lateness >= 0.25 ms there; a window as long in which the probe recorded nothing does not."""
+    cpu = sorted(os.sched_getaffinity(0))[-1]
+    with ControlLoop() as ctl:
+        a, b = _hog(cpu, _BURSTS, BURST_MS, BURST_PERIOD_MS, BURSTS)
+    assert any(p.cpu == cpu for p in ctl.probes), "no control probe started although SCHED_FIFO was granted"
+    why = host_withheld(ctl, cpu, (a, b))
+    assert why is not None and f"lateness >= {WITHHELD_MS:g} ms" in why, ctl.describe(cpu)
+    assert ctl.late_fraction(cpu, (a, b), WITHHELD_MS) >= 0.9 / BURST_PERIOD_MS, ctl.describe(cpu)
+    assert host_withheld(ctl, cpu, _quiet_window(ctl, cpu, a, 50_000_000)) is None
+
+
+def test_cycle_windows_follow_the_skipped_deadlines():
+    """Deadlines on the grid, one ahead per cycle and two more after a wake-up 2.3 cycles late (cycle 1 ms)."""
+    t0, cyc = 10_000_000_000, 1_000_000
+    late = [10_000, 20_000, 300_000, 0, 5_000]          # cycle 2 is the missed one: woke 2.3 ms after its deadline
+    res = LoopResult(1e-3, t0_ns=t0, lateness_ns=late, stalls=[Stall((2 * cyc + 2_300_000) / 1e9, 2.3)])
+    deadline, wake = cycle_windows(res)
+    assert list(deadline - t0) == [0, cyc, 4 * cyc, 5 * cyc, 6 * cyc]
+    assert list(wake - deadline) == late
+    assert int(wake[2]) == t0 + 2 * cyc + 2_300_000
+    res.stalls = [Stall(9.0, 2.3)]                      # a missed deadline the run does not have
+    with pytest.raises(AssertionError, match="outside the run"):
+        cycle_windows(res)

@@ -8,8 +8,10 @@ repeated.  A control loop runs during each full-plan test
 expected failure only when that control loop saw the host stall the
 loop's CPU while the plan streamed by more than the requirement allows
 (missed cycles: a stall of a whole cycle, at least 1 % of its wake-ups 0.5
-ms late, or a stall overlapping every missed deadline; the p99: at least
-1 % of its wake-ups 0.5 ms late), with the figures in the reason.  The functional outcome
+ms late, or a stall overlapping every missed deadline; the p99: the
+control probe's own p99 lateness at least 0.25 ms, or the late cycles
+that overlap none of its late wake-ups within the 1 % the p99 allows),
+with the figures in the reason.  The functional outcome
 (completed, tracked, logged) is always asserted.
 """
 
@@ -18,7 +20,7 @@ from __future__ import annotations
 import pytest
 
 from _hil import (PAPER_TASK, SHORT_TASK, VM, ControlLoop, assert_log_complete, cycle_s, excuse_or_fail,
-                  host_disturbance)
+                  host_disturbance, host_withheld, p99_undisturbed, WITHHELD_MS)
 
 FINAL_ERROR_MAX = 1e-5          # m or rad, after settling
 #: estimated peaks against the limits (not asserted in the emulated VM, see _peaks_unmet)
@@ -70,7 +72,9 @@ def _assert_timing(out, ctl: ControlLoop) -> None:
     * missed cycles: the host froze the loop's CPU for a whole cycle (a miss was unavoidable), or was busy
       on it (:func:`_hil.host_disturbance`), or a probe stall overlaps every missed deadline
       (:meth:`_hil.ControlLoop.explains`);
-    * the p99: the host busy on the loop's CPU;
+    * the p99: the host withheld the loop's CPU so often that the control probe there did not keep a p99
+      of 0.25 ms itself (:func:`_hil.host_withheld`), or the late cycles that overlap no record of that
+      probe are at most 1 % of the cycles (:func:`_hil.p99_undisturbed`);
     * the estimated peaks: the host froze or was busy on any CPU (the drives' too), or the missed cycles
       were excused (see _peaks_unmet)."""
     r = out.report
@@ -78,7 +82,8 @@ def _assert_timing(out, ctl: ControlLoop) -> None:
     stream = _stream_window(r)
     on_loop = host_disturbance(ctl, cpu, stream, r["cycle_s"])
     line = (f"{_timing_line(r)} | {ctl.describe(cpu)}; while streaming: largest stall "
-            f"{ctl.worst_ms(cpu, stream):.1f} ms, {100 * ctl.late_fraction(cpu, stream):.2f} % late")
+            f"{ctl.worst_ms(cpu, stream):.1f} ms, {100 * ctl.late_fraction(cpu, stream):.2f} % late, "
+            f"{100 * ctl.late_fraction(cpu, stream, WITHHELD_MS):.2f} % >= {WITHHELD_MS:g} ms")
     print("\n  timing " + line)
     unmet: list[tuple[str, str | None]] = []
     gap = None
@@ -89,7 +94,8 @@ def _assert_timing(out, ctl: ControlLoop) -> None:
         gap = ("the missed cycles, excused (the monitor predicts over a SYNC gap, the drive steps per SYNC)"
                if why else None)
     if r["lateness_us"]["p99"] > LATENESS_P99_US:
-        unmet.append((f"p99 lateness > {LATENESS_P99_US:g} us", on_loop if on_loop and "busy" in on_loop else None))
+        why = host_withheld(ctl, cpu, stream) or p99_undisturbed(ctl, out.loop, cpu, LATENESS_P99_US)
+        unmet.append((f"p99 lateness > {LATENESS_P99_US:g} us", why))
     excuse_or_fail(unmet + _peaks_check(r, ctl, gap), line)
 
 

@@ -11,7 +11,7 @@ CPU was late at the same time (that CPU did not run), ``cpu`` when the
 loop's thread waited in the run queue (another task of its priority ran),
 ``own`` otherwise (:meth:`HostWatch.attribute`; docs/executor.md).  Without SCHED_FIFO no probe
 runs and only the steal time of /proc/stat attributes.
-``python -m woodctl.bus.hostwatch CPU`` is the probe (standard library only).
+``python -m woodctl.bus.hostwatch CPU [PERIOD_NS PHASE_NS RECORD_NS]`` is the probe (standard library only).
 """
 
 from __future__ import annotations
@@ -69,8 +69,9 @@ def grid_time(now_ns: int, period_ns: int, phase_ns: int = 0) -> int:
     return ((now_ns - phase_ns) // period_ns + 1) * period_ns + phase_ns
 
 
-def probe_main(cpu: int, period_ns: int = PROBE_PERIOD_NS, phase_ns: int = 0) -> None:
-    """The probe process: wake on the grid ``k * period + phase`` on ``cpu``; report late wake-ups on stdout.
+def probe_main(cpu: int, period_ns: int = PROBE_PERIOD_NS, phase_ns: int = 0, record_ns: int = PROBE_RECORD_NS) -> None:
+    """The probe process: wake on the grid ``k * period + phase`` on ``cpu``; report on stdout every wake-up
+    at least ``record_ns`` late.
 
     The executor's loop keeps its deadlines on the grid ``k * cycle``; its probes wake half a cycle later,
     when the loop sleeps, so that a probe never delays a deadline.
@@ -92,7 +93,7 @@ def probe_main(cpu: int, period_ns: int = PROBE_PERIOD_NS, phase_ns: int = 0) ->
             sleep(rem * 1e-9)
         now = perf()
         late = now - t
-        if late >= PROBE_RECORD_NS:
+        if late >= record_ns:
             try:
                 os.write(out, pack(t, late))
             except BlockingIOError:
@@ -105,8 +106,9 @@ def probe_main(cpu: int, period_ns: int = PROBE_PERIOD_NS, phase_ns: int = 0) ->
 class FreezeProbe:
     """One probe process on ``cpu``; :meth:`poll` collects its late wake-ups (deadline_ns, late_ns)."""
 
-    def __init__(self, cpu: int, proc: subprocess.Popen, fd: int):
+    def __init__(self, cpu: int, proc: subprocess.Popen, fd: int, keep: int = 4096):
         self.cpu = cpu
+        self.keep = keep
         self.proc = proc
         self.fd = fd
         os.set_blocking(self.fd, False)
@@ -115,13 +117,21 @@ class FreezeProbe:
 
     @classmethod
     def start(
-        cls, cpu: int, period_ns: int = PROBE_PERIOD_NS, phase_ns: int = 0, timeout_s: float = 5.0
+        cls,
+        cpu: int,
+        period_ns: int = PROBE_PERIOD_NS,
+        phase_ns: int = 0,
+        timeout_s: float = 5.0,
+        record_ns: int = PROBE_RECORD_NS,
+        keep: int = 4096,
     ) -> FreezeProbe | None:
-        """Start a probe on ``cpu`` waking on ``k * period_ns + phase_ns``; None when SCHED_FIFO or the CPU is
-        refused (or it does not start)."""
+        """Start a probe on ``cpu`` waking on ``k * period_ns + phase_ns`` and reporting wake-ups at least
+        ``record_ns`` late; :meth:`poll` keeps the last ``keep`` of them (about half when more come).  None when
+        SCHED_FIFO or the CPU is refused (or it does not start)."""
+        args = [str(cpu), str(period_ns), str(phase_ns), str(record_ns)]
         try:
             proc = subprocess.Popen(
-                [sys.executable, "-m", "woodctl.bus.hostwatch", str(cpu), str(period_ns), str(phase_ns)],
+                [sys.executable, "-m", "woodctl.bus.hostwatch", *args],
                 stdout=subprocess.PIPE,
                 stdin=subprocess.DEVNULL,
                 stderr=subprocess.DEVNULL,
@@ -136,7 +146,7 @@ class FreezeProbe:
             proc.kill()
             proc.wait()
             return None
-        return cls(cpu, proc, fd)
+        return cls(cpu, proc, fd, keep)
 
     def poll(self) -> None:
         """Read every record waiting in the pipe (non-blocking)."""
@@ -153,14 +163,15 @@ class FreezeProbe:
             n = len(data) // _REC.size * _REC.size
             self.stalls.extend(_REC.iter_unpack(data[:n]))
             self._buf = data[n:]
-            if len(self.stalls) > 4096:
-                del self.stalls[:-2048]
+            if len(self.stalls) > self.keep:
+                del self.stalls[: -(self.keep // 2)]
 
-    def late_ms(self, a_ns: int, b_ns: int) -> float:
-        """Largest probe stall (ms) whose interval [deadline, deadline + late] overlaps [a_ns, b_ns]."""
+    def late_ms(self, a_ns: int, b_ns: int, min_ns: int = 0) -> float:
+        """Largest probe stall (ms) of at least ``min_ns`` whose interval [deadline, deadline + late] overlaps
+        [a_ns, b_ns]; 0 when none."""
         worst = 0
         for t, late in self.stalls:
-            if t <= b_ns and t + late >= a_ns and late > worst:
+            if t <= b_ns and t + late >= a_ns and late > worst and late >= min_ns:
                 worst = late
         return worst / 1e6
 
@@ -321,4 +332,4 @@ class HostWatch:
 
 
 if __name__ == "__main__":
-    probe_main(*(int(a) for a in sys.argv[1:4]))
+    probe_main(*(int(a) for a in sys.argv[1:5]))
