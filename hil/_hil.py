@@ -267,13 +267,22 @@ class ControlLoop:
     0.25 ms late (``WITHHELD_MS``); a *stall* is one at least 0.5 ms late (``STALL_MS``, as the executor's
     probes record).  At SCHED_FIFO 99 nothing of the executor (SCHED_FIFO 80) can delay it, only the host
     or the kernel (:meth:`explains`).
+
+    In the emulated VM it starts no probes (``VM_NOTE``): no decision there uses them.
     """
+
+    #: measured in the qemu TCG guest on 2026-12-21 (10 s, nothing else running): one probe took 18.5 % of an
+    #: emulated CPU at SCHED_FIFO 99, above the simulated drives (SCHED_FIFO 30) on their CPU
+    VM_NOTE = "a probe takes 18.5 % of an emulated CPU in the guest"
 
     def __enter__(self) -> "ControlLoop":
         import fcntl
 
         from woodctl.bus.hostwatch import PROBE_PERIOD_NS, FreezeProbe
         self.t0 = time.perf_counter_ns()
+        if VM:      # judged by nothing there, and costly: see VM_NOTE
+            self.probes = []
+            return self
         self.probes = [p for p in (FreezeProbe.start(c, PROBE_PERIOD_NS, CONTROL_PHASE_NS,
                                                      record_ns=round(WITHHELD_MS * 1e6), keep=1 << 20)
                                    for c in sorted(os.sched_getaffinity(0))) if p is not None]
@@ -418,6 +427,23 @@ def assert_log_complete(report: dict) -> list:
     assert report["log_frames"] == report["frames_sent"] + report["frames_received"], report
     assert len(frames) == report["log_frames"], (len(frames), report["log_frames"])
     return frames
+
+
+def drives_silence(frames: Sequence[Any], before_s: float | None = None) -> tuple[float, float, int]:
+    """The longest time in which no frame came from the drives (every received frame of the log is theirs):
+    ``(start, length, syncs)`` -- the log time (s) of the last frame before it, its length (s), and how many
+    SYNCs the executor sent meanwhile; only frames up to ``before_s`` (log time) when given."""
+    rx = [f.timestamp for f in frames if f.is_rx and (before_s is None or f.timestamp <= before_s)]
+    if len(rx) < 2:
+        return (rx[0] if rx else 0.0), 0.0, 0
+    k = max(range(1, len(rx)), key=lambda i: rx[i] - rx[i - 1])
+    a, b = rx[k - 1], rx[k]
+    if before_s is not None:
+        last = max((f.timestamp for f in frames if f.timestamp <= before_s), default=b)
+        if last - rx[-1] > b - a:       # silent up to the end of the window
+            a, b = rx[-1], last
+    syncs = sum(1 for f in frames if not f.is_rx and f.arbitration_id == 0x80 and a < f.timestamp < b)
+    return a, b - a, syncs
 
 
 def assert_controlled_stop(report: dict, states: dict | None, exit_reason: str) -> None:

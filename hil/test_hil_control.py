@@ -16,7 +16,7 @@ import sys
 
 import pytest
 
-from _hil import WITHHELD_MS, ControlLoop, cycle_windows, host_withheld
+from _hil import WITHHELD_MS, ControlLoop, cycle_windows, drives_silence, host_withheld
 from woodctl.bus.hostwatch import Stall
 from woodctl.bus.phases import LoopResult
 
@@ -123,3 +123,18 @@ def test_cycle_windows_follow_the_skipped_deadlines():
     res.stalls = [Stall(9.0, 2.3)]                      # a missed deadline the run does not have
     with pytest.raises(AssertionError, match="outside the run"):
         cycle_windows(res)
+
+
+def test_drives_silence_in_a_log():
+    """SYNCs every 20 ms from 0 to 3 s, a drive's TPDO 1 ms after each but none from 1.0 to 2.2 s: the silence
+    (1.001 to 2.201 s) is found with the 60 SYNCs sent in it; a window ending in a silence counts to its end."""
+    import can
+    sync = [can.Message(timestamp=k * 0.02, arbitration_id=0x80, data=b"", is_rx=False) for k in range(151)]
+    tpdo = [can.Message(timestamp=k * 0.02 + 0.001, arbitration_id=0x181, data=b"\0" * 8)
+            for k in range(151) if not 1.0 < k * 0.02 < 2.2]
+    frames = sorted(sync + tpdo, key=lambda f: f.timestamp)
+    start, length, syncs = drives_silence(frames)
+    assert start == pytest.approx(1.001) and length == pytest.approx(1.2) and syncs == 60
+    start, length, syncs = drives_silence(frames, before_s=1.9)
+    assert start == pytest.approx(1.001) and length == pytest.approx(0.89, abs=0.011)
+    assert drives_silence(frames, before_s=0.5)[1] == pytest.approx(0.02)
