@@ -1,12 +1,12 @@
 """The HIL timing tests' evidence rule, run as a series: the full default plan on localcan beside the control loop.
 
 Per run: the decision ``hil/test_hil_stream.py`` makes (pass, expected failure and which rule, or fail), the
-missed cycles, the executor's p99 lateness beside the control probe's share of wake-ups >= 0.25 ms late on the
-loop's CPU, and how many of the cycles over 100 us late overlap such a wake-up against the same windows moved
-to random times (the p99 rules), the executor's attribution of the missed-deadline events (host / cpu / own), and how many of
+missed cycles, the executor's attribution of the missed-deadline events (host / cpu / own), and how many of
 them overlap a stall of the control loop's probe on the loop's CPU against as many random 1.5 ms windows of
-the same run (the association the overlap rule rests on).  Figures in docs/results.md section 4, "Expected
-failures of the timing tests".
+the same run (the association the overlap rule rests on).  Then the p99 rules: the executor's p99 lateness,
+the control probe's share of wake-ups >= 0.25 ms late on the loop's CPU, and how many of the cycles over
+100 us late overlap such a wake-up against the same windows moved to random times.  Figures in
+docs/results.md section 4, "Expected failures of the timing tests".
 
     .venv/bin/python bench/bench_timing_evidence.py [--runs 10] [--cycle-ms 1]
 """
@@ -29,7 +29,7 @@ sys.path.insert(0, str(ROOT / "hil"))
 def main() -> int:
     import pytest
     import test_hil_stream as T
-    from _hil import PAPER_TASK, WITHHELD_MS, ControlLoop, Rig, cycle_windows
+    from _hil import PAPER_TASK, WITHHELD_MS, ControlLoop, Rig, slow_cycles
 
     from woodctl.bus.hostwatch import PROBE_RECORD_NS
     from woodctl.planner import plan
@@ -66,8 +66,7 @@ def main() -> int:
         rnd = [rng.randint(t0, t1) for _ in range(200)]
         rnd_hit = sum(1 for x in rnd if any(q.late_ms(x, x + 1_500_000, PROBE_RECORD_NS) for q in probes))
         withheld = 100 * ctl.late_fraction(cpu, (t0, t1), WITHHELD_MS)
-        dl, wk = cycle_windows(out.loop)
-        slow = [(int(d), int(w)) for d, w in zip(dl, wk) if w - d > T.LATENESS_P99_US * 1e3]
+        slow = slow_cycles(out.loop, T.LATENESS_P99_US)
         over = sum(1 for d, w in slow if any(q.late_ms(d, w) for q in probes))
         moved = [(x, x + w - d) for (d, w), x in zip(slow, (rng.randint(t0, t1) for _ in slow))]
         over_rnd = sum(1 for d, w in moved if any(q.late_ms(d, w) for q in probes))

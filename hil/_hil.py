@@ -207,6 +207,15 @@ def cycle_windows(loop: Any) -> tuple[Any, Any]:
     return deadline, wake
 
 
+def slow_cycles(loop: Any, limit_us: float) -> list[tuple[int, int]]:
+    """(deadline, wake-up) in ns of every cycle of a run's ``LoopResult`` that woke more than ``limit_us`` late
+    (:func:`cycle_windows`)."""
+    import numpy as np
+    deadline, wake = cycle_windows(loop)
+    idx = np.flatnonzero(wake - deadline > limit_us * 1e3)
+    return list(zip(deadline[idx].tolist(), wake[idx].tolist()))
+
+
 def p99_undisturbed(ctl: ControlLoop, loop: Any, cpu: int | None, limit_us: float) -> str | None:
     """Why a p99 lateness over ``limit_us`` is the host's: the cycles that woke more than ``limit_us`` late
     and whose interval [deadline, wake-up] overlaps no record of the control probe on ``cpu`` (a wake-up of
@@ -215,14 +224,14 @@ def p99_undisturbed(ctl: ControlLoop, loop: Any, cpu: int | None, limit_us: floa
     probes = [p for p in ctl.probes if p.cpu == cpu]
     if not probes:
         return None
-    deadline, wake = cycle_windows(loop)
-    late = [k for k in range(len(wake)) if wake[k] - deadline[k] > limit_us * 1e3]
-    alone = [k for k in late if max(p.late_ms(int(deadline[k]), int(wake[k])) for p in probes) <= 0.0]
-    if len(alone) > 0.01 * len(wake):
+    late = slow_cycles(loop, limit_us)
+    alone = sum(1 for d, w in late if max(p.late_ms(d, w) for p in probes) <= 0.0)
+    n = len(loop.lateness_ns)
+    if alone > 0.01 * n:
         return None
-    return (f"{len(late) - len(alone)} of the {len(late)} cycles > {limit_us:g} us late overlap a control-probe "
-            f"wake-up >= {WITHHELD_MS:g} ms late on CPU {cpu}; the other {len(alone)} are "
-            f"{100 * len(alone) / max(1, len(wake)):.2f} % of the {len(wake)} cycles (the p99 allows 1 %)")
+    return (f"{len(late) - alone} of the {len(late)} cycles > {limit_us:g} us late overlap a control-probe "
+            f"wake-up >= {WITHHELD_MS:g} ms late on CPU {cpu}; the other {alone} are "
+            f"{100 * alone / max(1, n):.2f} % of the {n} cycles (the p99 allows 1 %)")
 
 
 def excuse_or_fail(unmet: Sequence[tuple[str, str | None]], line: str) -> None:
@@ -268,19 +277,17 @@ class ControlLoop:
     probes record).  At SCHED_FIFO 99 nothing of the executor (SCHED_FIFO 80) can delay it, only the host
     or the kernel (:meth:`explains`).
 
-    In the emulated VM it starts no probes (``VM_NOTE``): no decision there uses them.
+    In the emulated VM it starts no probes: no decision there uses them, and there one probe took 18.5 % of an
+    emulated CPU at SCHED_FIFO 99, above the simulated drives (SCHED_FIFO 30) on their CPU (qemu TCG guest,
+    2026-12-21, 10 s, nothing else running; docs/results.md section 4).
     """
-
-    #: measured in the qemu TCG guest on 2026-12-21 (10 s, nothing else running): one probe took 18.5 % of an
-    #: emulated CPU at SCHED_FIFO 99, above the simulated drives (SCHED_FIFO 30) on their CPU
-    VM_NOTE = "a probe takes 18.5 % of an emulated CPU in the guest"
 
     def __enter__(self) -> "ControlLoop":
         import fcntl
 
         from woodctl.bus.hostwatch import PROBE_PERIOD_NS, FreezeProbe
         self.t0 = time.perf_counter_ns()
-        if VM:      # judged by nothing there, and costly: see VM_NOTE
+        if VM:      # judged by nothing there, and costly (see the class docstring)
             self.probes = []
             return self
         self.probes = [p for p in (FreezeProbe.start(c, PROBE_PERIOD_NS, CONTROL_PHASE_NS,

@@ -16,27 +16,15 @@ import sys
 
 import pytest
 
-from _hil import WITHHELD_MS, ControlLoop, cycle_windows, drives_silence, host_withheld
-from woodctl.bus.hostwatch import Stall
+from _hil import WITHHELD_MS, ControlLoop, cycle_windows, drives_silence, host_withheld, p99_undisturbed
+from woodctl.bus.hostwatch import FreezeProbe, Stall
 from woodctl.bus.phases import LoopResult
 
+#: the stall: one spin of 6 ms; the bursts: 1.3 ms every 20 ms for 1 s, each holding one 1 ms wake-up of the
+#: probe at least 0.3 ms before its end
 HOG_MS = 6.0
-_HOG = """
-import os, sys, time
-os.sched_setaffinity(0, {int(sys.argv[1])})
-try:
-    os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(os.sched_get_priority_max(os.SCHED_FIFO)))
-except OSError:
-    print("refused"); sys.exit(0)
-time.sleep(0.2)
-t0 = time.perf_counter_ns(); t1 = t0 + int(float(sys.argv[2]) * 1e6)
-while time.perf_counter_ns() < t1:
-    pass
-print(t0, time.perf_counter_ns())
-"""
-#: bursts: 1.3 ms every 20 ms for 1 s; each holds one 1 ms wake-up of the probe at least 0.3 ms before its end
 BURST_MS, BURST_PERIOD_MS, BURSTS = 1.3, 20.0, 50
-_BURSTS = """
+_HOG = """
 import os, sys, time
 os.sched_setaffinity(0, {int(sys.argv[1])})
 try:
@@ -50,15 +38,16 @@ for k in range(n):
     t = t0 + k * period
     while time.perf_counter_ns() < t + burst:
         pass
-    time.sleep(max(0.0, (t + period - time.perf_counter_ns()) * 1e-9))
+    if k + 1 < n:
+        time.sleep(max(0.0, (t + period - time.perf_counter_ns()) * 1e-9))
 print(t0, time.perf_counter_ns())
 """
 
 
-def _hog(cpu: int, script: str = _HOG, *args: float) -> tuple[int, int]:
-    argv = [str(a) for a in (args or (HOG_MS,))]
-    out = subprocess.run([sys.executable, "-c", script, str(cpu), *argv], capture_output=True, text=True,
-                         check=True, timeout=30).stdout.split()
+def _hog(cpu: int, burst_ms: float = HOG_MS, period_ms: float = HOG_MS, n: int = 1) -> tuple[int, int]:
+    """Spin ``n`` bursts of ``burst_ms`` every ``period_ms`` at SCHED_FIFO 99 on ``cpu``: (start, end) ns."""
+    out = subprocess.run([sys.executable, "-c", _HOG, str(cpu), str(burst_ms), str(period_ms), str(n)],
+                         capture_output=True, text=True, check=True, timeout=30).stdout.split()
     if out == ["refused"]:
         pytest.skip("SCHED_FIFO refused: no probe can run (the timing tests then assert without evidence)")
     return int(out[0]), int(out[1])
@@ -103,7 +92,7 @@ def test_withheld_by_bursts_and_not_in_a_quiet_window():
     lateness >= 0.25 ms there; a window as long in which the probe recorded nothing does not."""
     cpu = sorted(os.sched_getaffinity(0))[-1]
     with ControlLoop() as ctl:
-        a, b = _hog(cpu, _BURSTS, BURST_MS, BURST_PERIOD_MS, BURSTS)
+        a, b = _hog(cpu, BURST_MS, BURST_PERIOD_MS, BURSTS)
     assert any(p.cpu == cpu for p in ctl.probes), "no control probe started although SCHED_FIFO was granted"
     why = host_withheld(ctl, cpu, (a, b))
     assert why is not None and f"lateness >= {WITHHELD_MS:g} ms" in why, ctl.describe(cpu)
@@ -138,3 +127,32 @@ def test_drives_silence_in_a_log():
     start, length, syncs = drives_silence(frames, before_s=1.9)
     assert start == pytest.approx(1.001) and length == pytest.approx(0.89, abs=0.011)
     assert drives_silence(frames, before_s=0.5)[1] == pytest.approx(0.02)
+
+
+def test_p99_undisturbed_counts_the_late_cycles_no_probe_record_overlaps():
+    """200 cycles of 1 ms, three of them 0.2 ms late (1.5 %: the p99 over 100 us).  A control probe on the
+    loop's CPU late 0.3 ms inside two of them leaves one (0.5 %): excused; inside one, two are left (1 %, at
+    the limit): excused; no record: not."""
+    import struct
+    t0, cyc = 5_000_000_000, 1_000_000
+    late = [0] * 200
+    for k in (50, 100, 150):
+        late[k] = 200_000
+    res = LoopResult(1e-3, t0_ns=t0, lateness_ns=late)
+
+    def control(at: list[int]) -> ControlLoop:
+        r, w = os.pipe()
+        os.write(w, b"".join(struct.pack("<qq", t0 + k * cyc + 50_000, 300_000) for k in at))
+        os.close(w)
+        probe = FreezeProbe(1, None, r)     # records read from a pipe, as from a probe's process
+        probe.poll()
+        os.close(r)
+        ctl = ControlLoop()
+        ctl.probes = [probe]
+        return ctl
+
+    why = p99_undisturbed(control([50, 100]), res, 1, 100.0)
+    assert why is not None and "2 of the 3 cycles" in why and "0.50 % of the 200" in why
+    assert p99_undisturbed(control([50]), res, 1, 100.0) is not None
+    assert p99_undisturbed(control([]), res, 1, 100.0) is None
+    assert p99_undisturbed(control([50, 100]), res, 0, 100.0) is None      # no probe on the loop's CPU
