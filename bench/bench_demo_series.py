@@ -51,6 +51,7 @@ HOST_FREEZE_LIMIT_MS = 100.0
 
 # --------------------------------------------------------------------------- control loop (own process)
 
+
 def control_loop(cpu: int, policy: str = "fifo") -> None:
     """Sleep 1 ms at a time at SCHED_FIFO max on ``cpu``; print ``t_ns late_ns`` for late wake-ups.
 
@@ -87,14 +88,20 @@ class ControlLoops:
         self._lock = threading.Lock()
         self.procs = []
         for cpu in self.cpus:
-            p = subprocess.Popen([sys.executable, __file__, "--control-loop", str(cpu), policy], stdout=subprocess.PIPE,
-                                 text=True, bufsize=1)
+            p = subprocess.Popen(
+                [sys.executable, __file__, "--control-loop", str(cpu), policy],
+                stdout=subprocess.PIPE,
+                text=True,
+                bufsize=1,
+            )
+            assert p.stdout is not None
             if p.stdout.readline().strip() != "ready":
                 raise SystemExit(f"control loop on CPU {cpu} did not start (SCHED_FIFO needs root)")
             self.procs.append(p)
             threading.Thread(target=self._read, args=(cpu, p), daemon=True).start()
 
     def _read(self, cpu: int, p: subprocess.Popen) -> None:
+        assert p.stdout is not None
         for line in p.stdout:
             t, late = map(int, line.split())
             with self._lock:
@@ -122,6 +129,7 @@ def overlap_class(stalls: list[tuple[int, int, int]], cpus: list[int]) -> str:
 
 
 # --------------------------------------------------------------------------- per-thread sampler
+
 
 class ThreadSampler:
     """Every 2 ms: (t_ns, {tid: (run_ns, wait_ns)}) of every thread of ``pid`` (/proc/PID/task/*/schedstat)."""
@@ -177,8 +185,10 @@ class ThreadSampler:
 
 TRACEFS = pathlib.Path("/sys/kernel/tracing")
 _EVENTS = ("sched/sched_switch", "sched/sched_wakeup")
-_LINE = re.compile(r"^\s*(?P<comm>.*?)-(?P<pid>\d+)\s+\[(?P<cpu>\d+)\]\s+\S+\s+(?P<ts>\d+\.\d+): "
-                   r"(?P<ev>sched_switch|sched_wakeup): (?P<rest>.*)$")
+_LINE = re.compile(
+    r"^\s*(?P<comm>.*?)-(?P<pid>\d+)\s+\[(?P<cpu>\d+)\]\s+\S+\s+(?P<ts>\d+\.\d+): "
+    r"(?P<ev>sched_switch|sched_wakeup): (?P<rest>.*)$"
+)
 _KV = re.compile(r"(\w+)=(\S*)")
 
 
@@ -209,6 +219,7 @@ class SchedTrace:
         keep = os.environ.get("SERIES_KEEP_TRACE")
         if keep:
             import shutil
+
             self.kept = getattr(self, "kept", 0) + 1
             shutil.copy(TRACEFS / "trace", f"{keep}.{self.kept}")
         with open(TRACEFS / "trace") as f:
@@ -242,7 +253,7 @@ def explain(events: list, dl: int, wake: int, loop_tid: int, loop_cpu: int, name
     wk = [e[0] for e in win if e[2] == "sched_wakeup" and int(e[3].get("pid", -1)) == loop_tid and e[0] <= wake]
     t_wk = wk[-1] if wk else None
     # time each pid ran per CPU in [t_wk or dl - 0.3 ms, wake]
-    lo = dl - SPIN_NS - 200_000          # from just before the loop should have woken
+    lo = dl - SPIN_NS - 200_000  # from just before the loop should have woken
     ran: dict[tuple[int, int], int] = {}
     cur: dict[int, tuple[int, int]] = {}
     blocked = 0
@@ -272,9 +283,12 @@ def explain(events: list, dl: int, wake: int, loop_tid: int, loop_cpu: int, name
             f.write(f"# event dl={dl} wake={wake} late={(wake - dl) / 1e6:.2f} ms loop_tid={loop_tid}\n")
             for t, cpu, ev, fl in win:
                 f.write(f"{(t - dl) / 1e6:9.3f} cpu{cpu} {ev} {fl}\n")
-    return {"timer_late_ms": None if t_wk is None else round((t_wk - (dl - SPIN_NS)) / 1e6, 2),
-            "blocked_ms": round(blocked / 1e6, 2), "gap_ms": {f"cpu{c}": round(g, 2) for c, g in sorted(gaps.items())},
-            "ran": [[names.get(p, str(p)), c, round(v / 1e6, 2)] for v, c, p in top]}
+    return {
+        "timer_late_ms": None if t_wk is None else round((t_wk - (dl - SPIN_NS)) / 1e6, 2),
+        "blocked_ms": round(blocked / 1e6, 2),
+        "gap_ms": {f"cpu{c}": round(g, 2) for c, g in sorted(gaps.items())},
+        "ran": [[names.get(p, str(p)), c, round(v / 1e6, 2)] for v, c, p in top],
+    }
 
 
 def cpu_time_by_pid(events: list, cpu: int, a: int, b: int) -> dict[int, int]:
@@ -298,6 +312,7 @@ def cpu_time_by_pid(events: list, cpu: int, a: int, b: int) -> dict[int, int]:
 
 # --------------------------------------------------------------------------- one run
 
+
 def steal_per_cpu() -> list[int]:
     """Steal time per CPU from /proc/stat, jiffies."""
     out = []
@@ -308,8 +323,15 @@ def steal_per_cpu() -> list[int]:
     return out
 
 
-def one_run(i: int, cycle_ms: float, demo_args: list[str], control: ControlLoops, sample_threads: bool,
-            trace: SchedTrace | None = None, wrapper: str | None = None) -> dict:
+def one_run(
+    i: int,
+    cycle_ms: float,
+    demo_args: list[str],
+    control: ControlLoops,
+    sample_threads: bool,
+    trace: SchedTrace | None = None,
+    wrapper: str | None = None,
+) -> dict:
     hz = os.sysconf("SC_CLK_TCK")
     with tempfile.TemporaryDirectory() as d:
         rep = pathlib.Path(d) / "r.json"
@@ -318,33 +340,51 @@ def one_run(i: int, cycle_ms: float, demo_args: list[str], control: ControlLoops
             trace.start()
         a = time.perf_counter_ns()
         cmd = [sys.executable, wrapper] if wrapper else [sys.executable, "-m", "woodctl.cli"]
-        p = subprocess.Popen([*cmd, "demo", "--cycle-ms", f"{cycle_ms:g}",
-                              "--json", str(rep), *demo_args], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                             text=True, cwd=ROOT)
+        p = subprocess.Popen(
+            [*cmd, "demo", "--cycle-ms", f"{cycle_ms:g}", "--json", str(rep), *demo_args],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+            cwd=ROOT,
+        )
         sampler = ThreadSampler(p.pid) if sample_threads else None
-        stdout, stderr = p.communicate()
+        _stdout, stderr = p.communicate()
         b = time.perf_counter_ns()
         tr = trace.stop() if trace is not None else None
         if sampler is not None:
             sampler.close()
         st1 = steal_per_cpu()
         report = json.loads(rep.read_text()) if rep.exists() else None
-    rec: dict = {"run": i, "cycle_ms": cycle_ms, "exit": p.returncode, "wall_s": (b - a) / 1e9,
-                 "steal_ms": [(y - x) * 1000 / hz for x, y in zip(st0, st1)], "demo_args": demo_args,
-                 "load1": os.getloadavg()[0]}
+    rec: dict = {
+        "run": i,
+        "cycle_ms": cycle_ms,
+        "exit": p.returncode,
+        "wall_s": (b - a) / 1e9,
+        "steal_ms": [(y - x) * 1000 / hz for x, y in zip(st0, st1, strict=True)],
+        "demo_args": demo_args,
+        "load1": os.getloadavg()[0],
+    }
     all_stalls = control.window(a, b)
-    rec["control_max_ms"] = {f"cpu{c}": max([s[2] / 1e6 for s in all_stalls if s[0] == c], default=0.0)
-                             for c in control.cpus}
+    rec["control_max_ms"] = {
+        f"cpu{c}": max([s[2] / 1e6 for s in all_stalls if s[0] == c], default=0.0) for c in control.cpus
+    }
     if report is None:
         rec["error"] = stderr.strip()[-300:]
         return rec
     info = report.get("info", {})
     t0 = info.get("t0_monotonic_ns")
     rec["t0_ns"] = t0
-    rec.update(missed=report["missed_cycles"], tpdo_late=report["tpdo_late"], exit_reason=report["exit_reason"],
-               lateness_us=report["lateness_us"], cpu_us=report["cpu_us_per_cycle"], cycles=report["cycles"],
-               first_fault=report["faults"][0] if report["faults"] else None,
-               host_freezes=report.get("host_freezes"), stderr=stderr.strip()[-300:] if p.returncode else "")
+    rec.update(
+        missed=report["missed_cycles"],
+        tpdo_late=report["tpdo_late"],
+        exit_reason=report["exit_reason"],
+        lateness_us=report["lateness_us"],
+        cpu_us=report["cpu_us_per_cycle"],
+        cycles=report["cycles"],
+        first_fault=report["faults"][0] if report["faults"] else None,
+        host_freezes=report.get("host_freezes"),
+        stderr=stderr.strip()[-300:] if p.returncode else "",
+    )
     if t0:
         loop_stalls = control.window(t0, b)
         rec["control_max_loop_ms"] = max([s[2] / 1e6 for s in loop_stalls], default=0.0)
@@ -353,18 +393,26 @@ def one_run(i: int, cycle_ms: float, demo_args: list[str], control: ControlLoops
             wake = t0 + int(t_s * 1e9)
             dl = wake - int(late_us * 1e3)
             near = control.window(dl, wake)
-            ev = {"k": k, "t_s": t_s, "late_ms": late_us / 1e3, "phase": phase,
-                  "control": overlap_class(near, control.cpus),
-                  "control_ms": max([s[2] / 1e6 for s in near], default=0.0)}
+            ev = {
+                "k": k,
+                "t_s": t_s,
+                "late_ms": late_us / 1e3,
+                "phase": phase,
+                "control": overlap_class(near, control.cpus),
+                "control_ms": max([s[2] / 1e6 for s in near], default=0.0),
+            }
             if sampler is not None and late_us >= cycle_ms * 1e3:
                 names = info.get("threads", {})
                 per = sampler.between(dl, wake)
                 top = sorted(per.items(), key=lambda kv: -kv[1][0])[:4]
-                ev["threads"] = [[names.get(str(tid), str(tid)), round(run / 1e6, 2), round(wait / 1e6, 2)]
-                                 for tid, (run, wait) in top if run > 0 or wait > 0]
+                ev["threads"] = [
+                    [names.get(str(tid), str(tid)), round(run / 1e6, 2), round(wait / 1e6, 2)]
+                    for tid, (run, wait) in top
+                    if run > 0 or wait > 0
+                ]
             if tr is not None and late_us >= cycle_ms * 1e3:
                 names = {int(k): v for k, v in info.get("threads", {}).items()}
-                names.update({c.pid: f"control-cpu{cpu}" for cpu, c in zip(control.cpus, control.procs)})
+                names.update({c.pid: f"control-cpu{cpu}" for cpu, c in zip(control.cpus, control.procs, strict=True)})
                 loop_tid = next((int(k) for k, v in info.get("threads", {}).items() if v == "MainThread"), p.pid)
                 loop_cpu = (info.get("realtime", {}).get("affinity") or [control.cpus[-1]])[0]
                 ev["trace"] = explain(tr, dl, wake, loop_tid, loop_cpu, names)
@@ -372,16 +420,22 @@ def one_run(i: int, cycle_ms: float, demo_args: list[str], control: ControlLoops
         rec["late_events"] = events
         if tr is not None:
             names = {int(k): v for k, v in info.get("threads", {}).items()}
-            names.update({c.pid: f"control-cpu{cpu}" for cpu, c in zip(control.cpus, control.procs)})
+            names.update({c.pid: f"control-cpu{cpu}" for cpu, c in zip(control.cpus, control.procs, strict=True)})
             comms = {int(e[3]["next_pid"]): e[3]["next_comm"] for e in tr if e[2] == "sched_switch"}
             cstall = []
             for cpu, t, late in sorted(all_stalls, key=lambda s: -s[2])[:3]:
                 if late < 5_000_000:
                     break
                 by = cpu_time_by_pid(tr, cpu, t, t + late)
-                top = sorted(by.items(), key=lambda kv: -kv[1])[:4]
-                cstall.append({"cpu": cpu, "t_s": round((t - (t0 or a)) / 1e9, 3), "ms": round(late / 1e6, 2),
-                               "ran": [[names.get(p_, comms.get(p_, str(p_))), round(v / 1e6, 2)] for p_, v in top]})
+                ranked = sorted(by.items(), key=lambda kv: -kv[1])[:4]
+                cstall.append(
+                    {
+                        "cpu": cpu,
+                        "t_s": round((t - (t0 or a)) / 1e9, 3),
+                        "ms": round(late / 1e6, 2),
+                        "ran": [[names.get(p_, comms.get(p_, str(p_))), round(v / 1e6, 2)] for p_, v in ranked],
+                    }
+                )
             rec["control_stalls"] = cstall
         ff = rec["first_fault"]
         if ff is not None:
@@ -391,8 +445,9 @@ def one_run(i: int, cycle_ms: float, demo_args: list[str], control: ControlLoops
             rec["fault_control_ms"] = max([s[2] / 1e6 for s in near], default=0.0)
     if sampler is not None:
         names = info.get("threads", {})
-        rec["thread_cpu_ms"] = {names.get(str(tid), str(tid)): round(run / 1e6, 1)
-                                for tid, (run, _w) in sampler.totals().items()}
+        rec["thread_cpu_ms"] = {
+            names.get(str(tid), str(tid)): round(run / 1e6, 1) for tid, (run, _w) in sampler.totals().items()
+        }
     return rec
 
 
@@ -401,14 +456,22 @@ def line(rec: dict) -> str:
         return f"run {rec['run']:3d}: exit {rec['exit']}, no report: {rec.get('error', '')}"
     lat, cpu = rec["lateness_us"], rec["cpu_us"]
     ff = rec["first_fault"]
-    fault = (f"{ff['kind']} node {ff['node']} at {ff['time_s']:.3f} s [{rec.get('fault_control', '?')} "
-             f"{rec.get('fault_control_ms', 0):.1f} ms]") if ff else "-"
+    fault = (
+        (
+            f"{ff['kind']} node {ff['node']} at {ff['time_s']:.3f} s [{rec.get('fault_control', '?')} "
+            f"{rec.get('fault_control_ms', 0):.1f} ms]"
+        )
+        if ff
+        else "-"
+    )
     ctl = "/".join(f"{v:.1f}" for v in rec["control_max_ms"].values())
     big = [e for e in rec.get("late_events", []) if e["late_ms"] >= rec["cycle_ms"]]
     evs = "; ".join(f"{e['late_ms']:.1f} ms {e['phase']} @{e['t_s']:.2f} {e['control']}" for e in big[:6])
-    return (f"run {rec['run']:3d}: exit {rec['exit']:3d} missed {rec['missed']:4d} p99 {lat['p99']:8.1f} us "
-            f"max {lat['max'] / 1e3:6.1f} ms cpu p50 {cpu['p50']:5.1f} us | control max {ctl} ms, steal "
-            f"{sum(rec['steal_ms']):.0f} ms | fault {fault}" + (f" | missed: {evs}" if evs else ""))
+    return (
+        f"run {rec['run']:3d}: exit {rec['exit']:3d} missed {rec['missed']:4d} p99 {lat['p99']:8.1f} us "
+        f"max {lat['max'] / 1e3:6.1f} ms cpu p50 {cpu['p50']:5.1f} us | control max {ctl} ms, steal "
+        f"{sum(rec['steal_ms']):.0f} ms | fault {fault}" + (f" | missed: {evs}" if evs else "")
+    )
 
 
 def summary(recs: list[dict]) -> str:
@@ -429,22 +492,30 @@ def summary(recs: list[dict]) -> str:
             k = r["first_fault"]["kind"] if r.get("first_fault") else f"exit {r['exit']}"
             kinds[k] = kinds.get(k, 0) + 1
         ctl = [max(r["control_max_ms"].values(), default=0) for r in rs]
-        out.append(f"{cyc:g} ms: {len(rs)} runs, {len(ok)} exit 0, {len(bad)} failed "
-                   f"({', '.join(f'{k} {v}' for k, v in kinds.items()) or 'none'}), {len(excused)} of them with a "
-                   f"control-loop stall >= {HOST_FREEZE_LIMIT_MS:g} ms")
+        out.append(
+            f"{cyc:g} ms: {len(rs)} runs, {len(ok)} exit 0, {len(bad)} failed "
+            f"({', '.join(f'{k} {v}' for k, v in kinds.items()) or 'none'}), {len(excused)} of them with a "
+            f"control-loop stall >= {HOST_FREEZE_LIMIT_MS:g} ms"
+        )
         if p99:
-            out.append(f"  successful runs: median p99 lateness {statistics.median(p99):.1f} us (max {max(p99):.1f}), "
-                       f"median CPU/cycle p50 {statistics.median(cpu):.1f} us")
-        out.append(f"  missed-deadline events (>= 1 cycle): {len(ev)}; control loops late at the same time: "
-                   + (", ".join(f"{k} {v}" for k, v in sorted(cls.items())) or "-"))
+            out.append(
+                f"  successful runs: median p99 lateness {statistics.median(p99):.1f} us (max {max(p99):.1f}), "
+                f"median CPU/cycle p50 {statistics.median(cpu):.1f} us"
+            )
+        out.append(
+            f"  missed-deadline events (>= 1 cycle): {len(ev)}; control loops late at the same time: "
+            + (", ".join(f"{k} {v}" for k, v in sorted(cls.items())) or "-")
+        )
         own: dict[str, int] = {}
         for e in ev:
-            if e["phase"] in ("host", "cpu", "own", "unknown"):      # the executor's own attribution (new reports)
+            if e["phase"] in ("host", "cpu", "own", "unknown"):  # the executor's own attribution (new reports)
                 own[e["phase"]] = own.get(e["phase"], 0) + 1
         if own:
             out.append("  the executor's attribution: " + ", ".join(f"{k} {v}" for k, v in sorted(own.items())))
-        out.append(f"  control loop largest stall per run: median {statistics.median(ctl):.1f} ms, max "
-                   f"{max(ctl):.1f} ms; runs with a stall >= 10 ms: {sum(c >= 10 for c in ctl)}")
+        out.append(
+            f"  control loop largest stall per run: median {statistics.median(ctl):.1f} ms, max "
+            f"{max(ctl):.1f} ms; runs with a stall >= 10 ms: {sum(c >= 10 for c in ctl)}"
+        )
     return "\n".join(out)
 
 
@@ -456,16 +527,24 @@ def main(argv: list[str] | None = None) -> int:
     demo_args: list[str] = []
     if "--" in argv:
         i = argv.index("--")
-        argv, demo_args = argv[:i], argv[i + 1:]
+        argv, demo_args = argv[:i], argv[i + 1 :]
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--runs", type=int, default=50)
     ap.add_argument("--cycle-ms", type=float, default=2.0)
     ap.add_argument("--jsonl", default=None, help="append one JSON record per run here")
     ap.add_argument("--threads", action="store_true", help="sample per-thread run time of the demo (2 ms)")
-    ap.add_argument("--control-policy", choices=("fifo", "other"), default="fifo",
-                    help="scheduling of the control loops (other: SCHED_OTHER, for experiments)")
-    ap.add_argument("--wrapper", default=None, metavar="SCRIPT",
-                    help="run 'python SCRIPT demo ...' instead of 'python -m woodctl.cli demo ...' (experiments)")
+    ap.add_argument(
+        "--control-policy",
+        choices=("fifo", "other"),
+        default="fifo",
+        help="scheduling of the control loops (other: SCHED_OTHER, for experiments)",
+    )
+    ap.add_argument(
+        "--wrapper",
+        default=None,
+        metavar="SCRIPT",
+        help="run 'python SCRIPT demo ...' instead of 'python -m woodctl.cli demo ...' (experiments)",
+    )
     ap.add_argument("--trace", action="store_true", help="kernel scheduler trace (ftrace) of every run")
     ap.add_argument("--summary", nargs="+", default=None, metavar="FILE", help="summarize JSONL files and exit")
     a = ap.parse_args(argv)
@@ -477,8 +556,11 @@ def main(argv: list[str] | None = None) -> int:
     trace = SchedTrace() if a.trace else None
     recs = []
     try:
-        print(f"# {a.runs} runs of woodctl demo --cycle-ms {a.cycle_ms:g} {' '.join(demo_args)}; control loops on "
-              f"CPUs {control.cpus}; load {os.getloadavg()[0]:.2f}; {time.strftime('%H:%M:%S')}", flush=True)
+        print(
+            f"# {a.runs} runs of woodctl demo --cycle-ms {a.cycle_ms:g} {' '.join(demo_args)}; control loops on "
+            f"CPUs {control.cpus}; load {os.getloadavg()[0]:.2f}; {time.strftime('%H:%M:%S')}",
+            flush=True,
+        )
         for i in range(a.runs):
             rec = one_run(i, a.cycle_ms, demo_args, control, a.threads, trace, a.wrapper)
             rec["clock"] = time.strftime("%H:%M:%S")

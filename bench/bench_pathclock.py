@@ -37,15 +37,9 @@ def _pct(ns: list[int]) -> str:
 def session(p, limits, dt: float):
     """One operator session; returns per-step ns split into steady and ramp cycles, and certifications."""
     clock = PathClock(p, dt, limits)
-    steady, ramp, certs = [], [], []
-    calls = {"n": 0}
-    real = clock._certified
-
-    def counting(*a):
-        calls["n"] += 1
-        return real(*a)
-
-    clock._certified = counting
+    steady: list[int] = []
+    ramp: list[int] = []
+    certs: list[int] = []
     now = time.perf_counter_ns
     k, held_at = 0, None
     while not clock.done and clock.state != "stopped":
@@ -62,14 +56,14 @@ def session(p, limits, dt: float):
             clock.set_override(1.2)
         if t_wall >= 6.0 and clock.state != "stopping":
             clock.stop()
-        calls["n"] = 0
+        n0 = clock.certifications
         before = clock.state
         t0 = now()
         clock.step()
         t1 = now()
         (steady if before in ("running", "held") else ramp).append(t1 - t0)
         if before not in ("running", "held"):
-            certs.append(calls["n"])
+            certs.append(clock.certifications - n0)
         k += 1
     return steady, ramp, certs
 

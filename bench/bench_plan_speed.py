@@ -18,6 +18,7 @@ import pathlib
 import statistics
 import sys
 import time
+from typing import Any
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
@@ -28,11 +29,11 @@ from toppra_ref import toppra_plan  # noqa: E402
 from woodctl import load_task  # noqa: E402
 from woodctl.planner import plan  # noqa: E402
 
-CASES = {
-    "GoldS-PSO sync, woodctl plan default (stopping rule, polish)": dict(method="goldspso"),
-    "GoldS-PSO sync, 300 iterations, polish": dict(method="goldspso", patience=0),
-    "GoldS-PSO sync, 300 iterations, unpolished": dict(method="goldspso", patience=0, polish=False),
-    "basic PSO sync, default": dict(method="pso"),
+CASES: dict[str, dict[str, Any]] = {
+    "GoldS-PSO sync, woodctl plan default (stopping rule, polish)": {"method": "goldspso"},
+    "GoldS-PSO sync, 300 iterations, polish": {"method": "goldspso", "patience": 0},
+    "GoldS-PSO sync, 300 iterations, unpolished": {"method": "goldspso", "patience": 0, "polish": False},
+    "basic PSO sync, default": {"method": "pso"},
 }
 
 
@@ -58,12 +59,16 @@ def main() -> int:
             if k == 0:
                 result[name] = (p.total_time, p.info["iterations_run"])
     m = statistics.median
-    print(f"TOPP-RA (1001 grid points): setup+solve {m(total) * 1e3:.1f} ms, solve {m(solve) * 1e3:.1f} ms, "
-          f"duration {dur:.4f} s")
+    print(
+        f"TOPP-RA (1001 grid points): setup+solve {m(total) * 1e3:.1f} ms, solve {m(solve) * 1e3:.1f} ms, "
+        f"duration {dur:.4f} s"
+    )
     for name in CASES:
         tot, its = result[name]
-        print(f"{name}: {m(times[name]) * 1e3:.1f} ms, ratio to TOPP-RA {m(times[name]) / m(total):.2f} "
-              f"(to its solve alone {m(times[name]) / m(solve):.2f}); seed 1: total {tot:.4f} s, {its} iterations")
+        print(
+            f"{name}: {m(times[name]) * 1e3:.1f} ms, ratio to TOPP-RA {m(times[name]) / m(total):.2f} "
+            f"(to its solve alone {m(times[name]) / m(solve):.2f}); seed 1: total {tot:.4f} s, {its} iterations"
+        )
     return 0
 
 

@@ -28,6 +28,7 @@ import platform
 import statistics
 import sys
 import time
+from typing import Any
 from pathlib import Path
 
 import numpy as np
@@ -44,6 +45,7 @@ from woodctl.planner import plan_ipopt, plan_jerk  # noqa: E402
 woodctl.reference.jerk.DEFAULT_STRATEGY = "global"  # the K tables are the NLP's (the default ignores K)
 from woodctl.errors import InfeasibleError  # noqa: E402
 from woodctl.reference import SCREEN_LOG, SCREEN_N, U_GRID, solve_353  # noqa: E402
+from woodctl.reference.ipopt353 import local_optima  # noqa: E402
 from woodctl.spline import peaks_353  # noqa: E402
 from woodctl.task import load_task  # noqa: E402
 
@@ -68,33 +70,16 @@ def _screen_best(task, wp, joints, lo, hi, n=240):
 
 
 def landscape(task, out, m: int = 6) -> None:
-    """IPOPT + exact refinement from every point of an m^3 grid of the bound box (private helpers)."""
-    import woodctl.reference.ipopt353 as ref
-
-    wp, vmax, amax, lo, hi = ref._check_353_inputs(task)
+    """IPOPT + exact refinement from every point of an m^3 grid of the bound box (no screen)."""
+    lo, hi = (float(x) for x in task.segment_time_bounds)
     g = np.linspace(lo, hi, m)
+    grid = np.stack(np.meshgrid(g, g, g, indexing="ij"), -1).reshape(-1, 3)
     out(f"### Landscape check (paper task): IPOPT from all {m**3} points of a {m}x{m}x{m} grid of the box")
     out()
     out("| problem | distinct local optima (total, s) | starts accepted | starts failed |")
     out("|---|---|---|---|")
     for name, idx in [("sync", [0, 1, 2, 3])] + [(f"joint {j + 1}", [j]) for j in range(4)]:
-        W, V, A = wp[:, idx], vmax[idx], amax[idx]
-        lb, _ = ref._cubic_bounds(W, V, A, lo)
-        solver, _ = ref._solver_353(len(idx))
-        npj = 6 + 2 * ref.N_EXTRA
-        pb = np.zeros(npj * len(idx))
-        for j in range(len(idx)):
-            pb[j * npj : j * npj + 4] = W[:, j]
-            pb[j * npj + 4], pb[j * npj + 5] = V[j], A[j]
-        opt, ok, bad = [], 0, 0
-        for t0 in np.stack(np.meshgrid(g, g, g, indexing="ij"), -1).reshape(-1, 3):
-            r = ref._solve_start(solver, pb, len(idx), W, V, A, lb, np.full(3, hi), t0)
-            if not r["ok"]:
-                bad += 1
-                continue
-            ok += 1
-            if all(np.abs(r["x"] - o).max() > ref.DISTINCT_TOL for o in opt):
-                opt.append(r["x"])
+        opt, ok, bad = local_optima(task, idx, grid)
         out(f"| {name} | {', '.join(f'{o.sum():.5f}' for o in sorted(opt, key=np.sum))} | {ok} | {bad} |")
     out()
 
@@ -105,7 +90,7 @@ def sweep(task, n: int, seed: int, out) -> None:
     lo_r = np.array([0.0, 0.0, -1.5, -1.5])
     hi_r = np.array([1.0, 1.5, 1.5, 1.5])
     boxes = [(1.0, 5.0), (0.3, 10.0), (0.1, 3.0)]
-    rows = {
+    rows: dict[tuple[float, float], dict[str, Any]] = {
         b: {
             "problems": 0,
             "solved": 0,

@@ -265,8 +265,6 @@ def figure(rows: dict, ns, path: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from woodctl._io import atomic_output
-
     fig, ax = plt.subplots(figsize=(6.4, 4.2))
     labels = {
         "toppra": "TOPP-RA",
@@ -289,8 +287,7 @@ def figure(rows: dict, ns, path: Path) -> None:
     ax.set_title("jerk-limited planner against TOPP-RA, random tasks")
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
-    with atomic_output(str(path), "--figure", binary=True) as f:
-        fig.savefig(f, format="png", dpi=110)
+    fig.savefig(path, format="png", dpi=110)
     plt.close(fig)
 
 

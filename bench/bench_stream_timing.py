@@ -34,8 +34,23 @@ def main() -> int:
         for k in range(a.runs):
             with tempfile.TemporaryDirectory() as d:
                 rep = pathlib.Path(d) / "r.json"
-                r = subprocess.run([sys.executable, "-m", "woodctl.cli", "demo", "--cycle-ms", f"{cyc:g}",
-                                    "--json", str(rep), "--out", d], capture_output=True, text=True, cwd=ROOT)
+                r = subprocess.run(
+                    [
+                        sys.executable,
+                        "-m",
+                        "woodctl.cli",
+                        "demo",
+                        "--cycle-ms",
+                        f"{cyc:g}",
+                        "--json",
+                        str(rep),
+                        "--out",
+                        d,
+                    ],
+                    capture_output=True,
+                    text=True,
+                    cwd=ROOT,
+                )
                 if not rep.exists():
                     print(f"{cyc:g} ms run {k + 1}: exit {r.returncode}, no report: {r.stderr.strip()[-300:]}")
                     continue
@@ -45,14 +60,24 @@ def main() -> int:
             ar = max(j["max_est_acceleration"] / j["a_max"] for j in m["joints"])
             fe = max(abs(j["final_error"]) for j in m["joints"])
             complete = m["log_frames"] == m["frames_sent"] + m["frames_received"]
-            goals = (m["missed_cycles"] == 0 and lat["p99"] <= 100 and fe <= 1e-5 and vr <= 1.02 and ar <= 1.05
-                     and complete and r.returncode == 0)
-            print(f"{cyc:g} ms run {k + 1}: exit {r.returncode} ({m['exit_reason']}), {m['cycles']} cycles, "
-                  f"missed {m['missed_cycles']}, lateness p50/p99/max {lat['p50']:.1f}/{lat['p99']:.1f}/"
-                  f"{lat['max']:.0f} us, CPU/cycle p50/p99 {cpu['p50']:.0f}/{cpu['p99']:.0f} us, late TPDOs "
-                  f"{m['tpdo_late']}, est v/v_max {vr:.4f}, est a/a_max {ar:.4f}, final error {fe:.2g}, "
-                  f"log {m['log_frames']} = {m['frames_sent']} + {m['frames_received']}: {complete}; "
-                  f"goals {'met' if goals else 'NOT met'}", flush=True)
+            goals = (
+                m["missed_cycles"] == 0
+                and lat["p99"] <= 100
+                and fe <= 1e-5
+                and vr <= 1.02
+                and ar <= 1.05
+                and complete
+                and r.returncode == 0
+            )
+            print(
+                f"{cyc:g} ms run {k + 1}: exit {r.returncode} ({m['exit_reason']}), {m['cycles']} cycles, "
+                f"missed {m['missed_cycles']}, lateness p50/p99/max {lat['p50']:.1f}/{lat['p99']:.1f}/"
+                f"{lat['max']:.0f} us, CPU/cycle p50/p99 {cpu['p50']:.0f}/{cpu['p99']:.0f} us, late TPDOs "
+                f"{m['tpdo_late']}, est v/v_max {vr:.4f}, est a/a_max {ar:.4f}, final error {fe:.2g}, "
+                f"log {m['log_frames']} = {m['frames_sent']} + {m['frames_received']}: {complete}; "
+                f"goals {'met' if goals else 'NOT met'}",
+                flush=True,
+            )
     print(f"load average after: {os.getloadavg()[0]:.2f}")
     return 0
 

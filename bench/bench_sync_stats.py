@@ -26,7 +26,6 @@ ROOT = pathlib.Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from woodctl import load_task  # noqa: E402
-from woodctl._io import write_text  # noqa: E402
 from woodctl.errors import InfeasibleError  # noqa: E402
 from woodctl.planner import plan  # noqa: E402
 
@@ -52,8 +51,16 @@ def main() -> int:
         totals, nfeas, t0 = [], 0, time.perf_counter()
         for seed in range(1, a.seeds + 1):
             try:
-                p = plan(task, method=method, mode="sync", seed=seed, constraints=constraints, polish=pol,
-                         coords=coords, patience=patience)
+                p = plan(
+                    task,
+                    method=method,
+                    mode="sync",
+                    seed=seed,
+                    constraints=constraints,
+                    polish=pol,
+                    coords=coords,
+                    patience=patience,
+                )
             except InfeasibleError:
                 continue
             if p.verify().feasible:
@@ -63,17 +70,38 @@ def main() -> int:
         t = np.array(totals)
         mean = t.mean() if t.size else float("nan")
         stop = "300 iterations" if patience == 0 else f"patience {patience}"
-        rows.append((method, constraints, "yes" if pol else "no", coords, stop, mean, t.min() if t.size else np.nan,
-                     t.max() if t.size else np.nan, f"{nfeas}/{a.seeds}", 100 * (mean - OPT) / OPT, dt * 1e3))
-        print(f"{method:9s} {constraints:8s} polish={pol!s:5s} {coords:8s} {stop:14s} mean {mean:.4f} "
-              f"best {rows[-1][6]:.4f} worst {rows[-1][7]:.4f} feasible {nfeas}/{a.seeds} gap {rows[-1][9]:+.3f} %  "
-              f"{dt * 1e3:.0f} ms/run", flush=True)
-    head = ("| method | constraints | polish | coords | stop | mean s | best s | worst s | feasible "
-            "| gap of mean to 7.4756 | ms/run |\n|---|---|---|---|---|---|---|---|---|---|---|\n")
-    body = "".join(f"| {r[0]} | {r[1]} | {r[2]} | {r[3]} | {r[4]} | {r[5]:.4f} | {r[6]:.4f} | {r[7]:.4f} | {r[8]} | "
-                   f"{r[9]:+.3f} % | {r[10]:.0f} |\n" for r in rows)
+        rows.append(
+            (
+                method,
+                constraints,
+                "yes" if pol else "no",
+                coords,
+                stop,
+                mean,
+                t.min() if t.size else np.nan,
+                t.max() if t.size else np.nan,
+                f"{nfeas}/{a.seeds}",
+                100 * (mean - OPT) / OPT,
+                dt * 1e3,
+            )
+        )
+        print(
+            f"{method:9s} {constraints:8s} polish={pol!s:5s} {coords:8s} {stop:14s} mean {mean:.4f} "
+            f"best {rows[-1][6]:.4f} worst {rows[-1][7]:.4f} feasible {nfeas}/{a.seeds} gap {rows[-1][9]:+.3f} %  "
+            f"{dt * 1e3:.0f} ms/run",
+            flush=True,
+        )
+    head = (
+        "| method | constraints | polish | coords | stop | mean s | best s | worst s | feasible "
+        "| gap of mean to 7.4756 | ms/run |\n|---|---|---|---|---|---|---|---|---|---|---|\n"
+    )
+    body = "".join(
+        f"| {r[0]} | {r[1]} | {r[2]} | {r[3]} | {r[4]} | {r[5]:.4f} | {r[6]:.4f} | {r[7]:.4f} | {r[8]} | "
+        f"{r[9]:+.3f} % | {r[10]:.0f} |\n"
+        for r in rows
+    )
     if a.out:
-        write_text(a.out, head + body, "--out")
+        pathlib.Path(a.out).write_text(head + body, encoding="utf-8")
         print(f"wrote {a.out}")
     else:
         print(head + body)

@@ -30,9 +30,9 @@ import numpy as np
 
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
 
-from woodctl.cli import main as woodctl_main  # noqa: E402
-from woodctl.commands.bench import ALGORITHMS, FUNCTIONS  # noqa: E402
-from woodctl.swarm.benchmarks import BENCHMARKS, make_objective  # noqa: E402
+from woodctl.cli import main as woodctl_main
+from woodctl.commands.bench import ALGORITHMS, FUNCTIONS
+from woodctl.swarm.benchmarks import BENCHMARKS, make_objective
 
 
 def bare_seconds(runs: int, iters: int, particles: int, dim: int, n_alg: int, functions: list[str]) -> float:
@@ -72,8 +72,23 @@ def main(argv: list[str] | None = None) -> int:
 
     bare = min(bare_seconds(a.runs, a.iters, a.particles, a.dim, len(algorithms), functions) for _ in range(2))
 
-    cmd = ["bench", "--runs", str(a.runs), "--iters", str(a.iters), "--particles", str(a.particles),
-           "--dim", str(a.dim), "--workers", str(a.workers), "--seed", str(a.seed), "--out", a.out]
+    cmd = [
+        "bench",
+        "--runs",
+        str(a.runs),
+        "--iters",
+        str(a.iters),
+        "--particles",
+        str(a.particles),
+        "--dim",
+        str(a.dim),
+        "--workers",
+        str(a.workers),
+        "--seed",
+        str(a.seed),
+        "--out",
+        a.out,
+    ]
     cpu0, t0 = cpu_seconds(), time.perf_counter()
     rc = woodctl_main(cmd)
     table = time.perf_counter() - t0
@@ -83,16 +98,27 @@ def main(argv: list[str] | None = None) -> int:
 
     ratio = table / bare
     print()
-    print(f"evaluations          {n_eval:,} ({len(functions)} functions x {len(algorithms)} algorithms x "
-          f"{a.runs} runs x {a.particles} particles x {a.iters + 1})")
+    print(
+        f"evaluations          {n_eval:,} ({len(functions)} functions x {len(algorithms)} algorithms x "
+        f"{a.runs} runs x {a.particles} particles x {a.iters + 1})"
+    )
     print(f"bare objectives      {bare:7.2f} s  (1 process)")
     print(f"woodctl bench        {table:7.2f} s  wall, {cpu:.2f} s CPU, --workers {a.workers}")
     print(f"ratio table / bare   {ratio:7.2f}   (goal <= 2)")
-    rec = {"date": time.strftime("%Y-%m-%d %H:%M:%S"), "command": "woodctl " + " ".join(cmd),
-           "evaluations": n_eval, "bare_s": round(bare, 3), "table_wall_s": round(table, 3),
-           "table_cpu_s": round(cpu, 3), "ratio": round(ratio, 3), "workers": a.workers,
-           "cpus": os.cpu_count(), "load_avg_1min": round(os.getloadavg()[0], 2),
-           "python": platform.python_version(), "numpy": np.__version__}
+    rec = {
+        "date": time.strftime("%Y-%m-%d %H:%M:%S"),
+        "command": "woodctl " + " ".join(cmd),
+        "evaluations": n_eval,
+        "bare_s": round(bare, 3),
+        "table_wall_s": round(table, 3),
+        "table_cpu_s": round(cpu, 3),
+        "ratio": round(ratio, 3),
+        "workers": a.workers,
+        "cpus": os.cpu_count(),
+        "load_avg_1min": round(os.getloadavg()[0], 2),
+        "python": platform.python_version(),
+        "numpy": np.__version__,
+    }
     os.makedirs(a.out, exist_ok=True)
     with open(os.path.join(a.out, "timing.json"), "w", encoding="utf-8") as fh:
         json.dump(rec, fh, indent=2)

@@ -192,6 +192,8 @@ class PathClock:
         self._a = [float(x) * (1.0 + REL_TOL) for x in a]
         self._j = [float(x) * (1.0 + REL_TOL) for x in jl]
         self.dt = float(cycle_s)
+        #: how many candidate rates were certified (bench/bench_pathclock.py reads it)
+        self.certifications = 0
         self.t0 = float(pp.breaks[0])
         self.t_end = float(pp.breaks[-1])
         n = max(1, min(MAX_CELLS, math.ceil((self.t_end - self.t0) / (self.max_override * self.dt))))
@@ -395,6 +397,7 @@ class PathClock:
         dr/dt and d2r/dt2 on the way; interval products of it with the exact bounds of q', q'', q'''
         over those cells bound v = q' r, a = q'' r^2 + q' r' and j = q''' r^3 + 3 q'' r r' + q' r''.
         """
+        self.certifications += 1
         dt, wb, ud = self.dt, self.brake_jerk, self.descent_rate
         w = (u0 - u) / dt
         r1 = r + 0.5 * dt * (u + u0)

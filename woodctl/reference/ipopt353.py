@@ -48,6 +48,7 @@ __all__ = [
     "ReferenceResult",
     "RefinementPoints",
     "solve_353",
+    "local_optima",
     "ratios_353",
     "U_GRID",
     "SCREEN_N",
@@ -399,6 +400,58 @@ def _problem(task: Any, joints: list[int], wp: np.ndarray, lo: float, hi: float)
     )
 
 
+def _pbase(pr: Problem353) -> np.ndarray:
+    """The solver's parameter vector: per joint the path points, v_max, a_max, range middle and half-width."""
+    pbase = np.zeros(_NPJ * pr.J)
+    for j in range(pr.J):
+        mid, half = 0.5 * (pr.ranges[j, 0] + pr.ranges[j, 1]), 0.5 * (pr.ranges[j, 1] - pr.ranges[j, 0])
+        pbase[j * _NPJ : j * _NPJ + 8] = np.r_[pr.wp[:, j], pr.vmax[j], pr.amax[j], mid, half]
+    return pbase
+
+
+def _distinct(optima: list[np.ndarray], x: np.ndarray) -> bool:
+    return all(np.abs(x - o).max() > DISTINCT_TOL for o in optima)
+
+
+def local_optima(task: Any, joints: list[int], starts: np.ndarray) -> tuple[list[np.ndarray], int, int]:
+    """IPOPT + exact refinement from each given start, without the screen (a landscape check).
+
+    Parameters
+    ----------
+    task : woodctl.task.Task
+        Exactly 4 path points; ``segment_time_bounds``, ``v_max``, ``a_max`` and ``range`` per joint.
+    joints : list of int
+        The joints of the (synchronized) problem, 0-based.
+    starts : numpy.ndarray, shape (n, 3)
+        Start segment times, s (clipped into the cubic lower bounds and the upper bound).
+
+    Returns
+    -------
+    optima : list of numpy.ndarray, each shape (3,)
+        The distinct exact-feasible optima found (segment times, s), in the order found.
+    accepted, failed : int
+        Starts that ended in an exact-feasible optimum, and starts that did not.
+    """
+    wp = check_four_points(task.waypoints, task.source)
+    lo, hi = (float(x) for x in task.segment_time_bounds)
+    pr = _problem(task, joints, wp, lo, hi)
+    lb, _ = cubic_bounds(pr)
+    solver, _ = _solver_353(pr.J)
+    rc, pbase, ubx = Range353(pr.wp, pr.ranges), _pbase(pr), np.full(3, hi)
+    optima: list[np.ndarray] = []
+    accepted = failed = 0
+    with interruptible("3-5-3 landscape (IPOPT)"):
+        for t0 in np.asarray(starts, float).reshape(-1, 3):
+            r = _solve_start(solver, pbase, pr, rc, lb, ubx, t0)
+            if not r.ok:
+                failed += 1
+                continue
+            accepted += 1
+            if _distinct(optima, r.times):
+                optima.append(r.times.copy())
+    return optima, accepted, failed
+
+
 def _solve_problem(pr: Problem353) -> ProblemResult:
     """Global solve (screen + multi-start + refinement) of one problem."""
     lb, why = cubic_bounds(pr)
@@ -421,10 +474,7 @@ def _solve_problem(pr: Problem353) -> ProblemResult:
             )
     solver, setup = _solver_353(pr.J)
     rc = Range353(pr.wp, pr.ranges)
-    pbase = np.zeros(_NPJ * pr.J)
-    for j in range(pr.J):
-        mid, half = 0.5 * (pr.ranges[j, 0] + pr.ranges[j, 1]), 0.5 * (pr.ranges[j, 1] - pr.ranges[j, 0])
-        pbase[j * _NPJ : j * _NPJ + 8] = np.r_[pr.wp[:, j], pr.vmax[j], pr.amax[j], mid, half]
+    pbase = _pbase(pr)
     ubx = np.array([pr.hi, pr.hi, pr.hi])
     starts, t_least = screen_353(pr, rc, lb, MAX_STARTS)
     if not starts:
@@ -446,7 +496,7 @@ def _solve_problem(pr: Problem353) -> ProblemResult:
     good = sorted((r for r in runs if r.ok), key=lambda r: float(r.times.sum()))
     optima: list[tuple[np.ndarray, float]] = []
     for r in good:
-        if all(np.abs(r.times - o[0]).max() > DISTINCT_TOL for o in optima):
+        if _distinct([o[0] for o in optima], r.times):
             optima.append((r.times.copy(), float(r.times.sum())))
     if not optima:
         e = worst_excess(pr, rc, t_least)
