@@ -48,6 +48,9 @@ SPIN_NS = 300_000
 #: a control-loop stall at least this long is a host freeze that the demo may not ride through (ms)
 HOST_FREEZE_LIMIT_MS = 100.0
 
+#: arguments of ``bench/run_all.py --quick`` (bench/README.md)
+QUICK_ARGS = "--runs 2 --cycle-ms 2"
+
 
 # --------------------------------------------------------------------------- control loop (own process)
 

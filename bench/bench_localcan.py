@@ -30,6 +30,9 @@ import can
 
 STAMP = struct.Struct("<q")
 
+#: arguments of ``bench/run_all.py --quick`` (bench/README.md)
+QUICK_ARGS = "--frames 2000 --latency 300 --round-trip-s 2"
+
 
 def _bus(kind: str, channel: str) -> can.BusABC:
     if kind == "fastvirtual":  # the executor's virtual bus (cheap copy per receiver)

@@ -28,6 +28,9 @@ from woodctl.bus.pathclock import PathClock, PathSampler
 from woodctl.planner import plan
 from woodctl.task import DEFAULT_TASK, load_task
 
+#: arguments of ``bench/run_all.py --quick`` (bench/README.md)
+QUICK_ARGS = "--repeat 1 --cycles 2"
+
 
 def _pct(ns: list[int]) -> str:
     a = np.asarray(ns, float) / 1e3

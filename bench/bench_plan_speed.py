@@ -36,6 +36,9 @@ CASES: dict[str, dict[str, Any]] = {
     "basic PSO sync, default": {"method": "pso"},
 }
 
+#: arguments of ``bench/run_all.py --quick`` (bench/README.md)
+QUICK_ARGS = "--repeats 3"
+
 
 def main() -> int:
     ap = argparse.ArgumentParser()

@@ -53,6 +53,9 @@ BANG_BANG_LOWER = 3.359  # v/a limits only, same points: lower bound for any jer
 SYNC_REF = 7.4756
 PER_JOINT_REF = [7.2401, 7.1906, 6.8804, 6.8672]
 
+#: arguments of ``bench/run_all.py --quick`` (bench/README.md)
+QUICK_ARGS = "--repeat 1 --ks 5,10 --sweep 2 --out bench-out/quick/results_reference.md"
+
 
 def med(xs):
     return statistics.median(xs)

@@ -23,6 +23,9 @@ import tempfile
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 
+#: arguments of ``bench/run_all.py --quick`` (bench/README.md)
+QUICK_ARGS = "--runs 1 --cycles 2"
+
 
 def main() -> int:
     ap = argparse.ArgumentParser()

@@ -31,6 +31,9 @@ from woodctl.planner import plan  # noqa: E402
 
 OPT = 7.4756
 
+#: arguments of ``bench/run_all.py --quick`` (bench/README.md)
+QUICK_ARGS = "--seeds 2"
+
 
 def main() -> int:
     ap = argparse.ArgumentParser()

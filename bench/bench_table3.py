@@ -34,6 +34,9 @@ from woodctl.cli import main as woodctl_main
 from woodctl.commands.bench import ALGORITHMS, FUNCTIONS
 from woodctl.swarm.benchmarks import BENCHMARKS, make_objective
 
+#: arguments of ``bench/run_all.py --quick`` (bench/README.md)
+QUICK_ARGS = "--runs 3 --iters 100 --out bench-out/quick/table3-timing"
+
 
 def bare_seconds(runs: int, iters: int, particles: int, dim: int, n_alg: int, functions: list[str]) -> float:
     """Seconds to evaluate each objective (iters+1)*n_alg times on (runs, particles, dim) arrays."""

@@ -5,7 +5,7 @@
 ``make bench`` runs this; ``make bench BENCH_ARGS=--quick`` runs the quick mode, which finishes in a few
 minutes.  The convention a benchmark follows to take part in the quick mode is in ``bench/README.md``:
 a module-level string ``QUICK_ARGS = "--runs 2"`` (arguments appended in quick mode), else a script
-that handles ``--quick`` itself gets ``--quick``, else the fallback below.  A script with none of these
+that handles ``--quick`` itself gets ``--quick``.  A script with neither
 is skipped in quick mode, with a line that says so.  Benchmarks the project expects but that are not in
 this checkout are named and skipped.  The exit code is 0 when every benchmark that ran exited 0.
 """
@@ -41,19 +41,6 @@ EXPECTED: tuple[str, ...] = (
     "bench_pathclock",
 )
 
-#: Quick arguments for scripts that do not (yet) declare ``QUICK_ARGS`` or handle ``--quick``;
-#: a script's own declaration wins.  Quick outputs go under bench-out/quick/ so that they never
-#: overwrite a full run's tables.
-QUICK_FALLBACK: dict[str, str] = {
-    "bench_plan_speed": "--repeats 3",
-    "bench_sync_stats": "--seeds 2",
-    "bench_table3": "--runs 3 --iters 100 --out bench-out/quick/table3-timing",
-    "bench_reference": "--repeat 1 --ks 5,10 --sweep 2 --out bench-out/quick/results_reference.md",
-    "bench_stream_timing": "--runs 1 --cycles 2",
-    "bench_demo_series": "--runs 2 --cycle-ms 2",
-}
-
-
 @dataclass(frozen=True)
 class Benchmark:
     """One ``bench_*.py`` script and how it runs in quick mode."""
@@ -61,7 +48,7 @@ class Benchmark:
     name: str
     path: Path
     quick_args: tuple[str, ...] | None  # None: no quick mode (skipped with --quick)
-    quick_source: str  # "QUICK_ARGS", "--quick", "fallback" or "none"
+    quick_source: str  # "QUICK_ARGS", "--quick" or "none"
 
 
 def quick_mode(path: Path) -> tuple[tuple[str, ...] | None, str]:
@@ -73,7 +60,7 @@ def quick_mode(path: Path) -> tuple[tuple[str, ...] | None, str]:
         The arguments to append, or None when the script has no quick mode.
     source : str
         ``"QUICK_ARGS"`` (a module-level string literal), ``"--quick"`` (the script handles the
-        flag), ``"fallback"`` (:data:`QUICK_FALLBACK`) or ``"none"``.
+        flag) or ``"none"``.
     """
     src = path.read_text(encoding="utf-8")
     tree = ast.parse(src, filename=str(path))
@@ -92,8 +79,6 @@ def quick_mode(path: Path) -> tuple[tuple[str, ...] | None, str]:
     handles = any(isinstance(n, ast.Constant) and n.value == "--quick" for n in ast.walk(tree))
     if handles:
         return ("--quick",), "--quick"
-    if path.stem in QUICK_FALLBACK:
-        return tuple(shlex.split(QUICK_FALLBACK[path.stem])), "fallback"
     return None, "none"
 
 

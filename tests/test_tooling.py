@@ -63,7 +63,7 @@ def test_quick_mode_convention(tmp_path):
     assert ra.quick_mode(
         _bench(tmp_path, "bench_b", 'import argparse\nargparse.ArgumentParser().add_argument("--quick")')
     ) == (("--quick",), "--quick")
-    assert ra.quick_mode(_bench(tmp_path, "bench_plan_speed")) == (("--repeats", "3"), "fallback")
+    assert ra.quick_mode(_bench(tmp_path, "bench_plan_speed")) == (None, "none")  # no fallback by name
     assert ra.quick_mode(_bench(tmp_path, "bench_c")) == (None, "none")
     with pytest.raises(SystemExit, match="QUICK_ARGS must be a string literal"):
         ra.quick_mode(_bench(tmp_path, "bench_d", "QUICK_ARGS = ['--x']"))
@@ -300,3 +300,12 @@ def test_check_layout_is_quiet_on_a_clean_package(tmp_path, capsys):
     (pkg / "spline.py").write_text('"""Spline."""\nimport numpy\n')
     assert cl.main(["--root", str(pkg)]) == 0
     assert capsys.readouterr().out.strip() == "layout: 0 finding(s): none"
+
+
+def test_every_benchmark_has_a_quick_mode():
+    """CI runs ``make bench BENCH_ARGS=--quick``: a benchmark without a quick mode would be skipped unseen."""
+    ra = _run_all()
+    scripts = sorted((ROOT / "bench").glob("bench_*.py"))
+    assert len(scripts) >= 10
+    missing = [p.name for p in scripts if ra.quick_mode(p)[0] is None]
+    assert missing == []
