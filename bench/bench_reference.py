@@ -54,7 +54,7 @@ SYNC_REF = 7.4756
 PER_JOINT_REF = [7.2401, 7.1906, 6.8804, 6.8672]
 
 #: arguments of ``bench/run_all.py --quick`` (bench/README.md)
-QUICK_ARGS = "--repeat 1 --ks 5,10 --sweep 2 --out bench-out/quick/results_reference.md"
+QUICK_ARGS = "--repeat 1 --ks 5,10 --sweep 2 --landscape 2 --out bench-out/quick/results_reference.md"
 
 
 def med(xs):
@@ -157,6 +157,7 @@ def main(argv=None) -> int:
     ap.add_argument("--out", default=str(ROOT / "bench-out" / "results_reference.md"))
     ap.add_argument("--sweep", type=int, default=60, help="random 4-point tasks for the global-search check (0: skip)")
     ap.add_argument("--seed", type=int, default=1, help="seed of the random tasks")
+    ap.add_argument("--landscape", type=int, default=6, help="grid points per axis of the landscape check (0: skip)")
     ns = ap.parse_args(argv)
     R = max(1, ns.repeat)
     ks = [int(k) for k in ns.ks.split(",")]
@@ -329,7 +330,8 @@ def main(argv=None) -> int:
     )
 
     out()
-    landscape(task, out)
+    if ns.landscape > 0:
+        landscape(task, out, ns.landscape)
     if ns.sweep > 0:
         sweep(task, ns.sweep, ns.seed, out)
 
