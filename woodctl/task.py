@@ -120,6 +120,10 @@ class CanConfig:
         axis' actual position at bring-up, per joint, m or rad.
     eds : str or None
         Path of the drives' EDS file (default: the simulated drive's).
+    brake_delay_ms : int
+        The end sequence holds SWITCHED_ON (transition 5, brake engaged) this long before disable voltage, ms.
+    park : tuple of float or None
+        The joint position ``woodctl move --park`` moves to (m or rad per joint), None when not given.
     """
 
     interface: str = "virtual"
@@ -133,6 +137,8 @@ class CanConfig:
     following_error: tuple[float, ...] = ()
     start_tolerance: tuple[float, ...] = ()
     eds: str | None = None
+    brake_delay_ms: int = 100
+    park: tuple[float, ...] | None = None
 
 
 @dataclass(frozen=True)
@@ -391,7 +397,24 @@ def _parse_can(ctx: _Ctx, tbl: Any, joints: Sequence[Joint], base_dir: Path | No
         following_error=ctx.per_joint(tbl, "following_error", where, n, default_fe),
         start_tolerance=ctx.per_joint(tbl, "start_tolerance", where, n, default_tol),
         eds=eds,
+        **_parse_can_motion(ctx, tbl, joints),
     )
+
+
+def _parse_can_motion(ctx: _Ctx, tbl: Any, joints: Sequence[Joint]) -> dict[str, Any]:
+    """``can.brake_delay_ms`` (0..10000, default 100) and ``can.park`` (one position per joint, in range)."""
+    out: dict[str, Any] = {"brake_delay_ms": ctx.integer(tbl, "brake_delay_ms", "can", 100, lo=0, hi=10_000)}
+    if "park" in tbl:
+        n = len(joints)
+        v = tbl["park"]
+        ok = isinstance(v, list) and len(v) == n
+        if not ok or any(isinstance(x, bool) or not isinstance(x, (int, float)) or not math.isfinite(x) for x in v):
+            raise ctx.fail("can.park", f"must be a list of {n} numbers (one position per joint), got {_short(v)}")
+        for i, (x, j) in enumerate(zip(v, joints, strict=True)):
+            if not j.range[0] <= x <= j.range[1]:
+                raise ctx.fail(f"can.park[{i}]", f"{x!r} is outside joint {j.name}'s range {list(j.range)}")
+        out["park"] = tuple(float(x) for x in v)
+    return out
 
 
 def _parse_waypoints(

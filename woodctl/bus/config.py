@@ -95,6 +95,9 @@ class LoopTimeouts:
         Boot-up message after NMT reset; SDO response during bring-up.
     settle_min_s, settle_max_s : float
         Hold the final setpoint at least / at most this long.
+    brake_delay_s : float
+        The end sequence holds SWITCHED_ON (brake engaged, torque on) this long before disable voltage
+        (``[can] brake_delay_ms``; :mod:`woodctl.bus.brake`).
     """
 
     ride_through_s: float
@@ -110,6 +113,7 @@ class LoopTimeouts:
     sdo_s: float = 1.0
     settle_min_s: float = 0.1
     settle_max_s: float = 2.0
+    brake_delay_s: float = 0.1
 
     def cycles(self, seconds: float, cycle_s: float, at_least: int = 1) -> int:
         """``seconds`` as a whole number of cycles (rounded up, at least ``at_least``)."""

@@ -99,6 +99,8 @@ class StreamOptions:
     cycle_flag: str = "can.cycle_ms"
     log_flag: str = "--log"
     bus_kwargs: dict[str, Any] = field(default_factory=dict)
+    #: the end sequence's brake delay (SWITCHED_ON held before disable voltage), s
+    brake_delay_s: float = 0.1
 
     @property
     def nodes(self) -> tuple[int, ...]:
@@ -134,6 +136,7 @@ def options_from_task(task: Any, nodes: tuple[int, ...] | None = None, **overrid
         heartbeat_ms=c.heartbeat_ms,
         heartbeat_timeout_ms=c.heartbeat_timeout_ms,
         eds=c.eds,
+        brake_delay_s=getattr(c, "brake_delay_ms", 100) * 1e-3,
     )
     return replace(o, **{k: v for k, v in overrides.items() if v is not None})
 
@@ -190,8 +193,10 @@ def loop_timeouts(o: StreamOptions) -> LoopTimeouts:
     if o.timeouts is not None:
         return o.timeouts
     if o.ride_through_s is not None:
-        return ride_through_timeouts(o.cycle_s, o.heartbeat_ms, o.ride_through_s)
-    return strict_timeouts(o.cycle_s, o.heartbeat_ms, o.heartbeat_timeout_ms)
+        t = ride_through_timeouts(o.cycle_s, o.heartbeat_ms, o.ride_through_s)
+    else:
+        t = strict_timeouts(o.cycle_s, o.heartbeat_ms, o.heartbeat_timeout_ms)
+    return replace(t, brake_delay_s=o.brake_delay_s)
 
 
 def prepare(plan: Any, options: StreamOptions, task_bitrate: int | None = None) -> Prepared:

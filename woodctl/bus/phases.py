@@ -26,7 +26,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
-from . import cia402, stops, watchdogs
+from . import brake, cia402, stops, watchdogs
 from .cia402 import Command, State
 from .config import AxisConfig, LoopTimeouts
 from .controls import OperatorControls
@@ -171,6 +171,7 @@ class LoopLogic:
         self.tau_ring = array("d", [nan] * 5)  # path time and rate of those targets
         self.rate_ring = array("d", [nan] * 5)
         self.stop_dev = [0.0] * n  # largest |target - actual| during the stop, counts
+        self.brake_k: list[int | None] = [None] * n  # first cycle in SWITCHED_ON of the end (woodctl.bus.brake)
         self.stop_k: int | None = None
         self.path_stop_rows = 0
         self.plan_start = [0] * n
@@ -469,10 +470,10 @@ class LoopLogic:
             self._finish(k, now_ns)
 
     def _finish(self, k: int, now_ns: int) -> None:
-        self._cw_all(State.SWITCH_ON_DISABLED)
+        brake.end_step(self, k)  # transition 5, the brake delay, then disable voltage
         if (self._all_states(State.SWITCH_ON_DISABLED) and k > self.phase_k + 1) or self._elapsed(
             k
-        ) > self.to.disable_s:
+        ) > self.to.disable_s + self.to.brake_delay_s:
             self._nmt(0x80)
             self._enter(Phase.DONE, k)
 

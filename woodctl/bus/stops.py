@@ -17,7 +17,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from . import cia402
+from . import brake, cia402
 from .cia402 import Command, State
 from .faultlog import FaultKind
 from .phase import Phase
@@ -158,11 +158,12 @@ def _standing(L: Any, i: int) -> bool:
 
 
 def stop_disable(L: Any, k: int, now_ns: int) -> None:
-    """SWITCH_ON_DISABLED to every axis (FAULT reset by SDO for drives without TPDOs); then NMT pre-operational."""
-    L._cw_all(State.SWITCH_ON_DISABLED)
+    """The brake-safe end to SWITCH_ON_DISABLED (FAULT reset by SDO for drives without TPDOs); then NMT
+    pre-operational."""
+    brake.end_step(L, k)  # transition 5 (16 then 5 after a quick stop), the brake delay, disable voltage
     poll_blind(L, k, resets=True)
     done = L._all_states(State.SWITCH_ON_DISABLED) and k > L.phase_k + 1
-    if done or L._elapsed(k) > L.to.disable_s + L.to.fault_reset_s:
+    if done or L._elapsed(k) > L.to.disable_s + L.to.fault_reset_s + L.to.brake_delay_s:
         L._nmt(0x80)
         L._enter(Phase.DONE, k)
 

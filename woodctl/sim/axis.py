@@ -154,6 +154,11 @@ class Axis:
         self.sync_lost = False
         self.hb_lost = False
         self._tpdo_drop = 0
+        #: holding brake: engaged on transition 5 (torque still on); released on entering OPERATION_ENABLED
+        self.brake_engaged = True
+        #: (time s, from state, to state, velocity counts/s) of every exit from torque to no torque with the
+        #: brake released (transition 8, 9, 12, a heartbeat-loss reaction): an axis dropped onto its brake
+        self.drops: list[tuple[float, str, str, float]] = []
 
     # ------------------------------------------------------------------ values
 
@@ -302,6 +307,7 @@ class Axis:
     def _enter(self, new: State) -> None:
         old = self.state
         now = self.clock()
+        self._brake(old, new, now)
         if new is State.OPERATION_ENABLED:
             self.ramp = None
             self.halted = False
@@ -320,6 +326,16 @@ class Axis:
             self.ramp = None
             self.model.reset(self.model.position)  # other exits stop the axis at once
         self.state = new
+
+    def _brake(self, old: State, new: State, now: float) -> None:
+        """The holding brake's model: engaged by transition 5, released by enabling; record a drop."""
+        if new is State.OPERATION_ENABLED:
+            self.brake_engaged = False
+        elif old is State.OPERATION_ENABLED and new is State.SWITCHED_ON:
+            self.brake_engaged = True
+        elif old in _MOVING and new not in _MOVING and new is not State.SWITCHED_ON and not self.brake_engaged:
+            self.drops.append((now, old.name, new.name, self.model.velocity))
+            self.brake_engaged = True
 
     def _start_ramp(self, now: float) -> None:
         decel = self.settings.decel

@@ -325,6 +325,8 @@ class SimDrive:
                 "syncs": a.syncs,
                 "fault_clock_s": a.fault_clock_s,
                 "injected": [(t, i.spec()) for t, i in a.injected],
+                "brake_engaged": a.brake_engaged,
+                "drops": list(a.drops),
             }
 
     # ------------------------------------------------------------------ store hooks
