@@ -31,6 +31,7 @@ def test_refuse_plan_far_from_actual_position(rig, short_plan, short_task):
     assert out.exit_code == 2
     msg = str(out)
     assert "axis 2 (Z" in msg and "0.005" in msg and "tolerance 0.001" in msg, msg
+    assert "--move-to-start" in msg, msg                                # names the way to get there
     assert "\n" not in msg
     if states is not None:
         assert set(states.values()) == {"SWITCH_ON_DISABLED"}, states   # nothing was enabled

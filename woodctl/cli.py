@@ -26,6 +26,8 @@ COMMANDS: dict[str, str] = {
     "plot": "plot a plan (joint curves, or the Cartesian path)",
     "stream": "stream a plan to CiA 402 drives over CAN",
     "demo": "plan the paper's task and stream it to simulated drives",
+    "move": "move the axes from where they stand to a goal (point to point, jerk-limited)",
+    "jog": "jog one joint at a time by steps or continuously, with a deadman",
 }
 
 

@@ -351,14 +351,30 @@ def build_loop(
     return loop
 
 
+def read_positions(s: BusSession, prep: Prepared) -> list[int]:
+    """Position actual value 0x6064 of every drive by SDO (after bring-up, before NMT start), counts."""
+    out = []
+    for i, a in enumerate(prep.options.axes):
+        try:
+            raw = s.sdo_nodes[i].sdo.upload(0x6064, 0)
+        except Exception as exc:  # canopen's SDO errors: one line, exit 4
+            raise BusError(f"node {a.node}: reading the actual position 0x6064 by SDO failed: {exc}") from None
+        out.append(int.from_bytes(raw[:4], "little", signed=True))
+    return out
+
+
 def execute(
-    prep: Prepared, on_ready: Callable[[], None] | None = None, controls: OperatorControls | None = None
+    prep: Prepared,
+    on_ready: Callable[[], None] | None = None,
+    controls: OperatorControls | None = None,
+    replan: Callable[[list[int]], Prepared] | None = None,
 ) -> RunOutcome:
     """Open the bus, bring the drives up, stream, stop, report.
 
     ``controls``: operator commands from other threads (:class:`~woodctl.bus.controls.OperatorControls`:
     ``hold()``, ``resume()``, ``set_override(r)``, ``stop()``); SIGUSR1 toggles hold/resume.  One is made
-    when None (SIGUSR1 still works).
+    when None (SIGUSR1 still works).  ``replan``: after bring-up, called with every drive's actual position
+    (counts, by SDO) and streams the Prepared it returns instead (``woodctl move``, ``--move-to-start``).
 
     Returns
     -------
@@ -402,6 +418,9 @@ def execute(
                 if on_ready is not None:
                     on_ready()
                 rpdo_fmt = _bring_up(s, prep, sig)
+                if replan is not None:
+                    prep = replan(read_positions(s, prep))
+                    info.update(_info(prep), move=prep.plan.info.get("move"))
                 info["rpdo_format"] = rpdo_fmt
                 loop = build_loop(s, prep, sig, rpdo_fmt, controls)
                 res = loop.run(
@@ -435,7 +454,9 @@ def execute(
     if res is not None:
         _loop_info(info, res)
         if res.refusal is not None and not res.faults:
-            raise TaskError(f"start position: {res.refusal}; nothing was enabled")
+            raise TaskError(
+                f"start position: {res.refusal}; nothing was enabled (--move-to-start moves the axes there first)"
+            )
     report = build_report(prep, res, log, faults, exit_reason, info)
     report_error = None
     if o.report_path:

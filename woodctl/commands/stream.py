@@ -77,7 +77,7 @@ def ignore_usr1_until_streaming() -> None:
         signal.signal(signal.SIGUSR1, signal.SIG_IGN)
 
 
-def run_with_controls(prep: Any) -> Any:
+def run_with_controls(prep: Any, replan: Any = None) -> Any:
     """``execute`` with the operator controls: SIGUSR1, and the terminal keys and live status on a TTY."""
     from ..bus.controls import OperatorControls
     from ..bus.executor import execute
@@ -85,7 +85,18 @@ def run_with_controls(prep: Any) -> Any:
 
     controls = OperatorControls()
     with KeyControls(controls, prep.options.override):
-        return execute(prep, controls=controls)
+        return execute(prep, controls=controls, replan=replan)
+
+
+def _move_speed(text: str) -> float:
+    """``--move-speed``: a share of the limits in (0, 1]."""
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--move-speed must be a number in (0, 1], got {text!r}") from None
+    if not math.isfinite(v) or not 0.0 < v <= 1.0:
+        raise argparse.ArgumentTypeError(f"--move-speed must be a number in (0, 1], got {text!r}")
+    return v
 
 
 def _bitrate(text: str) -> int:
@@ -143,6 +154,19 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "grows to allow it). Default: the strict limits of 0x1006 x 1.5 and 0x1016",
     )
     add_operator_arguments(p)
+    p.add_argument(
+        "--move-to-start",
+        action="store_true",
+        help="first move from where the axes stand to the plan's first point (a jerk-limited point-to-point "
+        "move at --move-speed x the limits, verified exactly), then the job, without disabling in between",
+    )
+    p.add_argument(
+        "--move-speed",
+        type=_move_speed,
+        default=0.25,
+        metavar="S",
+        help="share of each joint's v/a/j limits for --move-to-start (default 0.25)",
+    )
 
 
 def load_inputs(ns: argparse.Namespace) -> tuple[Any, Any]:
@@ -256,7 +280,12 @@ def run(ns: argparse.Namespace) -> int:
     for line in summary_lines(prep):
         print(line, file=out)
     out.flush()
-    result = run_with_controls(prep)
+    replan = None
+    if getattr(ns, "move_to_start", False):
+        from .move import move_replan
+
+        replan = move_replan(task, opts, plan.pp(0.0), ns.move_speed, job=prep.plan, task_bitrate=task.can.bitrate)
+    result = run_with_controls(prep, replan=replan)
     return finish(result, "woodctl stream", out)
 
 

@@ -1,0 +1,232 @@
+"""``woodctl move TASK --to q1,...,qn | --pose P | --park [--speed S] --interface I --channel C``.
+
+Brings the drives up, reads every axis' actual position (0x6064 by SDO), plans a synchronized
+jerk-limited point-to-point move there -> goal at ``S`` x each joint's limits
+(:func:`woodctl.motion_ptp.plan_ptp`), verifies it exactly against the task (range included) and streams
+it through the executor like any plan: hold, override, the path stop and every watchdog work during it,
+and it ends with the brake-safe end sequence.  ``--pose`` is a 4x4 homogeneous pose (16 numbers,
+row-major) through the task's IK; ``--park`` the task's ``[can] park``.  :func:`move_replan` is also what
+``woodctl stream --move-to-start`` uses (the move, then the job, without disabling in between).  Exit
+codes as ``woodctl stream``; a goal or an actual position outside the range is bad input (2, nothing
+enabled).
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+from typing import Any
+
+import numpy as np
+
+from . import stream as _stream
+
+#: the default share of each joint's v/a/j limits (woodctl.motion_ptp.DEFAULT_SPEED)
+DEFAULT_SPEED = 0.25
+
+
+def _speed(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--speed must be a number in (0, 1], got {text!r}") from None
+    if not math.isfinite(v) or not 0.0 < v <= 1.0:
+        raise argparse.ArgumentTypeError(f"--speed must be a number in (0, 1], got {text!r}")
+    return v
+
+
+def _numbers(text: str, flag: str) -> list[float]:
+    try:
+        vals = [float(x) for x in text.split(",")]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{flag} must be comma-separated numbers, got {text!r}") from None
+    if not vals or not all(math.isfinite(v) for v in vals):
+        raise argparse.ArgumentTypeError(f"{flag} must be finite numbers, got {text!r}")
+    return vals
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    """Flags of ``woodctl move``."""
+    p.add_argument("task", metavar="TASK", help="task file (limits, ranges, [can] settings, park)")
+    goal = p.add_mutually_exclusive_group(required=True)
+    goal.add_argument("--to", type=lambda t: _numbers(t, "--to"), metavar="Q", help="joint goal q1,...,qn (m, rad)")
+    goal.add_argument(
+        "--pose", type=lambda t: _numbers(t, "--pose"), metavar="P", help="4x4 pose, 16 numbers row-major (IK)"
+    )
+    goal.add_argument("--park", action="store_true", help="move to the task's [can] park position")
+    p.add_argument(
+        "--speed", type=_speed, default=DEFAULT_SPEED, metavar="S", help="share of each joint's v/a/j limits (0.25)"
+    )
+    p.add_argument("--interface", required=True, help="python-can interface: socketcan, localcan, ...")
+    p.add_argument("--channel", required=True, help="python-can channel, e.g. vcan0")
+    p.add_argument("--bitrate", type=_stream._bitrate, default=None, help="bus bit rate for the load check (0: none)")
+    p.add_argument("--nodes", type=_stream._nodes, default=None, help="node id per joint (default: the task's)")
+    p.add_argument("--cycle-ms", type=_stream._cycle_ms, default=None, help="cycle period, ms (default: the task's)")
+    p.add_argument("--log", default=None, metavar="FILE", help="frame log, .blf or .asc")
+    p.add_argument("--report", default=None, metavar="FILE", help="metrics report, JSON")
+    p.add_argument("--dry-run", action="store_true", help="check the goal and the bus settings; open no bus")
+    p.add_argument("--no-realtime", action="store_true", help="do not ask for SCHED_FIFO / CPU affinity")
+    p.add_argument(
+        "--ride-through-ms", type=_stream._ride_ms, default=None, metavar="MS", help="as woodctl stream"
+    )
+    _stream.add_operator_arguments(p)
+
+
+def goal_of(ns: argparse.Namespace, task: Any) -> np.ndarray:
+    """The joint goal from ``--to``, ``--pose`` (IK) or ``--park``; TaskError / UsageError (exit 2) otherwise."""
+    from ..errors import UsageError
+    from ..robot import ik_woodworking
+
+    J = task.n_joints
+    if ns.park:
+        if task.can.park is None:
+            raise UsageError(f"--park: {task.source} has no [can] park position")
+        q = np.asarray(task.can.park, float)
+    elif ns.pose is not None:
+        if len(ns.pose) != 16:
+            raise UsageError(f"--pose: needs 16 numbers (a 4x4 matrix, row-major), got {len(ns.pose)}")
+        q = ik_woodworking(
+            np.asarray(ns.pose, float).reshape(4, 4),
+            list(task.chain),
+            task.base_offset,
+            task.tool_offset,
+            [j.range for j in task.joints],
+            label="--pose",
+        )
+    else:
+        if len(ns.to) != J:
+            raise UsageError(f"--to: the task has {J} joints, got {len(ns.to)} values")
+        q = np.asarray(ns.to, float)
+    for i, j in enumerate(task.joints):
+        if not j.range[0] <= q[i] <= j.range[1]:
+            flag = "--park" if ns.park else ("--pose" if ns.pose is not None else "--to")
+            raise UsageError(f"{flag}: joint {j.name} = {q[i]:.6g} is outside its range [{j.range[0]:g}, {j.range[1]:g}]")
+    return q
+
+
+def concat(move: Any, job: Any) -> Any:
+    """The move followed by the job as one plan (pieces padded to the larger degree); both at rest at the seam."""
+    from ..errors import TaskError
+    from ..spline import PiecewisePolynomial
+    from ..trajectory import Plan
+
+    v0, a0 = job.pp(0.0, 1), job.pp(0.0, 2)
+    if np.abs(v0).max() > 1e-9 or np.abs(a0).max() > 1e-9:
+        raise TaskError(f"{job.source}: --move-to-start needs a plan that starts at rest (v, a = 0)")
+    K = max(move.pp.coeffs.shape[2], job.pp.coeffs.shape[2])
+    pad = [np.pad(c, ((0, 0), (0, 0), (0, K - c.shape[2]))) for c in (move.pp.coeffs, job.pp.coeffs)]
+    Tm = move.total_time
+    breaks = np.concatenate([move.pp.breaks, Tm + job.pp.breaks[1:] - job.pp.breaks[0]])
+    return Plan(
+        pp=PiecewisePolynomial(breaks, np.concatenate(pad, axis=1)),
+        joints=job.joints,
+        waypoints=np.vstack([move.waypoints[:1], job.waypoints]),
+        waypoint_times=np.concatenate([[0.0], Tm + job.waypoint_times]),
+        method=job.method,
+        mode=job.mode,
+        info={**job.info, "move": move.info["move"]},
+        source=job.source,
+    )
+
+
+def move_replan(
+    task: Any, opts: Any, goal: Any, speed: float, job: Any = None, task_bitrate: int | None = None
+) -> Any:
+    """The executor's ``replan``: actual counts -> the move (then ``job``) prepared; ``info["move"]`` describes it."""
+    from ..bus.executor import prepare
+    from ..motion_ptp import plan_ptp
+    from ..trajectory import limits_of
+
+    joints = job.joints if job is not None else limits_of(task.joints)
+
+    def replan(counts: list[int]) -> Any:
+        q0 = [c / a.counts_per_unit for c, a in zip(counts, opts.axes, strict=True)]
+        move = plan_ptp(q0, list(goal), joints, speed=speed, source="move")
+        rep = move.verify()
+        move.info["move"] = {
+            "from": q0,
+            "to": [float(x) for x in goal],
+            "speed": speed,
+            "duration_s": move.total_time,
+            "limits": move.info["ptp"]["limits"],
+            "peaks": rep.peaks.tolist(),
+            "ruckig_duration_s": move.info["ptp"]["ruckig_duration_s"],
+        }
+        plan = concat(move, job) if job is not None else move
+        return prepare(plan, opts, task_bitrate=task_bitrate)
+
+    return replan
+
+
+def options(ns: argparse.Namespace, task: Any) -> Any:
+    """StreamOptions from the flags (as ``woodctl stream``)."""
+    from ..bus.config import ride_through_heartbeat_ms
+    from ..bus.executor import options_from_task
+
+    cycle_s = task.can.cycle_ms * 1e-3 if ns.cycle_ms is None else ns.cycle_ms * 1e-3
+    ride = None if ns.ride_through_ms is None else ns.ride_through_ms * 1e-3
+    hbt = (
+        None
+        if ride is None
+        else max(task.can.heartbeat_timeout_ms, ride_through_heartbeat_ms(task.can.heartbeat_ms, cycle_s, ride))
+    )
+    return options_from_task(
+        task,
+        nodes=ns.nodes,
+        interface=ns.interface,
+        channel=ns.channel,
+        bitrate=ns.bitrate,
+        cycle_s=cycle_s,
+        cycle_flag="--cycle-ms" if ns.cycle_ms is not None else None,
+        log_path=ns.log,
+        report_path=ns.report,
+        realtime=not ns.no_realtime,
+        ride_through_s=ride,
+        heartbeat_timeout_ms=hbt,
+        override=ns.override,
+    )
+
+
+def run(ns: argparse.Namespace) -> int:
+    """Entry point of ``woodctl move``."""
+    _stream.ignore_usr1_until_streaming()
+    _stream.check_outputs(ns)
+    from ..bus.executor import prepare
+    from ..motion_ptp import plan_ptp
+    from ..task import load_task
+    from ..trajectory import limits_of
+
+    task = load_task(ns.task)
+    goal = goal_of(ns, task)
+    opts = options(ns, task)
+    _stream.check_eds(opts)
+    # every bus-free check on a standstill at the goal (the move itself is planned from the actual positions)
+    prep = prepare(plan_ptp(goal, goal, limits_of(task.joints), ns.speed), opts, task_bitrate=task.can.bitrate)
+    out = sys.stdout
+    goal_text = ", ".join(f"{x:.6g}" for x in goal)
+    if ns.dry_run:
+        print(f"dry run: move to {goal_text} at {ns.speed:g} x the limits on {ns.interface} {ns.channel} "
+              "(no bus opened; the move is planned from the actual positions once read)", file=out)
+        for line in prep.bringup_lines():
+            print("  " + line, file=out)
+        return 0
+    print(f"move: to {goal_text} at {ns.speed:g} x the limits, planned from the actual positions", file=out)
+    out.flush()
+    replan = move_replan(task, opts, goal, ns.speed, task_bitrate=task.can.bitrate)
+    result = _stream.run_with_controls(prep, replan=replan)
+    print_move(result.report, out)
+    return _stream.finish(result, "woodctl move", out)
+
+
+def print_move(report: dict, out: Any = sys.stdout) -> None:
+    """One line: where the move started, its duration and its exact peaks against speed x limits."""
+    m = report.get("info", {}).get("move")
+    if not m:
+        return
+    ratio = np.asarray(m["peaks"]) / np.asarray(m["limits"])
+    print(
+        f"move: from {', '.join(f'{x:.6g}' for x in m['from'])} in {m['duration_s']:.4g} s; exact peak / "
+        f"(speed x limit) v {ratio[:, 0].max():.4f}, a {ratio[:, 1].max():.4f}, j {ratio[:, 2].max():.4f}",
+        file=out,
+    )
