@@ -154,6 +154,8 @@ class Prepared:
     timeouts: LoopTimeouts
     clock: PathClock | None = None
     sampler: PathSampler | None = None
+    #: a setpoint source of its own for the STREAM phase (the jog: woodctl.bus.jog.Jog), else None
+    source: Any = None
 
     @property
     def names(self) -> list[str]:
@@ -319,7 +321,9 @@ def _release_drives(s: BusSession) -> None:
 
 
 def setpoint_source(prep: Prepared) -> TableSetpoints:
-    """The STREAM phase's setpoints: through a fresh copy of the path clock, or the plain table."""
+    """The STREAM phase's setpoints: the Prepared's own source, through the path clock, or the plain table."""
+    if prep.source is not None:
+        return prep.source
     if prep.clock is not None and prep.sampler is not None:
         return PathSetpoints(prep.table, prep.clock, prep.sampler)
     return TableSetpoints(prep.table)
