@@ -17,7 +17,8 @@ import time
 import numpy as np
 import pytest
 
-from _hil import PY, ROOT, SHORT_TASK, assert_log_complete, cycle_s, rig_heartbeat_timeout_ms, start_drives_process
+from _hil import PY, SHORT_TASK, assert_log_complete, cycle_s
+from _hil_motion import RIDE_FLAG, RIDE_S, drives, env
 
 from woodctl.bus import cia402
 from woodctl.bus.brake import end_sequence_problems
@@ -53,20 +54,17 @@ def _check_move(report, task, goal, start, speed, whole_run_is_the_move=True):
         assert j["max_est_velocity"] <= 1.1 * v, (j, v)          # what the drives did, not only the plan
 
 
-def _env():
-    env = dict(os.environ)
-    env["PYTHONPATH"] = str(ROOT) + os.pathsep + env.get("PYTHONPATH", "")
-    return env
 
 
 
 
 def _drives_on(task, channel, initial):
-    return start_drives_process("localcan", task, cycle_s(2.0), initial=initial, channel=channel)
+    return drives(task, cycle_s(2.0), initial, channel)
 
 
 def test_move_to_from_random_positions_in_process(short_task, tmp_path):
     """The Python API: execute with the move's replan; final position = the goal, peaks <= speed x limits."""
+    from woodctl.bus.config import ride_through_heartbeat_ms
     from woodctl.bus.executor import execute, options_from_task, prepare
     from woodctl.commands.move import move_replan
     from woodctl.motion_ptp import plan_ptp
@@ -75,8 +73,8 @@ def test_move_to_from_random_positions_in_process(short_task, tmp_path):
     goal = [0.75, 1.15, 3.0, 0.1]
     init = _initial(task, goal, seed=18)
     opts = options_from_task(task, interface="localcan", channel=f"mv-{os.getpid()}-{time.time_ns()}", bitrate=0,
-                             cycle_s=cyc, log_path=str(tmp_path / "frames.blf"), ride_through_s=0.1,
-                             heartbeat_timeout_ms=rig_heartbeat_timeout_ms(task, cyc))
+                             cycle_s=cyc, log_path=str(tmp_path / "frames.blf"), ride_through_s=RIDE_S,
+                             heartbeat_timeout_ms=ride_through_heartbeat_ms(task.can.heartbeat_ms, cyc, RIDE_S))
     prep = prepare(plan_ptp(goal, goal, limits_of(task.joints), speed), opts)
     with _drives_on(task, opts.channel, init):
         out = execute(prep, replan=move_replan(task, opts, goal, speed))
@@ -103,9 +101,9 @@ def test_cli_move_park(short_task, tmp_path):
     with _drives_on(task, chan, init):
         rep, log = tmp_path / "report.json", tmp_path / "frames.blf"
         p = subprocess.run([PY, "-m", "woodctl.cli", "move", str(task_path), "--park", "--interface", "localcan",
-                            "--channel", chan, "--bitrate", "0", "--no-realtime", "--ride-through-ms", "100",
+                            "--channel", chan, "--bitrate", "0", *RIDE_FLAG,
                             "--log", str(log), "--report", str(rep)],
-                           capture_output=True, text=True, timeout=120, env=_env())
+                           capture_output=True, text=True, timeout=120, env=env())
     assert p.returncode == 0, p.stderr
     assert "move: from" in p.stdout and "exact peak / (speed x limit)" in p.stdout, p.stdout
     r = json.loads(rep.read_text())
@@ -126,12 +124,12 @@ def test_cli_stream_move_to_start_then_the_job(short_task, short_plan, tmp_path)
     init = _initial(task, start, seed=2026)
     chan = f"mvs-{os.getpid()}-{time.time_ns()}"
     base = [PY, "-m", "woodctl.cli", "stream", str(plan_path), "--task", str(SHORT_TASK), "--interface", "localcan",
-            "--channel", chan, "--bitrate", "0", "--no-realtime", "--ride-through-ms", "100"]
+            "--channel", chan, "--bitrate", "0", *RIDE_FLAG]
     with _drives_on(task, chan, init):
-        refused = subprocess.run(base, capture_output=True, text=True, timeout=120, env=_env())
+        refused = subprocess.run(base, capture_output=True, text=True, timeout=120, env=env())
         rep, log = tmp_path / "report.json", tmp_path / "frames.blf"
         p = subprocess.run(base + ["--move-to-start", "--log", str(log), "--report", str(rep)],
-                           capture_output=True, text=True, timeout=120, env=_env())
+                           capture_output=True, text=True, timeout=120, env=env())
     assert refused.returncode == 2 and "--move-to-start" in refused.stderr, refused.stderr
     assert len(refused.stderr.strip().splitlines()) == 1
     assert p.returncode == 0, p.stderr

@@ -20,7 +20,8 @@ from __future__ import annotations
 
 import collections
 import math
-from collections.abc import Sequence
+import time
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 __all__ = ["Jog", "JogAxis", "DEADMAN_S", "END_MARGIN", "STEPS", "jog_velocity"]
@@ -67,21 +68,33 @@ class Jog:
     axes : sequence of JogAxis
     cycle_s : float
     deadman_s : float
-        A continuous jog stops this long after its last key event.
+        A continuous jog stops this long after its last key event: in cycles, and in ``clock`` time (the
+        first of the two; missed cycles do not stretch it).
+    clock : callable
+        Monotonic time, s (the key events are stamped with it).
     """
 
     def __init__(
-        self, start_counts: Sequence[int], axes: Sequence[JogAxis], cycle_s: float, deadman_s: float = DEADMAN_S
+        self,
+        start_counts: Sequence[int],
+        axes: Sequence[JogAxis],
+        cycle_s: float,
+        deadman_s: float = DEADMAN_S,
+        clock: Callable[[], float] = time.monotonic,
     ):
         self.axes = list(axes)
         self.n_axes = len(self.axes)
         self.n_rows = 1
         self.dt = float(cycle_s)
         self.deadman_cycles = max(1, math.ceil(deadman_s / cycle_s - 1e-9))
+        self.deadman_s = float(deadman_s)
+        self.clock = clock
+        self.key_t = [-math.inf] * len(axes)
+        self.now = 0.0
         self.p = [c / a.counts_per_unit for c, a in zip(start_counts, self.axes, strict=True)]
         self.v = [0.0] * self.n_axes
         self.counts = [int(c) for c in start_counts]
-        self.commands: collections.deque[tuple[str, float]] = collections.deque()
+        self.commands: collections.deque[tuple[str, float, float]] = collections.deque()
         self.selected = 0
         self.goal: list[float | None] = [None] * self.n_axes
         self.sign = [0.0] * self.n_axes
@@ -94,23 +107,23 @@ class Jog:
     # ------------------------------------------------------------------ commands (any thread)
     def select(self, i: int) -> None:
         """Jog joint ``i`` (0-based) from now on."""
-        self.commands.append(("select", float(i)))
+        self.commands.append(("select", float(i), 0.0))
 
     def step(self, delta: float) -> None:
         """Move the selected joint by ``delta`` (m or rad), stopping at the range end."""
-        self.commands.append(("step", float(delta)))
+        self.commands.append(("step", float(delta), 0.0))
 
     def press(self, sign: float) -> None:
         """One key event of a continuous jog of the selected joint (+1 or -1)."""
-        self.commands.append(("press", math.copysign(1.0, sign)))
+        self.commands.append(("press", math.copysign(1.0, sign), self.clock()))
 
     def stop(self) -> None:
         """Ramp every axis to standstill."""
-        self.commands.append(("stop", 0.0))
+        self.commands.append(("stop", 0.0, 0.0))
 
     def quit(self) -> None:
         """Ramp to standstill, then end the jog (the brake-safe end follows)."""
-        self.commands.append(("quit", 0.0))
+        self.commands.append(("quit", 0.0, 0.0))
 
     @property
     def moving(self) -> bool:
@@ -134,6 +147,7 @@ class Jog:
     def advance(self, out: list[int]) -> bool:
         """One cycle: take the commands, step every axis, write the counts; False once quit and still."""
         self.k += 1
+        self.now = self.clock()
         while self.commands:
             self._apply(*self.commands.popleft())
         for i, ax in enumerate(self.axes):
@@ -141,7 +155,7 @@ class Jog:
             out[i] = self.counts[i]
         return not (self.quitting and not self.moving)
 
-    def _apply(self, cmd: str, value: float) -> None:
+    def _apply(self, cmd: str, value: float, t: float) -> None:
         i = self.selected
         if cmd == "select" and 0 <= int(value) < self.n_axes:
             self.sign[i], self.goal[i] = 0.0, None
@@ -152,7 +166,7 @@ class Jog:
             self.goal[i] = min(max(base + value, ax.lo + m), ax.hi - m)
             self.sign[i] = 0.0
         elif cmd == "press" and not self.quitting:
-            self.sign[i], self.goal[i], self.key_k[i] = value, None, self.k
+            self.sign[i], self.goal[i], self.key_k[i], self.key_t[i] = value, None, self.k, t
         elif cmd in ("stop", "quit"):
             self.sign = [0.0] * self.n_axes
             self.goal = [None] * self.n_axes
@@ -169,7 +183,11 @@ class Jog:
         if g is not None:
             want = math.copysign(ax.v_jog, g - p) if abs(g - p) > 0.5 * one else 0.0
             U, L = (min(U, g), L) if g >= p else (U, max(L, g))
-        elif self.sign[i] and self.k - self.key_k[i] < self.deadman_cycles:
+        elif (
+            self.sign[i]
+            and self.k - self.key_k[i] < self.deadman_cycles
+            and self.now - self.key_t[i] < self.deadman_s
+        ):
             want = self.sign[i] * ax.v_jog
         v2 = jog_velocity(p, v, want, U, L, ax.v_jog, ax.a_jog, self.dt)
         if g is not None and v2 == 0.0 and v == 0.0 and abs(g - p) <= 0.5 * one:
