@@ -9,6 +9,7 @@ a_max, j_max or 10 a_max) against its exact peaks (polynomial roots, in the repo
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import subprocess
@@ -66,7 +67,7 @@ def test_move_to_from_random_positions_in_process(short_task, tmp_path):
     """The Python API: execute with the move's replan; final position = the goal, peaks <= speed x limits."""
     from woodctl.bus.config import ride_through_heartbeat_ms
     from woodctl.bus.executor import execute, options_from_task, prepare
-    from woodctl.commands.move import move_replan
+    from woodctl.commands._ptp import move_replan
     from woodctl.motion_ptp import plan_ptp
     from woodctl.trajectory import limits_of
     task, cyc, speed = short_task, cycle_s(2.0), 0.5
@@ -77,7 +78,7 @@ def test_move_to_from_random_positions_in_process(short_task, tmp_path):
                              heartbeat_timeout_ms=ride_through_heartbeat_ms(task.can.heartbeat_ms, cyc, RIDE_S))
     prep = prepare(plan_ptp(goal, goal, limits_of(task.joints), speed), opts)
     with _drives_on(task, opts.channel, init):
-        out = execute(prep, replan=move_replan(task, opts, goal, speed))
+        out = execute(dataclasses.replace(prep, replan=move_replan(task, opts, goal, speed)))
     r = out.report
     assert out.exit_code == 0 and r["exit_reason"] == "completed", r["faults"]
     _check_move(r, task, goal, init, speed)

@@ -133,8 +133,9 @@ def plan_ptp(
         for i, jt in enumerate(joints):
             lo, hi = jt.range if jt.range is not None else (-np.inf, np.inf)
             if not lo <= q[i] <= hi:
-                raise UsageError(f"{source}: {name} joint {i + 1} ({jt.name}) = {q[i]:.6g} is outside its range "
-                                 f"[{lo:g}, {hi:g}]")
+                raise UsageError(
+                    f"{source}: {name} joint {i + 1} ({jt.name}) = {q[i]:.6g} is outside its range [{lo:g}, {hi:g}]"
+                )
     lim = ptp_limits(joints, speed)
     otg, inp, tr = ruckig.Ruckig(J), ruckig.InputParameter(J), ruckig.Trajectory(J)
     inp.current_position, inp.target_position = q0.tolist(), q1.tolist()

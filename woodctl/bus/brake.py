@@ -106,6 +106,8 @@ def end_sequence_problems(frames: Iterable[Any], nodes: Iterable[int], brake_del
         if not on:
             out.append(f"node {n}: switched off without a SWITCHED_ON statusword (transition 5) before")
         elif t_off - on[0] < brake_delay_s - 1e-3:
-            out.append(f"node {n}: switched off {1e3 * (t_off - on[0]):.1f} ms after SWITCHED_ON, brake delay "
-                       f"{1e3 * brake_delay_s:g} ms")
+            out.append(
+                f"node {n}: switched off {1e3 * (t_off - on[0]):.1f} ms after SWITCHED_ON, brake delay "
+                f"{1e3 * brake_delay_s:g} ms"
+            )
     return out

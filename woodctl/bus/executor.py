@@ -156,6 +156,9 @@ class Prepared:
     sampler: PathSampler | None = None
     #: a setpoint source of its own for the STREAM phase (the jog: woodctl.bus.jog.Jog), else None
     source: Any = None
+    #: after bring-up, called with every drive's actual position (counts, by SDO); the Prepared it returns
+    #: is streamed instead (``woodctl move``, ``--move-to-start``, ``woodctl jog``); None: this one
+    replan: Callable[[list[int]], Prepared] | None = None
 
     @property
     def names(self) -> list[str]:
@@ -367,18 +370,23 @@ def read_positions(s: BusSession, prep: Prepared) -> list[int]:
     return out
 
 
+def _replanned(s: BusSession, prep: Prepared, info: dict[str, Any]) -> Prepared:
+    """``prep.replan`` applied to the actual positions (the same Prepared without one)."""
+    if prep.replan is None:
+        return prep
+    prep = prep.replan(read_positions(s, prep))
+    info.update(_info(prep), move=prep.plan.info.get("move"))
+    return prep
+
+
 def execute(
-    prep: Prepared,
-    on_ready: Callable[[], None] | None = None,
-    controls: OperatorControls | None = None,
-    replan: Callable[[list[int]], Prepared] | None = None,
+    prep: Prepared, on_ready: Callable[[], None] | None = None, controls: OperatorControls | None = None
 ) -> RunOutcome:
     """Open the bus, bring the drives up, stream, stop, report.
 
     ``controls``: operator commands from other threads (:class:`~woodctl.bus.controls.OperatorControls`:
     ``hold()``, ``resume()``, ``set_override(r)``, ``stop()``); SIGUSR1 toggles hold/resume.  One is made
-    when None (SIGUSR1 still works).  ``replan``: after bring-up, called with every drive's actual position
-    (counts, by SDO) and streams the Prepared it returns instead (``woodctl move``, ``--move-to-start``).
+    when None (SIGUSR1 still works).
 
     Returns
     -------
@@ -422,9 +430,7 @@ def execute(
                 if on_ready is not None:
                     on_ready()
                 rpdo_fmt = _bring_up(s, prep, sig)
-                if replan is not None:
-                    prep = replan(read_positions(s, prep))
-                    info.update(_info(prep), move=prep.plan.info.get("move"))
+                prep = _replanned(s, prep, info)
                 info["rpdo_format"] = rpdo_fmt
                 loop = build_loop(s, prep, sig, rpdo_fmt, controls)
                 res = loop.run(

@@ -162,7 +162,8 @@ class Jog:
             self.selected = int(value)
         elif cmd == "step" and not self.quitting:
             ax, m = self.axes[i], self.margin[i]
-            base = self.goal[i] if self.goal[i] is not None else self.p[i]
+            g0 = self.goal[i]
+            base = g0 if g0 is not None else self.p[i]
             self.goal[i] = min(max(base + value, ax.lo + m), ax.hi - m)
             self.sign[i] = 0.0
         elif cmd == "press" and not self.quitting:
@@ -184,9 +185,7 @@ class Jog:
             want = math.copysign(ax.v_jog, g - p) if abs(g - p) > 0.5 * one else 0.0
             U, L = (min(U, g), L) if g >= p else (U, max(L, g))
         elif (
-            self.sign[i]
-            and self.k - self.key_k[i] < self.deadman_cycles
-            and self.now - self.key_t[i] < self.deadman_s
+            self.sign[i] and self.k - self.key_k[i] < self.deadman_cycles and self.now - self.key_t[i] < self.deadman_s
         ):
             want = self.sign[i] * ax.v_jog
         v2 = jog_velocity(p, v, want, U, L, ax.v_jog, ax.a_jog, self.dt)

@@ -17,6 +17,7 @@ import sys
 import threading
 import time
 from dataclasses import replace
+from pathlib import Path
 from typing import Any
 
 from . import move as _move
@@ -147,7 +148,7 @@ def run(ns: argparse.Namespace) -> int:
     if ns.script is not None or not sys.stdin.isatty():
         name = ns.script if ns.script not in (None, "-") else "<stdin>"
         try:
-            text = sys.stdin.read() if name == "<stdin>" else open(ns.script, encoding="utf-8").read()
+            text = sys.stdin.read() if name == "<stdin>" else Path(ns.script).read_text(encoding="utf-8")
         except OSError as exc:
             raise UsageError(f"--script: cannot read {ns.script}: {exc.strerror}") from None
         commands = parse_script(text, task.n_joints, name)
@@ -164,7 +165,7 @@ def run(ns: argparse.Namespace) -> int:
     q = [0.5 * (j.range[0] + j.range[1]) for j in task.joints]  # bus-free checks on a standstill
     prep = prepare(plan_ptp(q, q, limits_of(task.joints), ns.speed), opts, task_bitrate=task.can.bitrate)
     try:
-        result = execute(prep, replan=jog_replan(task, opts, ns.speed, ns.deadman_ms * 1e-3, holder))
+        result = execute(replace(prep, replan=jog_replan(task, opts, ns.speed, ns.deadman_ms * 1e-3, holder)))
     finally:
         stop.set()
     jog = holder.get("jog")

@@ -5,8 +5,8 @@ jerk-limited point-to-point move there -> goal at ``S`` x each joint's limits
 (:func:`woodctl.motion_ptp.plan_ptp`), verifies it exactly against the task (range included) and streams
 it through the executor like any plan: hold, override, the path stop and every watchdog work during it,
 and it ends with the brake-safe end sequence.  ``--pose`` is a 4x4 homogeneous pose (16 numbers,
-row-major) through the task's IK; ``--park`` the task's ``[can] park``.  :func:`move_replan` is also what
-``woodctl stream --move-to-start`` uses (the move, then the job, without disabling in between).  Exit
+row-major) through the task's IK; ``--park`` the task's ``[can] park``.  :func:`._ptp.move_replan` is also
+what ``woodctl stream --move-to-start`` uses (the move, then the job, without disabling in between).  Exit
 codes as ``woodctl stream``; a goal or an actual position outside the range is bad input (2, nothing
 enabled).
 """
@@ -21,6 +21,7 @@ from typing import Any
 import numpy as np
 
 from . import stream as _stream
+from ._ptp import move_replan
 
 #: the default share of each joint's v/a/j limits (woodctl.motion_ptp.DEFAULT_SPEED)
 DEFAULT_SPEED = 0.25
@@ -67,9 +68,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--report", default=None, metavar="FILE", help="metrics report, JSON")
     p.add_argument("--dry-run", action="store_true", help="check the goal and the bus settings; open no bus")
     p.add_argument("--no-realtime", action="store_true", help="do not ask for SCHED_FIFO / CPU affinity")
-    p.add_argument(
-        "--ride-through-ms", type=_stream._ride_ms, default=None, metavar="MS", help="as woodctl stream"
-    )
+    p.add_argument("--ride-through-ms", type=_stream._ride_ms, default=None, metavar="MS", help="as woodctl stream")
     _stream.add_operator_arguments(p)
 
 
@@ -101,62 +100,10 @@ def goal_of(ns: argparse.Namespace, task: Any) -> np.ndarray:
     for i, j in enumerate(task.joints):
         if not j.range[0] <= q[i] <= j.range[1]:
             flag = "--park" if ns.park else ("--pose" if ns.pose is not None else "--to")
-            raise UsageError(f"{flag}: joint {j.name} = {q[i]:.6g} is outside its range [{j.range[0]:g}, {j.range[1]:g}]")
+            raise UsageError(
+                f"{flag}: joint {j.name} = {q[i]:.6g} is outside its range [{j.range[0]:g}, {j.range[1]:g}]"
+            )
     return q
-
-
-def concat(move: Any, job: Any) -> Any:
-    """The move followed by the job as one plan (pieces padded to the larger degree); both at rest at the seam."""
-    from ..errors import TaskError
-    from ..spline import PiecewisePolynomial
-    from ..trajectory import Plan
-
-    v0, a0 = job.pp(0.0, 1), job.pp(0.0, 2)
-    if np.abs(v0).max() > 1e-9 or np.abs(a0).max() > 1e-9:
-        raise TaskError(f"{job.source}: --move-to-start needs a plan that starts at rest (v, a = 0)")
-    K = max(move.pp.coeffs.shape[2], job.pp.coeffs.shape[2])
-    pad = [np.pad(c, ((0, 0), (0, 0), (0, K - c.shape[2]))) for c in (move.pp.coeffs, job.pp.coeffs)]
-    Tm = move.total_time
-    breaks = np.concatenate([move.pp.breaks, Tm + job.pp.breaks[1:] - job.pp.breaks[0]])
-    return Plan(
-        pp=PiecewisePolynomial(breaks, np.concatenate(pad, axis=1)),
-        joints=job.joints,
-        waypoints=np.vstack([move.waypoints[:1], job.waypoints]),
-        waypoint_times=np.concatenate([[0.0], Tm + job.waypoint_times]),
-        method=job.method,
-        mode=job.mode,
-        info={**job.info, "move": move.info["move"]},
-        source=job.source,
-    )
-
-
-def move_replan(
-    task: Any, opts: Any, goal: Any, speed: float, job: Any = None, task_bitrate: int | None = None
-) -> Any:
-    """The executor's ``replan``: actual counts -> the move (then ``job``) prepared; ``info["move"]`` describes it."""
-    from ..bus.executor import prepare
-    from ..motion_ptp import plan_ptp
-    from ..trajectory import limits_of
-
-    joints = job.joints if job is not None else limits_of(task.joints)
-
-    def replan(counts: list[int]) -> Any:
-        q0 = [c / a.counts_per_unit for c, a in zip(counts, opts.axes, strict=True)]
-        move = plan_ptp(q0, list(goal), joints, speed=speed, source="move")
-        rep = move.verify()
-        move.info["move"] = {
-            "from": q0,
-            "to": [float(x) for x in goal],
-            "speed": speed,
-            "duration_s": move.total_time,
-            "limits": move.info["ptp"]["limits"],
-            "peaks": rep.peaks.tolist(),
-            "ruckig_duration_s": move.info["ptp"]["ruckig_duration_s"],
-        }
-        plan = concat(move, job) if job is not None else move
-        return prepare(plan, opts, task_bitrate=task_bitrate)
-
-    return replan
 
 
 def options(ns: argparse.Namespace, task: Any) -> Any:
@@ -202,12 +149,17 @@ def run(ns: argparse.Namespace) -> int:
     opts = options(ns, task)
     _stream.check_eds(opts)
     # every bus-free check on a standstill at the goal (the move itself is planned from the actual positions)
-    prep = prepare(plan_ptp(goal, goal, limits_of(task.joints), ns.speed), opts, task_bitrate=task.can.bitrate)
+    prep = prepare(
+        plan_ptp(list(goal), list(goal), limits_of(task.joints), ns.speed), opts, task_bitrate=task.can.bitrate
+    )
     out = sys.stdout
     goal_text = ", ".join(f"{x:.6g}" for x in goal)
     if ns.dry_run:
-        print(f"dry run: move to {goal_text} at {ns.speed:g} x the limits on {ns.interface} {ns.channel} "
-              "(no bus opened; the move is planned from the actual positions once read)", file=out)
+        print(
+            f"dry run: move to {goal_text} at {ns.speed:g} x the limits on {ns.interface} {ns.channel} "
+            "(no bus opened; the move is planned from the actual positions once read)",
+            file=out,
+        )
         for line in prep.bringup_lines():
             print("  " + line, file=out)
         return 0

@@ -78,14 +78,17 @@ def ignore_usr1_until_streaming() -> None:
 
 
 def run_with_controls(prep: Any, replan: Any = None) -> Any:
-    """``execute`` with the operator controls: SIGUSR1, and the terminal keys and live status on a TTY."""
+    """``execute`` with the operator controls: SIGUSR1, and the terminal keys and live status on a TTY;
+    ``replan`` (see :class:`~woodctl.bus.executor.Prepared`) plans from the actual positions."""
+    import dataclasses
+
     from ..bus.controls import OperatorControls
     from ..bus.executor import execute
     from ..bus.terminal import KeyControls
 
     controls = OperatorControls()
     with KeyControls(controls, prep.options.override):
-        return execute(prep, controls=controls, replan=replan)
+        return execute(dataclasses.replace(prep, replan=replan), controls=controls)
 
 
 def _move_speed(text: str) -> float:
@@ -282,7 +285,7 @@ def run(ns: argparse.Namespace) -> int:
     out.flush()
     replan = None
     if getattr(ns, "move_to_start", False):
-        from .move import move_replan
+        from ._ptp import move_replan
 
         replan = move_replan(task, opts, plan.pp(0.0), ns.move_speed, job=prep.plan, task_bitrate=task.can.bitrate)
     result = run_with_controls(prep, replan=replan)
