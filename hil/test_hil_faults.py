@@ -133,11 +133,15 @@ def _rpdo_controlwords(frames, report) -> dict:
 
 
 def _check_path_stop(frames, report) -> None:
-    """A stop along the path: no QUICK_STOP ever sent, every drive disabled, within the clock's bound."""
+    """A stop along the path: no QUICK_STOP ever sent, every drive disabled (transition 5 and the brake delay
+    first), within the clock's bound."""
     from woodctl.bus import cia402
+    from woodctl.bus.brake import end_sequence_problems
     qs = cia402.CONTROLWORD[cia402.Command.QUICK_STOP]
     for node, cws in _rpdo_controlwords(frames, report).items():
         assert qs not in cws, node
+    info = report["info"]
+    assert end_sequence_problems(frames, info["nodes"], info["timeouts"]["brake_delay_s"]) == []
     assert all(j["final_state"] == "SWITCH_ON_DISABLED" for j in report["joints"]), report["joints"]
     assert report["stop_duration_s"] <= report["info"]["path_clock"]["stop_bound_s"], report["stop_duration_s"]
 

@@ -156,6 +156,8 @@ def test_sigint_is_a_stop_along_the_path(rig, full_plan, paper_task, tmp_path):
     rpdo = {cia402.rpdo1_cob_id(j["node"]) for j in r["joints"]}
     assert not [f for f in frames
                 if not f.is_rx and f.arbitration_id in rpdo and cia402.unpack_rpdo(bytes(f.data))[0] == qs]
+    from woodctl.bus.brake import end_sequence_problems      # the brake-safe end after the path stop
+    assert end_sequence_problems(frames, r["info"]["nodes"], r["info"]["timeouts"]["brake_delay_s"]) == []
     tau = out.history["tau"]
     assert np.all(np.diff(tau) >= 0) and tau[-1] < full_plan.total_time
     _figure(out, full_plan, paper_task, tmp_path, "sigint")
