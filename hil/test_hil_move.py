@@ -18,7 +18,7 @@ import time
 import numpy as np
 import pytest
 
-from _hil import PY, SHORT_TASK, assert_log_complete, cycle_s
+from _hil import PY, SHORT_TASK, VM, assert_log_complete, cycle_s, socketcan_param
 from _hil_motion import RIDE_FLAG, RIDE_S, drives, env
 
 from woodctl.bus import cia402
@@ -51,7 +51,8 @@ def _check_move(report, task, goal, start, speed, whole_run_is_the_move=True):
     assert np.allclose(m["limits"], lim, rtol=1e-12)
     assert np.all(np.asarray(m["peaks"]) <= lim * (1 + 1e-12)), (m["peaks"], lim)
     assert np.max(np.asarray(m["peaks"]) / lim) > 0.999        # the move does use its limits
-    for j, v in zip(report["joints"], lim[:, 0] if whole_run_is_the_move else ()):
+    # the estimates depend on the feedback's timing: not judged in the emulated VM (as _hil_stream's peaks)
+    for j, v in zip(report["joints"], lim[:, 0] if whole_run_is_the_move and not VM else ()):
         assert j["max_est_velocity"] <= 1.1 * v, (j, v)          # what the drives did, not only the plan
 
 
@@ -63,8 +64,10 @@ def _drives_on(task, channel, initial):
     return drives(task, cycle_s(2.0), initial, channel)
 
 
-def test_move_to_from_random_positions_in_process(short_task, tmp_path):
-    """The Python API: execute with the move's replan; final position = the goal, peaks <= speed x limits."""
+@pytest.mark.parametrize("bus", ["localcan", socketcan_param])
+def test_move_to_from_random_positions_in_process(short_task, tmp_path, bus):
+    """The Python API: execute with the move's replan; final position = the goal, peaks <= speed x limits
+    (on vcan0 too: the suite's one socketcan case of the move, about 3 s)."""
     from woodctl.bus.config import ride_through_heartbeat_ms
     from woodctl.bus.executor import execute, options_from_task, prepare
     from woodctl.commands._ptp import move_replan
@@ -73,11 +76,12 @@ def test_move_to_from_random_positions_in_process(short_task, tmp_path):
     task, cyc, speed = short_task, cycle_s(2.0), 0.5
     goal = [0.75, 1.15, 3.0, 0.1]
     init = _initial(task, goal, seed=18)
-    opts = options_from_task(task, interface="localcan", channel=f"mv-{os.getpid()}-{time.time_ns()}", bitrate=0,
+    iface, chan = ("localcan", f"mv-{os.getpid()}-{time.time_ns()}") if bus == "localcan" else ("socketcan", "vcan0")
+    opts = options_from_task(task, interface=iface, channel=chan, bitrate=0,
                              cycle_s=cyc, log_path=str(tmp_path / "frames.blf"), ride_through_s=RIDE_S,
                              heartbeat_timeout_ms=ride_through_heartbeat_ms(task.can.heartbeat_ms, cyc, RIDE_S))
     prep = prepare(plan_ptp(goal, goal, limits_of(task.joints), speed), opts)
-    with _drives_on(task, opts.channel, init):
+    with drives(task, cyc, init, opts.channel, bus):
         out = execute(dataclasses.replace(prep, replan=move_replan(task, opts, goal, speed)))
     r = out.report
     assert out.exit_code == 0 and r["exit_reason"] == "completed", r["faults"]
