@@ -175,3 +175,27 @@ def test_sim_brake_model_transition_by_transition():
                 assert a.state is State.OPERATION_ENABLED and not a.brake_engaged
         assert a.state is State.SWITCH_ON_DISABLED and a.brake_engaged, path
         assert bool(a.drops) is dropped, (path, a.drops)
+
+
+def test_a_drive_refusing_transition_16_gets_disable_voltage_after_the_hold_ask(lrig):
+    """A drive that stays in QUICK_STOP_ACTIVE under 0x0F (it refuses transition 16) is asked for
+    HOLD_ASK_S, then gets 0x00 (transition 12, the old end) so that the run still ends switched off."""
+    from woodctl.bus.brake import HOLD_ASK_S
+    from woodctl.sim.faults import parse_inject
+    r = lrig(PLAN, injections=[parse_inject("emcy:node=2:at=0.25")])
+    ax = r.drives[1].axis
+    real = ax.controlword
+
+    def refusing(cw):
+        if ax.state is State.QUICK_STOP_ACTIVE and cw == EN:
+            ax.cw = cw
+            return
+        real(cw)
+    ax.controlword = refusing
+    res = r.run()
+    cws = [(k, cw) for k, _t, cw, _tg in r.rpdos(1)]
+    i_qs = next(i for i, (_k, cw) in enumerate(cws) if cw == QS)
+    asks = [k for k, cw in cws[i_qs:] if cw == EN]
+    assert asks and (asks[-1] - asks[0] + 1) * r.cycle_s == pytest.approx(HOLD_ASK_S, abs=r.cycle_s)
+    assert cws[-1][1] == OFF and res.final_states[0] is State.SWITCH_ON_DISABLED
+    assert ax.drops and ax.drops[0][1:3] == ("QUICK_STOP_ACTIVE", "SWITCH_ON_DISABLED")   # recorded as a drop

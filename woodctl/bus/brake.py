@@ -8,7 +8,8 @@ ACTIVE -> SWITCH ON DISABLED) drops torque at once and a vertical axis falls ont
 
 - OPERATION_ENABLED: 0x07 (transition 5), the target unchanged;
 - QUICK_STOP_ACTIVE at standstill with fresh feedback: 0x0F with the target = the actual position
-  (transition 16, option codes 5..8: holds where it stands), then 0x07 from OPERATION_ENABLED;
+  (transition 16, option codes 5..8: holds where it stands), then 0x07 from OPERATION_ENABLED; a drive
+  still in QUICK_STOP_ACTIVE after :data:`HOLD_ASK_S` gets 0x00 (transition 12) as before;
 - SWITCHED_ON: 0x07 for ``brake_delay_s`` after the axis was first seen there, then 0x00 (transition 10);
 - any other state (FAULT, READY_TO_SWITCH_ON, an axis without feedback): the path to SWITCH_ON_DISABLED as
   before (a drive in FAULT has run its own fault reaction; a blind axis cannot be held).
@@ -28,6 +29,8 @@ __all__ = ["end_step", "end_sequence_problems", "DEFAULT_BRAKE_DELAY_MS"]
 
 #: default ``[can] brake_delay_ms``: a holding brake's closing time (typically 20-200 ms)
 DEFAULT_BRAKE_DELAY_MS = 100
+#: how long the end asks a quick-stopped axis for transition 16 before it falls back to disable voltage, s
+HOLD_ASK_S = 0.1
 _CW = cia402.CONTROLWORD
 
 
@@ -44,7 +47,9 @@ def end_step(L: Any, k: int) -> None:
         s = tr.states[i]
         if s is State.OPERATION_ENABLED:
             L.cw[i] = _CW[Command.DISABLE_OPERATION]
-        elif s is State.QUICK_STOP_ACTIVE and tr.fresh[i] and tr.sw[i] & cia402.SW_TARGET_REACHED:
+        elif (
+            s is State.QUICK_STOP_ACTIVE and tr.fresh[i] and tr.sw[i] & cia402.SW_TARGET_REACHED and _may_hold(L, i, k)
+        ):
             L.target[i] = tr.pos[i]
             L.cw[i] = _CW[Command.ENABLE_OPERATION]
         elif s is State.SWITCHED_ON:
@@ -54,6 +59,15 @@ def end_step(L: Any, k: int) -> None:
             L.cw[i] = _CW[Command.DISABLE_OPERATION] if waited < delay - 1e-9 else _CW[Command.DISABLE_VOLTAGE]
         else:
             L.cw[i] = _toward_disabled(s, L.last_cw[i])
+
+
+def _may_hold(L: Any, i: int, k: int) -> bool:
+    """Transition 16 is asked for at most :data:`HOLD_ASK_S` per axis (a drive with option code 1..4, or one
+    that refuses it, gets the old disable voltage from QUICK_STOP_ACTIVE after that)."""
+    qk = L.brake_qs_k
+    if qk[i] is None:
+        qk[i] = k
+    return (k - qk[i]) * L.cycle_s < HOLD_ASK_S
 
 
 def _toward_disabled(state: State | None, last_cw: int) -> int:

@@ -172,6 +172,7 @@ class LoopLogic:
         self.rate_ring = array("d", [nan] * 5)
         self.stop_dev = [0.0] * n  # largest |target - actual| during the stop, counts
         self.brake_k: list[int | None] = [None] * n  # first cycle in SWITCHED_ON of the end (woodctl.bus.brake)
+        self.brake_qs_k: list[int | None] = [None] * n  # first cycle of transition 16 asked at the end
         self.stop_k: int | None = None
         self.path_stop_rows = 0
         self.plan_start = [0] * n
