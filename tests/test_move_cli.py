@@ -103,3 +103,20 @@ def test_concat_is_the_move_then_the_job():
         np.testing.assert_allclose(both.pp(Tm + t, nu), job.pp(t, nu), atol=1e-9)
     rep = both.verify()
     assert rep.feasible and rep.continuity_defect < 1e-8
+
+
+def test_pose_goal_is_the_ik_of_the_forward_kinematics(capsys):
+    """``--pose`` = FK(q) (an independent forward computation) gives back q through the IK; the dry run prints it."""
+    import argparse
+
+    from woodctl.commands.move import goal_of
+    from woodctl.robot import forward_kinematics
+    from woodctl.task import load_task
+    task = load_task(SHORT)
+    q = np.array([0.45, 0.9, 0.3, -0.2])
+    T = forward_kinematics(list(task.chain), q, task.base_offset, task.tool_offset)
+    ns = argparse.Namespace(park=False, pose=[float(x) for x in T.reshape(-1)], to=None)
+    np.testing.assert_allclose(goal_of(ns, task), q, atol=1e-9)
+    code = _main(["move", str(SHORT), "--pose=" + ",".join(repr(float(x)) for x in T.reshape(-1)), "--interface",
+                  "virtual", "--channel", "x", "--dry-run"])
+    assert code == 0 and "move to 0.45, 0.9, 0.3, -0.2 at" in capsys.readouterr().out
