@@ -99,6 +99,8 @@ class StreamOptions:
     cycle_flag: str = "can.cycle_ms"
     log_flag: str = "--log"
     bus_kwargs: dict[str, Any] = field(default_factory=dict)
+    #: the end sequence's brake delay (SWITCHED_ON held before disable voltage), s
+    brake_delay_s: float = 0.1
 
     @property
     def nodes(self) -> tuple[int, ...]:
@@ -134,6 +136,7 @@ def options_from_task(task: Any, nodes: tuple[int, ...] | None = None, **overrid
         heartbeat_ms=c.heartbeat_ms,
         heartbeat_timeout_ms=c.heartbeat_timeout_ms,
         eds=c.eds,
+        brake_delay_s=getattr(c, "brake_delay_ms", 100) * 1e-3,
     )
     return replace(o, **{k: v for k, v in overrides.items() if v is not None})
 
@@ -151,6 +154,11 @@ class Prepared:
     timeouts: LoopTimeouts
     clock: PathClock | None = None
     sampler: PathSampler | None = None
+    #: a setpoint source of its own for the STREAM phase (the jog: woodctl.bus.jog.Jog), else None
+    source: Any = None
+    #: after bring-up, called with every drive's actual position (counts, by SDO); the Prepared it returns
+    #: is streamed instead (``woodctl move``, ``--move-to-start``, ``woodctl jog``); None: this one
+    replan: Callable[[list[int]], Prepared] | None = None
 
     @property
     def names(self) -> list[str]:
@@ -190,8 +198,10 @@ def loop_timeouts(o: StreamOptions) -> LoopTimeouts:
     if o.timeouts is not None:
         return o.timeouts
     if o.ride_through_s is not None:
-        return ride_through_timeouts(o.cycle_s, o.heartbeat_ms, o.ride_through_s)
-    return strict_timeouts(o.cycle_s, o.heartbeat_ms, o.heartbeat_timeout_ms)
+        t = ride_through_timeouts(o.cycle_s, o.heartbeat_ms, o.ride_through_s)
+    else:
+        t = strict_timeouts(o.cycle_s, o.heartbeat_ms, o.heartbeat_timeout_ms)
+    return replace(t, brake_delay_s=o.brake_delay_s)
 
 
 def prepare(plan: Any, options: StreamOptions, task_bitrate: int | None = None) -> Prepared:
@@ -314,7 +324,9 @@ def _release_drives(s: BusSession) -> None:
 
 
 def setpoint_source(prep: Prepared) -> TableSetpoints:
-    """The STREAM phase's setpoints: through a fresh copy of the path clock, or the plain table."""
+    """The STREAM phase's setpoints: the Prepared's own source, through the path clock, or the plain table."""
+    if prep.source is not None:
+        return prep.source
     if prep.clock is not None and prep.sampler is not None:
         return PathSetpoints(prep.table, prep.clock, prep.sampler)
     return TableSetpoints(prep.table)
@@ -344,6 +356,27 @@ def build_loop(
     loop = CyclicLoop(s.bus, s.log, s.feedback, logic, o.heartbeat_ms, rpdo_format=rpdo_fmt)
     s.log.gate = loop.gate
     return loop
+
+
+def read_positions(s: BusSession, prep: Prepared) -> list[int]:
+    """Position actual value 0x6064 of every drive by SDO (after bring-up, before NMT start), counts."""
+    out = []
+    for i, a in enumerate(prep.options.axes):
+        try:
+            raw = s.sdo_nodes[i].sdo.upload(0x6064, 0)
+        except Exception as exc:  # canopen's SDO errors: one line, exit 4
+            raise BusError(f"node {a.node}: reading the actual position 0x6064 by SDO failed: {exc}") from None
+        out.append(int.from_bytes(raw[:4], "little", signed=True))
+    return out
+
+
+def _replanned(s: BusSession, prep: Prepared, info: dict[str, Any]) -> Prepared:
+    """``prep.replan`` applied to the actual positions (the same Prepared without one)."""
+    if prep.replan is None:
+        return prep
+    prep = prep.replan(read_positions(s, prep))
+    info.update(_info(prep), move=prep.plan.info.get("move"))
+    return prep
 
 
 def execute(
@@ -397,6 +430,7 @@ def execute(
                 if on_ready is not None:
                     on_ready()
                 rpdo_fmt = _bring_up(s, prep, sig)
+                prep = _replanned(s, prep, info)
                 info["rpdo_format"] = rpdo_fmt
                 loop = build_loop(s, prep, sig, rpdo_fmt, controls)
                 res = loop.run(
@@ -430,7 +464,9 @@ def execute(
     if res is not None:
         _loop_info(info, res)
         if res.refusal is not None and not res.faults:
-            raise TaskError(f"start position: {res.refusal}; nothing was enabled")
+            raise TaskError(
+                f"start position: {res.refusal}; nothing was enabled (--move-to-start moves the axes there first)"
+            )
     report = build_report(prep, res, log, faults, exit_reason, info)
     report_error = None
     if o.report_path:
