@@ -41,6 +41,7 @@ EXPECTED: tuple[str, ...] = (
     "bench_pathclock",
 )
 
+
 @dataclass(frozen=True)
 class Benchmark:
     """One ``bench_*.py`` script and how it runs in quick mode."""
