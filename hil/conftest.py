@@ -1,3 +1,3 @@
-"""HIL fixtures (the helpers and their documentation live in ``_hil.py``)."""
+"""HIL fixtures (the rig: ``_rig.py``; the timing rule: ``_hil.py``)."""
 
-from _hil import full_plan, paper_task, rig, short_plan, short_task  # noqa: F401
+from _rig import full_plan, paper_task, rig, short_plan, short_task  # noqa: F401

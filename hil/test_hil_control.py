@@ -1,29 +1,35 @@
-"""The control loop's evidence rules (:meth:`_hil.ControlLoop.explains`, :func:`_hil.host_withheld`) against
-real stalls of a CPU.
+"""The one timing rule of ``_hil.py`` against real stalls of a CPU, and its self-test on a loop that stalls itself.
 
 A process spinning at SCHED_FIFO 99 on one CPU stalls that CPU for everything of its priority or lower, as a
-host freeze does, for a known interval: the control loop's probe on that CPU must explain a missed deadline
-inside it, and must not explain one at a time its probe ran, nor one of a loop on another CPU.  The host
-stalls CPUs too, at times of its choosing: the times the negative cases use are picked where the probes
-recorded nothing.  For the p99 rule the hog takes the CPU in short bursts, as a host that slices it does.
+host freeze does, for a known interval: a deadline inside it is excused by the control probe there; a deadline
+at a time the probe ran is not, although the hog's stall lies in the same window (the window-wide rules this
+replaces excused it).  The host stalls CPUs too, at times of its choosing: the negative cases use times where
+the probes recorded nothing.
+
+Self-test: the short plan at 1 ms and 2 ms beside a hog that takes the loop's CPU in bursts (1.3 ms every
+20 ms: host stalls all through the window; the loop runs on the last CPU of the affinity).  With the real loop the rule passes (or excuses with per-deadline
+evidence); with the test-only hook ``WOODCTL_TEST_LOOP_STALL=3:100`` (the loop sleeps 3 ms every 100 cycles)
+it must fail.  ``test_timing_beside_a_hog`` is the rule as the timing tests apply it: run with that variable
+set, it fails.
 """
 
 from __future__ import annotations
 
 import os
+import struct
 import subprocess
 import sys
 
 import pytest
 
-from _hil import WITHHELD_MS, ControlLoop, cycle_windows, drives_silence, host_withheld, p99_undisturbed
+from _hil import SHORT_TASK, VM, ControlLoop, assert_timing, cycle_deadlines, drives_silence, events, judge
+from woodctl.bus.cyclic import TEST_STALL_ENV
 from woodctl.bus.hostwatch import FreezeProbe, Stall
 from woodctl.bus.phases import LoopResult
 
-#: the stall: one spin of 6 ms; the bursts: 1.3 ms every 20 ms for 1 s, each holding one 1 ms wake-up of the
-#: probe at least 0.3 ms before its end
+#: the stall: one spin of 6 ms; the bursts: 1.3 ms every 20 ms
 HOG_MS = 6.0
-BURST_MS, BURST_PERIOD_MS, BURSTS = 1.3, 20.0, 50
+BURST_MS, BURST_PERIOD_MS = 1.3, 20.0
 _HOG = """
 import os, sys, time
 os.sched_setaffinity(0, {int(sys.argv[1])})
@@ -33,85 +39,116 @@ except OSError:
     print("refused"); sys.exit(0)
 time.sleep(0.2)
 burst, period, n = int(float(sys.argv[2]) * 1e6), int(float(sys.argv[3]) * 1e6), int(sys.argv[4])
-t0 = time.perf_counter_ns()
+t0 = time.perf_counter_ns() + int(float(sys.argv[5]) * 1e6)
 for k in range(n):
     t = t0 + k * period
+    time.sleep(max(0.0, (t - time.perf_counter_ns()) * 1e-9))
     while time.perf_counter_ns() < t + burst:
         pass
-    if k + 1 < n:
-        time.sleep(max(0.0, (t + period - time.perf_counter_ns()) * 1e-9))
 print(t0, time.perf_counter_ns())
 """
+pytestmark = pytest.mark.skipif(VM, reason="no control probe in the emulated VM")
 
 
-def _hog(cpu: int, burst_ms: float = HOG_MS, period_ms: float = HOG_MS, n: int = 1) -> tuple[int, int]:
-    """Spin ``n`` bursts of ``burst_ms`` every ``period_ms`` at SCHED_FIFO 99 on ``cpu``: (start, end) ns."""
-    out = subprocess.run([sys.executable, "-c", _HOG, str(cpu), str(burst_ms), str(period_ms), str(n)],
-                         capture_output=True, text=True, check=True, timeout=30).stdout.split()
+def _hog_cmd(cpu: int, burst_ms: float, period_ms: float, n: int, offset_ms: float = 0.0) -> list[str]:
+    return [sys.executable, "-c", _HOG, str(cpu), str(burst_ms), str(period_ms), str(n), str(offset_ms)]
+
+
+def _hog(cpu: int) -> tuple[int, int]:
+    """One spin of ``HOG_MS`` at SCHED_FIFO 99 on ``cpu``: (start, end) ns."""
+    out = subprocess.run(_hog_cmd(cpu, HOG_MS, HOG_MS, 1), capture_output=True, text=True, check=True,
+                         timeout=30).stdout.split()
     if out == ["refused"]:
-        pytest.skip("SCHED_FIFO refused: no probe can run (the timing tests then assert without evidence)")
+        pytest.skip("SCHED_FIFO refused: no probe can run")
     return int(out[0]), int(out[1])
 
 
-def _stall(t0_ns: int, dl_ns: int, wake_ns: int) -> Stall:
-    return Stall((wake_ns - t0_ns) / 1e9, (wake_ns - dl_ns) / 1e6)
+def _run(t0: int, cyc: int, late: list[int], skipped: list[tuple[int, int]], stalls=()) -> LoopResult:
+    return LoopResult(cyc / 1e9, t0_ns=t0, lateness_ns=late, skipped=list(skipped), stalls=list(stalls))
 
 
-def _quiet_window(ctl: ControlLoop, cpu: int, before_ns: int, length_ns: int) -> tuple[int, int]:
-    """A window of ``length_ns`` ending before ``before_ns`` in which the probe on ``cpu`` recorded nothing."""
-    probe = next(p for p in ctl.probes if p.cpu == cpu)
+def _quiet(ctl: ControlLoop, cpu: int, before_ns: int, length_ns: int) -> int:
+    """The start of a window of ``length_ns`` before ``before_ns`` in which the probe on ``cpu`` recorded nothing."""
     end = before_ns - 2_000_000
     while end - length_ns > ctl.t0:
-        if probe.late_ms(end - length_ns, end) == 0.0:
-            return end - length_ns, end
+        if ctl.overlap_ms(cpu, end - length_ns, end) == 0.0:
+            return end - length_ns
         end -= 1_000_000
-    pytest.fail(f"the probe on CPU {cpu} recorded stalls all through the 0.2 s before the hog: {probe.stalls}")
+    pytest.fail(f"the probe on CPU {cpu} recorded stalls all through the 0.2 s before the hog: {ctl.describe(cpu)}")
 
 
-def test_explains_a_stall_of_the_cpu_and_nothing_else():
-    cpus = sorted(os.sched_getaffinity(0))
-    cpu = cpus[-1]
-    with ControlLoop() as ctl:
-        a, b = _hog(cpu)
-    assert any(p.cpu == cpu for p in ctl.probes), "no control probe started although SCHED_FIFO was granted"
-    t0 = ctl.t0
-    hogged = _stall(t0, a + 500_000, b)     # a loop that missed its deadline 0.5 ms into the hog, woke at its end
-    assert ctl.explains([hogged], t0, cpu), ctl.describe(cpu)
-    q0, q1 = _quiet_window(ctl, cpu, a, b - a)
-    quiet = _stall(t0, q0, q1)              # as long, at a time the probe ran
-    assert not ctl.explains([quiet], t0, cpu)
-    assert not ctl.explains([hogged, quiet], t0, cpu)       # every missed deadline needs its stall
-    assert not ctl.explains([], t0, cpu)
-    other = next((p for p in ctl.probes if p.cpu != cpu), None)
-    if other is not None and other.late_ms(a, b) == 0.0:    # the loop on a CPU that ran meanwhile
-        assert not ctl.explains([hogged], t0, other.cpu)
-
-
-def test_withheld_by_bursts_and_not_in_a_quiet_window():
-    """The p99 rule: bursts that take the CPU at 1 of 20 probe wake-ups make the control probe's own p99
-    lateness >= 0.25 ms there; a window as long in which the probe recorded nothing does not."""
+def test_a_deadline_is_excused_only_by_a_probe_stall_overlapping_it():
     cpu = sorted(os.sched_getaffinity(0))[-1]
     with ControlLoop() as ctl:
-        a, b = _hog(cpu, BURST_MS, BURST_PERIOD_MS, BURSTS)
-    assert any(p.cpu == cpu for p in ctl.probes), "no control probe started although SCHED_FIFO was granted"
-    why = host_withheld(ctl, cpu, (a, b))
-    assert why is not None and f"lateness >= {WITHHELD_MS:g} ms" in why, ctl.describe(cpu)
-    assert ctl.late_fraction(cpu, (a, b), WITHHELD_MS) >= 0.9 / BURST_PERIOD_MS, ctl.describe(cpu)
-    assert host_withheld(ctl, cpu, _quiet_window(ctl, cpu, a, 50_000_000)) is None
+        a, b = _hog(cpu)
+    assert ctl.on(cpu), "no control probe started although SCHED_FIFO was granted"
+    cyc = 1_000_000
+    q = _quiet(ctl, cpu, a, 3 * cyc)
+    t0 = q - 10 * cyc
+    # a loop that missed deadline 10 (a quiet time) by 2.5 ms, and later the deadline 0.5 ms into the hog
+    k_hog = (a + 500_000 - t0) // cyc
+    hog_dl = t0 + k_hog * cyc
+    quiet_run = _run(t0, cyc, [0] * 200, [(q, 2_500_000), (q + cyc, 1_500_000)])
+    hog_run = _run(t0, cyc, [0] * 200, [(hog_dl, b - hog_dl)])
+    assert judge(hog_run, ctl, cpu, 5.0, 100.0)[0] == []                 # inside the hog: excused
+    assert judge(hog_run, ctl, cpu, 5.0, 100.0)[1]
+    unexcused = judge(quiet_run, ctl, cpu, 5.0, 100.0)[0]                # same window, a stall elsewhere: not
+    assert unexcused and "2 do not" in unexcused[0], unexcused
+    both = _run(t0, cyc, [0] * 200, [(q, 2_500_000), (hog_dl, b - hog_dl)])
+    assert "1 do not" in judge(both, ctl, cpu, 5.0, 100.0)[0][0]        # every deadline needs its own stall
+    other = next((p.cpu for p in ctl.probes if p.cpu != cpu), None)
+    if other is not None and ctl.overlap_ms(other, hog_dl, b) == 0.0:   # a loop on a CPU that ran meanwhile
+        assert judge(hog_run, ctl, other, 5.0, 100.0)[0]
 
 
-def test_cycle_windows_follow_the_skipped_deadlines():
-    """Deadlines on the grid, one ahead per cycle and two more after a wake-up 2.3 cycles late (cycle 1 ms)."""
+def test_a_cycle_later_than_half_a_cycle_is_an_event():
     t0, cyc = 10_000_000_000, 1_000_000
-    late = [10_000, 20_000, 300_000, 0, 5_000]          # cycle 2 is the missed one: woke 2.3 ms after its deadline
-    res = LoopResult(1e-3, t0_ns=t0, lateness_ns=late, stalls=[Stall((2 * cyc + 2_300_000) / 1e9, 2.3)])
-    deadline, wake = cycle_windows(res)
+    late = [10_000, 20_000, 300_000, 0, 600_000]   # cycle 2 woke after 2 skipped deadlines; cycle 4 0.6 ms late
+    res = _run(t0, cyc, late, [(t0 + 2 * cyc, 2_300_000), (t0 + 3 * cyc, 1_300_000)])
+    deadline, wake = cycle_deadlines(res)
     assert list(deadline - t0) == [0, cyc, 4 * cyc, 5 * cyc, 6 * cyc]
     assert list(wake - deadline) == late
-    assert int(wake[2]) == t0 + 2 * cyc + 2_300_000
-    res.stalls = [Stall(9.0, 2.3)]                      # a missed deadline the run does not have
-    with pytest.raises(AssertionError, match="outside the run"):
-        cycle_windows(res)
+    assert events(res, 0.5 * cyc) == [(t0 + 2 * cyc, t0 + 4 * cyc + 300_000), (t0 + 3 * cyc, t0 + 4 * cyc + 300_000),
+                                      (t0 + 6 * cyc, t0 + 6 * cyc + 600_000)]
+
+
+def _pipe_control(t0: int, cyc: int, at: list[int], cpu: int = 1) -> ControlLoop:
+    r, w = os.pipe()
+    os.write(w, b"".join(struct.pack("<qq", t0 + k * cyc + 50_000, 300_000) for k in at))
+    os.close(w)
+    probe = FreezeProbe(cpu, None, r)     # records read from a pipe, as from a probe's process
+    probe.poll()
+    os.close(r)
+    ctl = ControlLoop()
+    ctl.probes = [probe]
+    return ctl
+
+
+def test_p99_counts_the_late_cycles_no_probe_record_overlaps():
+    """200 cycles of 1 ms, three 0.2 ms late (1.5 %: the p99 over 100 us).  Probe records inside two of them
+    leave one (0.5 %): excused; inside one, two are left (1 %, at the limit): excused; none: not."""
+    t0, cyc = 5_000_000_000, 1_000_000
+    late = [0] * 200
+    for k in (50, 100, 150):
+        late[k] = 200_000
+    res = _run(t0, cyc, late, [])
+    unexcused, excused, _ = judge(res, _pipe_control(t0, cyc, [50, 100]), 1, 200.0, 100.0)
+    assert not unexcused and "1 of the 3 cycles" in excused[0] and "0.50 % of 200" in excused[0]
+    assert not judge(res, _pipe_control(t0, cyc, [50]), 1, 200.0, 100.0)[0]
+    assert judge(res, _pipe_control(t0, cyc, []), 1, 200.0, 100.0)[0]
+    assert judge(res, _pipe_control(t0, cyc, [50, 100]), 0, 200.0, 100.0)[0]      # no probe on the loop's CPU
+
+
+def test_the_executors_attribution_is_set_beside_the_evidence():
+    t0, cyc = 5_000_000_000, 1_000_000
+    dl = t0 + 50 * cyc
+    host = Stall((dl + 2_300_000 - t0) / 1e9, 2.3, cause="host")
+    res = _run(t0, cyc, [0] * 200, [(dl, 2_300_000), (dl + cyc, 1_300_000)], [host])
+    assert "agrees" in judge(res, _pipe_control(t0, cyc, [50]), 1, 5.0, 100.0)[2]
+    fig = judge(res, _pipe_control(t0, cyc, []), 1, 5.0, 100.0)[2]
+    assert "DISAGREES" in fig and "2 host, 0 own/cpu of 2" in fig and "agrees on 0" in fig, fig
+    res.stalls = [Stall(host.time_s, 2.3, cause="own")]
+    assert "DISAGREES" in judge(res, _pipe_control(t0, cyc, [50]), 1, 5.0, 100.0)[2]
 
 
 def test_drives_silence_in_a_log():
@@ -129,30 +166,48 @@ def test_drives_silence_in_a_log():
     assert drives_silence(frames, before_s=0.5)[1] == pytest.approx(0.02)
 
 
-def test_p99_undisturbed_counts_the_late_cycles_no_probe_record_overlaps():
-    """200 cycles of 1 ms, three of them 0.2 ms late (1.5 %: the p99 over 100 us).  A control probe on the
-    loop's CPU late 0.3 ms inside two of them leaves one (0.5 %): excused; inside one, two are left (1 %, at
-    the limit): excused; no record: not."""
-    import struct
-    t0, cyc = 5_000_000_000, 1_000_000
-    late = [0] * 200
-    for k in (50, 100, 150):
-        late[k] = 200_000
-    res = LoopResult(1e-3, t0_ns=t0, lateness_ns=late)
+def _beside_a_hog(short_plan, short_task, tmp_path, cyc: float):
+    """The short plan on localcan while the loop's CPU is taken 1.3 ms every 20 ms."""
+    from _hil import Rig
+    n = int(12_000 / BURST_PERIOD_MS)       # 12 s: bring-up and the whole run
+    hog_cpu = sorted(os.sched_getaffinity(0))[-1]
+    hogs = [subprocess.Popen(_hog_cmd(hog_cpu, BURST_MS, BURST_PERIOD_MS, n), stdout=subprocess.PIPE, text=True)]
+    try:
+        with ControlLoop() as ctl:
+            out, _ = Rig("localcan", tmp_path).run(short_plan, short_task, SHORT_TASK, cyc)
+    finally:
+        for h in hogs:
+            h.kill()
+            h.communicate()
+    assert not isinstance(out, Exception), out
+    assert out.exit_code == 0, out.report["faults"]
+    r = out.report
+    cpu = (r["info"].get("realtime", {}).get("affinity") or [None])[0]
+    if not ctl.on(cpu):
+        pytest.skip("SCHED_FIFO refused: no control probe on the loop's CPU")
+    assert cpu == hog_cpu, f"the loop ran on CPU {cpu}, the hog on CPU {hog_cpu}"
+    lat = r["lateness_us"]
+    line = (f"{cyc * 1e3:g} ms: {r['cycles']} cycles, missed {r['missed_cycles']}, lateness p99/max "
+            f"{lat['p99']:.1f}/{lat['max']:.1f} us")
+    return out, ctl, cpu, line
 
-    def control(at: list[int]) -> ControlLoop:
-        r, w = os.pipe()
-        os.write(w, b"".join(struct.pack("<qq", t0 + k * cyc + 50_000, 300_000) for k in at))
-        os.close(w)
-        probe = FreezeProbe(1, None, r)     # records read from a pipe, as from a probe's process
-        probe.poll()
-        os.close(r)
-        ctl = ControlLoop()
-        ctl.probes = [probe]
-        return ctl
 
-    why = p99_undisturbed(control([50, 100]), res, 1, 100.0)
-    assert why is not None and "2 of the 3 cycles" in why and "0.50 % of the 200" in why
-    assert p99_undisturbed(control([50]), res, 1, 100.0) is not None
-    assert p99_undisturbed(control([]), res, 1, 100.0) is None
-    assert p99_undisturbed(control([50, 100]), res, 0, 100.0) is None      # no probe on the loop's CPU
+@pytest.mark.parametrize("ms", [1.0, 2.0])
+def test_timing_beside_a_hog(short_plan, short_task, tmp_path, ms):
+    """The rule on the real loop: the hog's stalls are excused deadline by deadline (pass or expected failure)."""
+    out, ctl, cpu, line = _beside_a_hog(short_plan, short_task, tmp_path, ms * 1e-3)
+    print(f"\n  {line} | {judge(out.loop, ctl, cpu, out.report['lateness_us']['p99'], 100.0)[2]}")
+    assert_timing(out.loop, ctl, cpu, out.report["lateness_us"]["p99"], 100.0, line)
+
+
+@pytest.mark.parametrize("ms", [1.0, 2.0])
+def test_the_rule_fails_a_loop_that_stalls_itself(short_plan, short_task, tmp_path, monkeypatch, ms):
+    """The loop sleeping 3 ms every 100 cycles (test-only hook) beside the hog: the rule must fail the run,
+    naming deadlines that overlap no probe record, although the host stalled the CPUs all through the window."""
+    monkeypatch.setenv(TEST_STALL_ENV, "3:100")
+    out, ctl, cpu, line = _beside_a_hog(short_plan, short_task, tmp_path, ms * 1e-3)
+    cyc_ns = round(ms * 1e6)
+    assert len(events(out.loop, 0.5 * cyc_ns)) >= out.report["cycles"] // 100 - 1, line  # the hook stalled the loop
+    with pytest.raises(AssertionError, match="no host stall at those deadlines") as e:
+        assert_timing(out.loop, ctl, cpu, out.report["lateness_us"]["p99"], 100.0, line)
+    print(f"\n  {line} | the rule: {str(e.value)[:300]}")

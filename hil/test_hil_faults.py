@@ -9,9 +9,11 @@ report), the stop latency, the kind of stop (a drive-side fault: the quick
 stop in the very next cycle; a master-side one with healthy drives: the stop
 along the path, no QUICK_STOP ever sent, or, when a drive fails during it,
 the quick stop), and a complete frame log.
-The rig rides through host freezes up to ``FREEZE_S``: a drive fault must
-outlast it to be one (``tpdo-drop`` drops 100 TPDOs: 200 ms at 2 ms).
-No run is repeated.  In the emulated VM a first detection that is a heartbeat
+The rig rides through host freezes up to ``FREEZE_S`` (0.25 s): a host freeze
+shorter than that trips no watchdog on either side, so it cannot change which
+fault comes first or which stop follows; a drive fault must outlast it to be
+one (``tpdo-drop`` drops TPDOs for twice ``FREEZE_S``).  Timing is not asserted
+here (``test_hil_stream.py`` does).  No run is repeated.  In the emulated VM a first detection that is a heartbeat
 loss of every drive at once, where the log shows the drives' process silent
 for the consumer timeout while the executor went on, is an expected failure
 with those figures (:func:`_drives_silent_excuse`); the controlled stop is
@@ -22,21 +24,23 @@ from __future__ import annotations
 
 import pytest
 
-from _hil import (FREEZE_S, SHORT_TASK, VM, ControlLoop, assert_controlled_stop, assert_log_complete, cycle_s,
-                  drives_silence, excuse_or_fail, path_stop_overrun_excuse)
+import math
+
+from _hil import FREEZE_S, SHORT_TASK, VM, assert_controlled_stop, assert_log_complete, cycle_s, drives_silence
 
 _BELOW, _ABOVE = int(FREEZE_S * 500), int(FREEZE_S * 2000)      # master stalls: half and twice the ride-through
 _Q, _PQ = {"quick"}, {"path", "quick"}
+_DROP = math.ceil(2 * FREEZE_S / cycle_s(2.0))       # TPDOs dropped: twice the ride-through
 # spec, exit code, kinds that may be the first detection, node, the stops it may end in.  tpdo-drop: the drive
-# is silent 200 ms, the path stop falls back to the quick stop after two stale limits (208 ms): a TPDO late by
+# is silent 2 x FREEZE_S, the path stop falls back to the quick stop after two stale limits (2 x (FREEZE_S + margin)): a TPDO late by
 # a few cycles decides; sync-loss: the drive's SYNC watchdog faults it during the path stop; master-stall: the
-# 200 ms stall outlasts the drives' SYNC watchdog (130 ms), they fault while the path stop starts.
+# stall of 2 x FREEZE_S outlasts the drives' SYNC watchdog (FREEZE_S + 30 ms), they fault while the path stop starts.
 CASES = [
     ("heartbeat-loss:node=3:at=1.0", 4, {"heartbeat-loss"}, 3, _Q),
     ("emcy:node=2:at=1.0", 4, {"emcy", "drive-fault"}, 2, _Q),
     ("emcy:node=4:at=1.0:code=0x2310", 4, {"emcy", "drive-fault"}, 4, _Q),
     ("stall:node=1:at=1.0", 4, {"following-error", "emcy", "drive-fault"}, 1, _Q),
-    ("tpdo-drop:node=4:at=1.0:k=100", 4, {"tpdo-stale"}, 4, _PQ),
+    (f"tpdo-drop:node=4:at=1.0:k={_DROP}", 4, {"tpdo-stale"}, 4, _PQ),
     ("sync-loss:node=2:at=1.0", 4, {"tpdo-stale", "emcy", "drive-fault"}, 2, _PQ),
     ("sigint:at=1.0", 130, {"sigint"}, None, {"path"}),
     (f"master-stall:at=1.0:ms={_ABOVE}", 4, {"missed-cycles"}, None, _PQ),
@@ -68,23 +72,19 @@ def _drives_silent_excuse(r: dict) -> str | None:
                          ids=[c[0].split(":")[0] + ("-code" if "code=" in c[0] else "") for c in CASES])
 def test_fault_injection_controlled_stop(rig, short_plan, short_task, spec, code, kinds, node, stop_kinds):
     cyc = cycle_s(2.0)
-    with ControlLoop() as ctl:
-        out, states = rig.run(short_plan, short_task, SHORT_TASK, cyc, inject=[spec])
+    out, states = rig.run(short_plan, short_task, SHORT_TASK, cyc, inject=[spec])
     assert not isinstance(out, Exception), out
     r = out.report
     assert out.exit_code == code, (r["exit_reason"], r["faults"])
     assert_controlled_stop(r, states, "interrupted" if code == 130 else "fault")
     first = r["faults"][0]
     if first["kind"] not in kinds and (why := _drives_silent_excuse(r)):
-        excuse_or_fail([(f"first detection {first['kind']} (expected {'/'.join(sorted(kinds))})", why)],
-                       f"{spec}: {r['missed_cycles']} missed cycles")
+        pytest.xfail(f"first detection {first['kind']} (expected {'/'.join(sorted(kinds))}): {why}")
     assert first["kind"] in kinds, r["faults"]
     assert first["node"] == node, r["faults"]
     # detected after the injection (the plan starts streaming within a few cycles of OPERATION_ENABLED)
     assert first["time_s"] >= 0.9, r["faults"]
     frames = assert_log_complete(r)
-    if r["stop_kind"] not in stop_kinds and (why := path_stop_overrun_excuse(r, ctl)):
-        excuse_or_fail([("the path stop", why)], f"{r['missed_cycles']} missed cycles | {ctl.describe()}")
     assert r["stop_kind"] in stop_kinds, (r["stop_kind"], r["faults"])
     if first["kind"] not in PATH_KINDS:
         _check_quick_stop_next_cycle(frames, r, short_task)

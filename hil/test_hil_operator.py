@@ -11,14 +11,13 @@ repeated.
 
 from __future__ import annotations
 
-import contextlib
 import copy
 import math
 
 import numpy as np
 import pytest
 
-from _hil import PAPER_TASK, VM, ControlLoop, assert_log_complete, cycle_s, excuse_or_fail, path_stop_overrun_excuse
+from _hil import PAPER_TASK, VM, assert_log_complete, cycle_s
 
 V_FACTOR, A_FACTOR = 1.02, 1.05
 FINAL_ERROR_MAX = 1e-5
@@ -127,15 +126,16 @@ def test_override_half_completes_in_the_time_the_path_clock_predicts(rig, full_p
 
 def test_sigint_is_a_stop_along_the_path(rig, full_plan, paper_task, tmp_path):
     from woodctl.bus import cia402
-    with ControlLoop() if not VM else contextlib.nullcontext() as ctl:
-        out, cyc = _run(rig, full_plan, paper_task, ["sigint:at=2.5"])
+    out, cyc = _run(rig, full_plan, paper_task, ["sigint:at=2.5"])
     r = out.report
     assert out.exit_code == 130, r["faults"]
     assert r["exit_reason"] == "interrupted" and r["faults"][0]["kind"] == "sigint"
     if r["stop_kind"] != "path":       # still a controlled stop: every drive disabled, the log complete
         assert all(j["final_state"] == "SWITCH_ON_DISABLED" for j in r["joints"]), r["joints"]
         assert_log_complete(r)
-        excuse_or_fail([("the path stop", path_stop_overrun_excuse(r, ctl, excuse_in_vm=True))], str(r["faults"]))
+        overrun = [f for f in r["faults"] if f["kind"] == "path-stop-overrun"]
+        if VM and overrun:      # the emulated VM: TPDOs cycles late, standstill read late (not timing-free there)
+            pytest.xfail(f"emulated VM: {overrun[0]['detail']}; {r['tpdo_late']} late TPDOs")
     assert r["stop_kind"] == "path", (r["stop_kind"], r["faults"])
     assert r["stop_duration_s"] <= r["info"]["path_clock"]["stop_bound_s"]
     cpu = list(paper_task.can.counts_per_unit)

@@ -10,13 +10,16 @@ heartbeat.  Then, off the deadline, :meth:`~woodctl.bus.phases.LoopLogic.step`
 decides the next cycle and the RPDO frames are packed for it.  A wake-up
 later than a cycle skips the missed deadlines (the grid stays); the setpoint
 index counts SYNCs, so the drive never sees a doubled step (docs/executor.md,
-"After a stall").  :meth:`CyclicLoop.cycle` is one cycle at a given time: a
-unit test calls it with its own clock.  Nothing that survives the cycle is
-allocated.
+"After a stall"); every skipped deadline is recorded (``skipped_dl``, ``skipped_late``).
+:meth:`CyclicLoop.cycle` is one cycle at a given time: a unit test calls it
+with its own clock.  Nothing that survives the cycle is allocated (the
+skipped-deadline arrays grow only at a missed deadline).  ``WOODCTL_TEST_LOOP_STALL``
+is a test-only hook (docs/executor.md, "Test-only loop stall").
 """
 
 from __future__ import annotations
 
+import os
 import struct
 import time
 from array import array
@@ -37,6 +40,20 @@ __all__ = ["CyclicLoop", "SPIN_NS"]
 SPIN_NS = 300_000
 #: The log writer may run until this long before the loop's next wake-up.
 GATE_NS = 300_000
+#: TEST-ONLY: ``"MS:EVERY"`` makes :meth:`CyclicLoop.run` sleep MS ms after every EVERY-th cycle (the HIL
+#: self-test of the timing rule); read once per run; unset (production) it does nothing.
+TEST_STALL_ENV = "WOODCTL_TEST_LOOP_STALL"
+
+
+def loop_stall_hook() -> tuple[float, int] | None:
+    """The test-only loop stall ``(ms, every)`` from ``WOODCTL_TEST_LOOP_STALL``, or None (unset, or malformed)."""
+    raw = os.environ.get(TEST_STALL_ENV, "")
+    try:
+        ms, every = raw.split(":")
+        out = (float(ms), int(every))
+    except ValueError:
+        return None
+    return out if out[0] > 0 and out[1] > 0 else None
 
 
 class CyclicLoop:
@@ -91,6 +108,8 @@ class CyclicLoop:
         cap = logic.setpoints.n_rows + int(10.0 / cyc)
         self.lateness = array("q", bytes(8 * cap))
         self.cpu = array("q", bytes(8 * cap))
+        self.skipped_dl = array("q")  # every skipped deadline, ns
+        self.skipped_late = array("q")  # how late the loop woke after it, ns
         self.k = 0
         self.t_next = 0
         self.next_wake_ns = 0
@@ -140,6 +159,9 @@ class CyclicLoop:
         if late >= cyc:
             skipped = late // cyc
             missed_dl = self.t_next
+            for j in range(skipped):
+                self.skipped_dl.append(missed_dl + j * cyc)
+                self.skipped_late.append(late - j * cyc)
             self.t_next += skipped * cyc  # the next deadline on the grid; k (SYNCs sent) goes on by one
             late = now - self.t_next
         c0 = self.cpu_clock()
@@ -181,9 +203,12 @@ class CyclicLoop:
             try:
                 logic = self.logic
                 refresh_every = max(1, int(0.25 / logic.cycle_s))
+                stall = loop_stall_hook()  # test-only hook, None in production
                 while not logic.done:
                     self.next_wake_ns = self.t_next
                     self.cycle(self._wait(self.t_next))
+                    if stall is not None and self.k % stall[1] == 0:
+                        time.sleep(stall[0] * 1e-3)
                     if logic.stall_request_ms:  # master-stall injection: the loop freezes
                         time.sleep(logic.stall_request_ms * 1e-3)
                         logic.stall_request_ms = 0.0
@@ -201,4 +226,5 @@ class CyclicLoop:
         res.send_errors = self.send_errors
         res.lateness_ns = self.lateness[: self.k]
         res.cpu_ns = self.cpu[: self.k]
+        res.skipped = list(zip(self.skipped_dl, self.skipped_late))
         return res

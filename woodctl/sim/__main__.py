@@ -209,6 +209,8 @@ def _start(ns: argparse.Namespace, cfg: dict):
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the drives until SIGTERM/SIGINT (or the parent's exit); returns the exit code."""
+    from .rtthreads import fifo_every_thread
+
     try:
         ns = build_parser().parse_args(argv)
         cfg = _config(ns)
@@ -218,6 +220,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         parent = os.getppid()
         rt = _realtime(ns.rt_priority)
         drives = _start(ns, cfg)
+        rt = fifo_every_thread(ns.rt_priority, rt)
         with drives:
             sys.stdout.write(
                 f"ready nodes={','.join(map(str, cfg['nodes']))} interface={ns.interface} "
