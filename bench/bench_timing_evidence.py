@@ -1,12 +1,10 @@
-"""The HIL timing tests' evidence rule, run as a series: the full default plan on localcan beside the control loop.
+"""The HIL timing tests' per-deadline rule, run as a series: the full default plan on localcan beside the control loop.
 
-Per run: the decision ``hil/test_hil_stream.py`` makes (pass, expected failure and which rule, or fail), the
-missed cycles, the executor's attribution of the missed-deadline events (host / cpu / own), and how many of
-them overlap a stall of the control loop's probe on the loop's CPU against as many random 1.5 ms windows of
-the same run (the association the overlap rule rests on).  Then the p99 rules: the executor's p99 lateness,
-the control probe's share of wake-ups >= 0.25 ms late on the loop's CPU, and how many of the cycles over
-100 us late overlap such a wake-up against the same windows moved to random times.  Figures in
-docs/results.md section 4, "Expected failures of the timing tests".
+Per run: the decision ``hil/test_hil_stream.py`` makes (pass, expected failure, or fail), the missed
+deadlines and the events (skipped deadlines and cycles later than half a cycle, ``_hil.events``), how many
+events overlap a record of the control loop's probe on the loop's CPU against as many windows of the same
+lengths moved to random times of the run (the association the rule rests on), the executor's attribution
+(host / cpu / own) beside that evidence, and the p99 lateness.  Figures in docs/results.md section 4.
 
     .venv/bin/python bench/bench_timing_evidence.py [--runs 10] [--cycle-ms 1]
 """
@@ -29,9 +27,8 @@ sys.path.insert(0, str(ROOT / "hil"))
 def main() -> int:
     import pytest
     import test_hil_stream as T
-    from _hil import PAPER_TASK, WITHHELD_MS, ControlLoop, Rig, slow_cycles
+    from _hil import PAPER_TASK, ControlLoop, Rig, events, judge
 
-    from woodctl.bus.hostwatch import PROBE_RECORD_NS
     from woodctl.planner import plan
     from woodctl.task import load_task
 
@@ -45,9 +42,8 @@ def main() -> int:
     rng = random.Random(1)
     decisions: Counter = Counter()
     for k in range(a.runs):
-        with tempfile.TemporaryDirectory() as d:
-            with ControlLoop() as ctl:
-                out, _ = Rig("localcan", pathlib.Path(d)).run(p, task, PAPER_TASK, cyc)
+        with tempfile.TemporaryDirectory() as d, ControlLoop() as ctl:
+            out, _ = Rig("localcan", pathlib.Path(d)).run(p, task, PAPER_TASK, cyc)
         try:
             T._assert_timing(out, ctl)
             verdict = "pass"
@@ -57,25 +53,19 @@ def main() -> int:
             verdict = "FAIL"
         decisions[verdict] += 1
         r = out.report
-        t0, t1 = T._stream_window(r)
         cpu = r["info"]["realtime"]["affinity"][0]
-        probes = [q for q in ctl.probes if q.cpu == cpu]
-        hit = sum(1 for s in out.loop.stalls
-                  if any(q.late_ms(t0 + round(s.time_s * 1e9) - round(s.ms * 1e6), t0 + round(s.time_s * 1e9),
-                                   PROBE_RECORD_NS) for q in probes))
-        rnd = [rng.randint(t0, t1) for _ in range(200)]
-        rnd_hit = sum(1 for x in rnd if any(q.late_ms(x, x + 1_500_000, PROBE_RECORD_NS) for q in probes))
-        withheld = 100 * ctl.late_fraction(cpu, (t0, t1), WITHHELD_MS)
-        slow = slow_cycles(out.loop, T.LATENESS_P99_US)
-        over = sum(1 for d, w in slow if any(q.late_ms(d, w) for q in probes))
-        moved = [(x, x + w - d) for (d, w), x in zip(slow, (rng.randint(t0, t1) for _ in slow))]
-        over_rnd = sum(1 for d, w in moved if any(q.late_ms(d, w) for q in probes))
+        t0 = out.loop.t0_ns
+        t1 = t0 + round((r["cycles"] + r["missed_cycles"]) * cyc * 1e9)
+        ev = events(out.loop, 0.5 * cyc * 1e9)
+        hit = sum(1 for d, w in ev if ctl.overlap_ms(cpu, d, w) > 0.0)
+        starts = (rng.randint(t0, t1) for _ in ev)
+        rnd_hit = sum(1 for (d, w), x in zip(ev, starts, strict=True) if ctl.overlap_ms(cpu, x, x + w - d) > 0.0)
         causes = Counter(s.cause for s in out.loop.stalls)
+        figures = judge(out.loop, ctl, cpu, r["lateness_us"]["p99"], T.LATENESS_P99_US)[2]
         print(f"{time.strftime('%H:%M:%S')} {a.cycle_ms:g} ms run {k + 1}: {verdict}; missed {r['missed_cycles']}, "
-              f"events host/cpu/own {causes['host']}/{causes['cpu']}/{causes['own']}, overlapping a control-probe "
-              f"stall {hit}/{len(out.loop.stalls)}, random 1.5 ms windows {rnd_hit}/200; p99 "
-              f"{r['lateness_us']['p99']:.1f} us, control probe >= {WITHHELD_MS:g} ms at {withheld:.2f} %, cycles "
-              f"> 100 us late overlapping it {over}/{len(slow)} (moved at random {over_rnd}/{len(slow)})", flush=True)
+              f"events {len(ev)}, overlapping a control-probe record {hit}/{len(ev)} (moved at random "
+              f"{rnd_hit}/{len(ev)}); executor host/cpu/own {causes['host']}/{causes['cpu']}/{causes['own']}; p99 "
+              f"{r['lateness_us']['p99']:.1f} us, max {r['lateness_us']['max']:.1f} us | {figures}", flush=True)
     print(dict(decisions))
     return 0
 

@@ -100,7 +100,8 @@ def events(loop: Any, limit_ns: float) -> list[tuple[int, int]]:
     import numpy as np
     deadline, wake = cycle_deadlines(loop)
     idx = np.flatnonzero(wake - deadline > limit_ns)
-    return sorted([(d, d + late) for d, late in loop.skipped] + list(zip(deadline[idx].tolist(), wake[idx].tolist())))
+    slow = list(zip(deadline[idx].tolist(), wake[idx].tolist(), strict=True))
+    return sorted([(d, d + late) for d, late in loop.skipped] + slow)
 
 
 def _attribution(loop: Any, ctl: ControlLoop, cpu: int | None) -> str:

@@ -145,6 +145,25 @@ def not_realtime_threads(pid: int, priority: int) -> list[str]:
     return bad
 
 
+def other_realtime_drives(own_pid: int) -> list[str]:
+    """Other simulated drives' processes (``python -m woodctl.sim``) at SCHED_FIFO on this machine, as
+    ``"PID (channel C)"``: beside them, at the same priority and on the same CPUs, ours can be starved."""
+    out = []
+    for name in os.listdir("/proc"):
+        if not name.isdigit() or int(name) == own_pid:
+            continue
+        try:
+            with open(f"/proc/{name}/cmdline", "rb") as f:
+                argv = f.read().decode(errors="replace").split("\0")
+            policy = os.sched_getscheduler(int(name))
+        except OSError:
+            continue
+        if argv[1:3] == ["-m", "woodctl.sim"] and policy == os.SCHED_FIFO:
+            chan = argv[argv.index("--channel") + 1] if "--channel" in argv[:-1] else "?"
+            out.append(f"{name} (channel {chan})")
+    return out
+
+
 def wait_until_cycling(proc, timeout_s: float) -> None:
     """Until the executor in ``proc`` runs its cycles: its loop raises itself to SCHED_FIFO when they begin
     (bring-up, with its SDO exchanges, comes before; in the VM it took from 2 s to more than 6 s)."""
@@ -163,8 +182,10 @@ def start_drives_process(bus: str, task, cyc: float, injections: Sequence = (), 
     the ride-through SYNC timeout, SCHED_FIFO 30 and pinned away from the loop's CPU (as the demo does).
 
     Every thread of that process must run at SCHED_FIFO 30 (a CFS thread there starves under ``nice 19`` or
-    beside another HIL run: all four drives fell silent for 104 ms at once); otherwise the test refuses to
-    start, with one line saying which thread and why."""
+    beside another HIL run: all four drives fell silent for 104 ms at once), and no other simulated drives'
+    process may run at SCHED_FIFO on this machine (two at the same priority on the same CPU: one waits for the
+    other; seen: every drive silent for 252 ms at 1 ms beside another HIL run); otherwise the test refuses to
+    start, with one line saying why."""
     from woodctl.bus.realtime import RealtimeSetup, pin_process
     from woodctl.commands.demo import DRIVES_RT_PRIORITY
     from woodctl.sim.rig import DrivesProcess
@@ -180,6 +201,12 @@ def start_drives_process(bus: str, task, cyc: float, injections: Sequence = (), 
         pytest.fail(f"refusing to run: the simulated drives' process is not at SCHED_FIFO {DRIVES_RT_PRIORITY} "
                     f"in every thread ({d.ready_line.split()[-1]}; {', '.join(bad) or 'no thread listed'}): "
                     "run where SCHED_FIFO is permitted (CAP_SYS_NICE or RLIMIT_RTPRIO >= 30)", pytrace=False)
+    others = other_realtime_drives(d.pid)
+    if others:
+        d.stop()
+        pytest.fail(f"refusing to run: another simulated drives' process at SCHED_FIFO runs on this machine "
+                    f"({', '.join(others)}); beside it, at the same priority, these drives can be starved "
+                    "(another HIL run or demo: run one at a time)", pytrace=False)
     pin_process(d.pid, RealtimeSetup.other_cpus())
     return d
 

@@ -7,8 +7,8 @@ replaces excused it).  The host stalls CPUs too, at times of its choosing: the n
 the probes recorded nothing.
 
 Self-test: the short plan at 1 ms and 2 ms beside a hog that takes the loop's CPU in bursts (1.3 ms every
-20 ms: host stalls all through the window; the loop runs on the last CPU of the affinity).  With the real loop the rule passes (or excuses with per-deadline
-evidence); with the test-only hook ``WOODCTL_TEST_LOOP_STALL=3:100`` (the loop sleeps 3 ms every 100 cycles)
+20 ms: host stalls all through the window; the loop runs on the last CPU of the affinity).  With the real
+loop the rule passes (or excuses with per-deadline evidence); with the test-only hook ``WOODCTL_TEST_LOOP_STALL=3:100`` (the loop sleeps 3 ms every 100 cycles)
 it must fail.  ``test_timing_beside_a_hog`` is the rule as the timing tests apply it: run with that variable
 set, it fails.
 """

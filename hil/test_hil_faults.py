@@ -32,9 +32,10 @@ _BELOW, _ABOVE = int(FREEZE_S * 500), int(FREEZE_S * 2000)      # master stalls:
 _Q, _PQ = {"quick"}, {"path", "quick"}
 _DROP = math.ceil(2 * FREEZE_S / cycle_s(2.0))       # TPDOs dropped: twice the ride-through
 # spec, exit code, kinds that may be the first detection, node, the stops it may end in.  tpdo-drop: the drive
-# is silent 2 x FREEZE_S, the path stop falls back to the quick stop after two stale limits (2 x (FREEZE_S + margin)): a TPDO late by
-# a few cycles decides; sync-loss: the drive's SYNC watchdog faults it during the path stop; master-stall: the
-# stall of 2 x FREEZE_S outlasts the drives' SYNC watchdog (FREEZE_S + 30 ms), they fault while the path stop starts.
+# is silent 2 x FREEZE_S, the path stop falls back to the quick stop after two stale limits (2 x (FREEZE_S +
+# margin)): a TPDO late by a few cycles decides; sync-loss: the drive's SYNC watchdog faults it during the path
+# stop; master-stall: the stall of 2 x FREEZE_S outlasts the drives' SYNC watchdog (FREEZE_S + 30 ms), they
+# fault while the path stop starts.
 CASES = [
     ("heartbeat-loss:node=3:at=1.0", 4, {"heartbeat-loss"}, 3, _Q),
     ("emcy:node=2:at=1.0", 4, {"emcy", "drive-fault"}, 2, _Q),

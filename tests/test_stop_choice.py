@@ -119,7 +119,7 @@ class StopRig(PathRig):
 
 
 @pytest.fixture
-def srig(request, plan, clock):
+def srig(request, plan, clock):  # noqa: F811
     made = []
 
     def make(**kw):

@@ -1,14 +1,19 @@
 """Safety mutants, one at a time, against the unit suite: which ones survive.
 
 Each mutant is one textual change (``old`` -> ``new``, ``old`` must occur exactly once) to a file of a
-temporary copy of the tree (``git ls-files``, so the copy is what is committed plus the work tree's edits),
-followed by ``pytest -x -q`` on the unit-test files that cover that code (``tests/...``, never ``hil/``).
+temporary copy of the tree (``git ls-files --cached --others --exclude-standard``: the work tree as it is,
+untracked files included), followed by ``pytest -x -q`` on the unit-test files that cover that code
+(``tests/...``; ``hil/`` only for the timing mutants of ``--hil``).
 A mutant is *killed* when pytest fails, *survives* when it passes.  The test subsets per mutant are listed
 below; ``--all-tests`` runs ``pytest tests -x -q`` instead (slow: 10+ minutes per mutant).
 
 Usage::
 
-    python tools/mutants.py [--only NAME ...] [--all-tests] [--jobs N]
+    python tools/mutants.py [--only NAME ...] [--all-tests] [--hil]
+
+``--hil`` adds the timing mutants (:data:`HIL_MUTANTS`: the loop sleeping 3 ms every 100 cycles), which the
+unit suite cannot see; they run against ``hil/test_hil_control.py::test_timing_beside_a_hog`` (needs
+SCHED_FIFO; about a minute each).
 
 Prints one line per mutant and a Markdown table (docs/results.md, "Mutation check").  Exit status 1 when
 a mutant survives, 0 when every one is killed.
@@ -113,7 +118,7 @@ MUTANTS: tuple[Mutant, ...] = (
         "woodctl/bus/bringup.py",
         '_u("<I", (cia402.EXECUTOR_NODE_ID << 16) | s.heartbeat_timeout_ms)',
         '_u("<I", (cia402.EXECUTOR_NODE_ID << 8) | s.heartbeat_timeout_ms)',
-        ("tests/test_sim.py", "tests/test_bus_stream_cli.py", "tests/test_loop_cli.py"),
+        ("tests/test_bringup_writes.py", "tests/test_sim_eds.py"),
     ),
     Mutant(
         "setpoints-truncated",
@@ -129,7 +134,7 @@ MUTANTS: tuple[Mutant, ...] = (
         "woodctl/bus/pathclock.py",
         "tau = self.tau + dt * r + dt * dt * (2.0 * u + u0) / 6.0",
         "tau = self.tau + dt * r",
-        ("tests/test_pathclock.py", "tests/test_operator.py"),
+        ("tests/test_pathclock_integral.py", "tests/test_pathclock.py"),
     ),
     Mutant(
         "busload-no-stuffing",
@@ -166,8 +171,28 @@ MUTANTS: tuple[Mutant, ...] = (
 )
 
 
+#: timing mutants: the unit suite cannot see them (no real time there); the HIL self-test of the timing rule can
+HIL_MUTANTS: tuple[Mutant, ...] = (
+    Mutant(
+        "loop-periodic-stall",
+        "executor loop timing (HIL)",
+        "woodctl/bus/cyclic.py",
+        "                    self.cycle(self._wait(self.t_next))\n",
+        "                    self.cycle(self._wait(self.t_next))\n"
+        "                    if self.k % 100 == 0:\n"
+        "                        time.sleep(0.003)\n",
+        ("hil/test_hil_control.py::test_timing_beside_a_hog",),
+    ),
+)
+
+
 def _copy_tree(dst: Path) -> None:
-    files = subprocess.run(["git", "ls-files", "-z"], cwd=ROOT, capture_output=True, check=True).stdout
+    files = subprocess.run(
+        ["git", "ls-files", "-z", "--cached", "--others", "--exclude-standard"],
+        cwd=ROOT,
+        capture_output=True,
+        check=True,
+    ).stdout
     for rel in files.decode().split("\0"):
         if not rel or not (ROOT / rel).is_file():
             continue
@@ -184,7 +209,7 @@ def run_one(m: Mutant, base: Path, all_tests: bool) -> tuple[str, float, str]:
     f.write_text(text.replace(m.old, m.new))
     try:
         cmd = [sys.executable, "-m", "pytest", "-x", "-q", "-p", "no:cacheprovider"]
-        cmd += ["tests"] if all_tests else list(m.tests)
+        cmd += ["tests"] if all_tests and m.tests[0].startswith("tests/") else list(m.tests)
         env = dict(os.environ, PYTHONPATH=str(base), PYTHONDONTWRITEBYTECODE="1")
         t0 = time.monotonic()
         r = subprocess.run(cmd, cwd=base, capture_output=True, text=True, env=env, timeout=3600)
@@ -203,15 +228,22 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--only", nargs="*", default=None, help="mutant names")
     ap.add_argument("--all-tests", action="store_true", help="run pytest tests -x -q for every mutant")
+    ap.add_argument("--hil", action="store_true", help="also the timing mutants, against the HIL self-test")
     args = ap.parse_args(argv)
-    chosen = [m for m in MUTANTS if args.only is None or m.name in args.only]
+    pool = MUTANTS + (HIL_MUTANTS if args.hil else ())
+    chosen = [m for m in pool if args.only is None or m.name in args.only]
     rows = []
     with tempfile.TemporaryDirectory(prefix="woodctl-mutants-") as tmp:
         base = Path(tmp)
         _copy_tree(base)
         base_tests = sorted({t for m in chosen for t in m.tests})
-        ok = subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", *base_tests], cwd=base,
-                            capture_output=True, text=True, env=dict(os.environ, PYTHONPATH=str(base)))
+        ok = subprocess.run(
+            [sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", *base_tests],
+            cwd=base,
+            capture_output=True,
+            text=True,
+            env=dict(os.environ, PYTHONPATH=str(base)),
+        )
         if ok.returncode != 0 and not args.all_tests:
             print("the unmutated copy fails its tests: " + (ok.stdout.strip().splitlines() or [""])[-1])
             return 2

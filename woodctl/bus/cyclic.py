@@ -226,5 +226,5 @@ class CyclicLoop:
         res.send_errors = self.send_errors
         res.lateness_ns = self.lateness[: self.k]
         res.cpu_ns = self.cpu[: self.k]
-        res.skipped = list(zip(self.skipped_dl, self.skipped_late))
+        res.skipped = list(zip(self.skipped_dl, self.skipped_late, strict=True))
         return res
