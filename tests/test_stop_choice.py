@@ -281,3 +281,20 @@ def test_a_send_error_gets_the_path_stop(srig):
     res = r.run(max_cycles=20000)
     assert RESTATED["send-error"] == PATH
     _check_path_stop(r, res, FaultKind.SEND_ERROR)
+
+
+def test_an_emcy_error_reset_is_no_fault(srig):
+    """CiA 301: an EMCY with error code 0x0000 reports 'error reset / no error': no fault, no stop."""
+    r = srig()
+    k0 = r.stream_until(600)
+    sent = []
+
+    def tamper(k, m):
+        if k >= k0 and not sent:
+            sent.append(k)
+            r.fb.on_message_received(can.Message(arbitration_id=cia402.EMCY_BASE + 2, data=[0, 0, 0, 0, 0, 0, 0, 0]))
+        return m
+
+    r.tamper = tamper
+    res = r.run(max_cycles=20000)
+    assert sent and res.exit_reason == "completed" and res.faults == [] and res.stop_kind is None

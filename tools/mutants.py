@@ -118,7 +118,7 @@ MUTANTS: tuple[Mutant, ...] = (
         "woodctl/bus/bringup.py",
         '_u("<I", (cia402.EXECUTOR_NODE_ID << 16) | s.heartbeat_timeout_ms)',
         '_u("<I", (cia402.EXECUTOR_NODE_ID << 8) | s.heartbeat_timeout_ms)',
-        ("tests/test_bringup_writes.py", "tests/test_sim_eds.py"),
+        ("tests/test_bringup_writes.py",),
     ),
     Mutant(
         "setpoints-truncated",
@@ -151,6 +151,14 @@ MUTANTS: tuple[Mutant, ...] = (
         "self.latest[i] = (sw, pos, self.sync_index, n)",
         "self.latest[i] = (sw, pos, self.sync_index - 1, n)",
         ("tests/test_loop.py", "tests/test_bus_frames.py"),
+    ),
+    Mutant(
+        "emcy-error-reset-is-a-fault",
+        "PDO handling",
+        "woodctl/bus/receiver.py",
+        "if code != cia402.EMCY_NO_ERROR:",
+        "if code >= cia402.EMCY_NO_ERROR:",
+        ("tests/test_stop_choice.py",),
     ),
     Mutant(
         "watchdog-heartbeat-doubled",
@@ -245,7 +253,8 @@ def main(argv: list[str] | None = None) -> int:
             env=dict(os.environ, PYTHONPATH=str(base)),
         )
         if ok.returncode != 0 and not args.all_tests:
-            print("the unmutated copy fails its tests: " + (ok.stdout.strip().splitlines() or [""])[-1])
+            failed = [ln for ln in ok.stdout.splitlines() if ln.startswith(("FAILED", "ERROR"))]
+            print("the unmutated copy fails its tests: " + "; ".join(failed) + " | " + ok.stdout.strip()[-200:])
             return 2
         for m in chosen:
             res, dt, tail = run_one(m, base, args.all_tests)
