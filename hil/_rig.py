@@ -202,6 +202,10 @@ def start_drives_process(bus: str, task, cyc: float, injections: Sequence = (), 
                     f"in every thread ({d.ready_line.split()[-1]}; {', '.join(bad) or 'no thread listed'}): "
                     "run where SCHED_FIFO is permitted (CAP_SYS_NICE or RLIMIT_RTPRIO >= 30)", pytrace=False)
     others = other_realtime_drives(d.pid)
+    t_end = time.monotonic() + 3.0
+    while others and time.monotonic() < t_end:   # a previous test's drives may still be on their way out
+        time.sleep(0.1)
+        others = other_realtime_drives(d.pid)
     if others:
         d.stop()
         pytest.fail(f"refusing to run: another simulated drives' process at SCHED_FIFO runs on this machine "
