@@ -58,4 +58,9 @@ def test_ipopt_plan_without_a_signal_keeps_stderr_clean(tmp_path):
     out = tmp_path / "plan.json"
     r = subprocess.run([sys.executable, "-m", "woodctl.cli", "plan", str(PAPER), "--method", "ipopt",
                         "--out", str(out)], capture_output=True, text=True, cwd=ROOT, timeout=120)
-    assert r.returncode == 0 and r.stderr == "" and out.exists()
+    # whatever the machine's load: stderr holds nothing but progress lines (none when the solve is
+    # shorter than PROGRESS_AFTER), no warning, no traceback
+    assert r.returncode == 0 and out.exists()
+    progress = re.compile(r"woodctl: 3-5-3 reference \(IPOPT\)(, [^:]+)?: \d+\.\d s, (iteration \d+, )?"
+                          r"objective [-+0-9.e]+(, primal infeasibility \S+)?")
+    assert [ln for ln in r.stderr.splitlines() if not progress.fullmatch(ln)] == []
