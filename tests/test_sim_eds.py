@@ -60,10 +60,12 @@ def test_foreign_eds_has_what_bring_up_needs_but_two_optional_objects():
     check_eds(FOREIGN, 3)
     od = load_eds(FOREIGN, 3)
     assert missing_objects(od) == []
-    assert skipped_objects(od) == [0x1006, 0x6066]
+    # the two optional objects, and the drive limits it lacks (0x607F, 0x60C5/0x60C6: woodctl.bus.drivelimits)
+    assert skipped_objects(od) == [0x1006, 0x6066, 0x607F, 0x60C5, 0x60C6]
     assert od[0x1800][1].default == 0x40000183  # $NODEID resolved
     assert default_tpdos(od) == [(2, 1), (3, 1), (6, 1)]
-    assert skipped_objects(executor_od(3)) == [] and skipped_objects(load_eds(EDS_PATH, 3)) == []
+    assert skipped_objects(executor_od(3)) == [0x60C5, 0x60C6]  # without an EDS: not known, not written
+    assert skipped_objects(load_eds(EDS_PATH, 3)) == []
 
 
 def _write(tmp_path, name, text):

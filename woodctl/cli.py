@@ -26,6 +26,7 @@ COMMANDS: dict[str, str] = {
     "plot": "plot a plan (joint curves, or the Cartesian path)",
     "stream": "stream a plan to CiA 402 drives over CAN",
     "demo": "plan the paper's task and stream it to simulated drives",
+    "home": "home the drives of a task's [can.homing] (CiA 402 homing mode)",
 }
 
 

@@ -22,6 +22,7 @@ import numpy as np
 from ._input import TOML_STRINGS, check_nesting, read_capped
 from .errors import TaskError, one_line
 from .robot import MDHJoint, ik_woodworking
+from .task_homing import HomingConfig, parse_homing
 
 __all__ = [
     "Joint",
@@ -120,6 +121,8 @@ class CanConfig:
         axis' actual position at bring-up, per joint, m or rad.
     eds : str or None
         Path of the drives' EDS file (default: the simulated drive's).
+    homing : HomingConfig or None
+        ``[can.homing]`` (:mod:`woodctl.task_homing`); None: no joint needs homing.
     """
 
     interface: str = "virtual"
@@ -133,6 +136,7 @@ class CanConfig:
     following_error: tuple[float, ...] = ()
     start_tolerance: tuple[float, ...] = ()
     eds: str | None = None
+    homing: HomingConfig | None = None
 
 
 @dataclass(frozen=True)
@@ -391,6 +395,7 @@ def _parse_can(ctx: _Ctx, tbl: Any, joints: Sequence[Joint], base_dir: Path | No
         following_error=ctx.per_joint(tbl, "following_error", where, n, default_fe),
         start_tolerance=ctx.per_joint(tbl, "start_tolerance", where, n, default_tol),
         eds=eds,
+        homing=parse_homing(ctx, tbl.get("homing"), [j.name for j in joints]),
     )
 
 

@@ -29,7 +29,7 @@ from canopen.objectdictionary import ObjectDictionary, ODRecord, ODVariable
 from canopen.objectdictionary import datatypes as dt
 
 from ..errors import BusError
-from . import cia402
+from . import cia402, drivelimits
 from .eds import OPTIONAL_OBJECTS, skipped_objects
 
 __all__ = [
@@ -102,11 +102,13 @@ def executor_od(node: int) -> ObjectDictionary:
         (0x6065, "Following error window", dt.UNSIGNED32),
         (0x6066, "Following error time out", dt.UNSIGNED16),
         (0x605A, "Quick stop option code", dt.INTEGER16),
+        (0x607F, "Max profile velocity", dt.UNSIGNED32),
     ):
         od.add_object(_var(name, index, 0, typ))
     for index, name, subs in (
         (0x1016, "Consumer heartbeat time", ((1, dt.UNSIGNED32),)),
         (0x60C2, "Interpolation time period", ((1, dt.UNSIGNED8), (2, dt.INTEGER8))),
+        (0x607D, "Software position limit", ((1, dt.INTEGER32), (2, dt.INTEGER32))),
     ):
         rec = ODRecord(name, index)
         rec.add_member(_var("Highest sub-index supported", index, 0, dt.UNSIGNED8, "const", len(subs)))
@@ -167,6 +169,8 @@ class DriveSettings:
     following_error_counts: int
     following_error_timeout_ms: int
     quick_stop_option: int = QUICK_STOP_OPTION
+    #: the drive's limits (``woodctl.bus.drivelimits.limit_steps``): (text, index, subindex, data)
+    limits: tuple[tuple[str, int, int, bytes], ...] = ()
 
 
 def interpolation_period(cycle_us: int) -> tuple[int, int]:
@@ -210,6 +214,7 @@ def _sdo_steps(
             _u("<H", s.following_error_timeout_ms),
         ),
         (f"quick stop option code = {s.quick_stop_option}", 0x605A, 0, _u("<h", s.quick_stop_option)),
+        *s.limits,
     ]
     skip = set(skipped_objects(od)) if od is not None else set()
     return [step for step in steps if step[1] not in skip]
@@ -365,6 +370,8 @@ def configure_drive(
             step = f"0x{index:04X}:{sub} ({text})"
             node.sdo.download(index, sub, data)
             check_abort()
+        step = "limits read back"
+        drivelimits.read_back(node, [st for st in _sdo_steps(s, od=node.object_dictionary) if st in s.limits])
         step = "0x6061:0 (mode of operation display)"
         mode = struct.unpack("<b", node.sdo.upload(0x6061, 0)[:1])[0]
         if mode != cia402.MODE_CSP:

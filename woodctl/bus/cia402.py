@@ -380,6 +380,8 @@ NMT_PRE_OPERATIONAL = 0x7F
 
 #: mode of operation 0x6060 / 0x6061 value for cyclic synchronous position
 MODE_CSP = 8
+#: mode of operation 0x6060: homing (CiA 402)
+MODE_HOMING = 6
 #: 0x6502 supported drive modes: bit 7 = CSP
 SUPPORTED_MODE_CSP_BIT = 1 << 7
 

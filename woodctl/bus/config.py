@@ -66,6 +66,8 @@ class AxisConfig:
     a_max: float
     following_error: float
     start_tolerance: float
+    #: the joint's range (m or rad): the drive's software position limits 0x607D; None: not written
+    range: tuple[float, float] | None = None
 
     @property
     def fe_counts(self) -> float:

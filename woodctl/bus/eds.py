@@ -61,7 +61,14 @@ REQUIRED_OBJECTS = (
     (0x1A00, 2, "TPDO1 mapping entry 2"),
 )
 #: objects bring-up writes when the EDS has them and skips otherwise: index -> what
-OPTIONAL_OBJECTS = {0x1006: "communication cycle period", 0x6066: "following error time out"}
+OPTIONAL_OBJECTS = {
+    0x1006: "communication cycle period",
+    0x6066: "following error time out",
+    0x607D: "software position limit",
+    0x607F: "max profile velocity",
+    0x60C5: "max acceleration",
+    0x60C6: "max deceleration",
+}
 
 
 def load_eds(path: str | os.PathLike, node_id: int, field: str = "can.eds") -> Any:

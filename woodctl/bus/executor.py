@@ -31,7 +31,7 @@ import can
 import numpy as np
 
 from ..errors import BusError, Interrupted, TaskError, UsageError, VerificationError
-from . import busload, cia402
+from . import busload, cia402, drivelimits
 from .bringup import DriveSettings, configure_drive, describe, executor_od, interpolation_period
 from .config import (
     FE_TIMEOUT_CYCLES,
@@ -122,6 +122,7 @@ def options_from_task(task: Any, nodes: tuple[int, ...] | None = None, **overrid
             a_max=float(j.a_max),
             following_error=float(c.following_error[i]),
             start_tolerance=float(c.start_tolerance[i]),
+            range=(float(j.range[0]), float(j.range[1])),
         )
         for i, j in enumerate(task.joints)
     )
@@ -216,8 +217,9 @@ def prepare(plan: Any, options: StreamOptions, task_bitrate: int | None = None) 
     hold = math.ceil(o.settle_hold_s / o.cycle_s) if o.settle_hold_s > 0 else 0
     check_table_size(float(plan.total_time), o.cycle_s, hold)
     rep = plan.verify()
-    if not rep.feasible:
-        raise VerificationError("plan fails exact verification: " + "; ".join(rep.violations))
+    violations = drivelimits.blocking_violations(rep)
+    if violations:
+        raise VerificationError("plan fails exact verification: " + "; ".join(violations))
     table = build_table(plan, o.cycle_s, [a.counts_per_unit for a in o.axes], hold=hold, names=[a.name for a in o.axes])
     load = busload.check(J, o.cycle_s, o.bitrate, o.heartbeat_ms * 1e-3)
     ref_rate = o.bitrate or task_bitrate or 1_000_000
@@ -230,6 +232,7 @@ def prepare(plan: Any, options: StreamOptions, task_bitrate: int | None = None) 
             heartbeat_timeout_ms=o.heartbeat_timeout_ms,
             following_error_counts=round(a.fe_counts),
             following_error_timeout_ms=fe_ms,
+            limits=drivelimits.limit_steps(a, a.range),
         )
         for a in o.axes
     ]
@@ -347,13 +350,18 @@ def build_loop(
 
 
 def execute(
-    prep: Prepared, on_ready: Callable[[], None] | None = None, controls: OperatorControls | None = None
+    prep: Prepared,
+    on_ready: Callable[[], None] | None = None,
+    controls: OperatorControls | None = None,
+    before_stream: Callable[[BusSession, Prepared, SignalCatcher, str], None] | None = None,
 ) -> RunOutcome:
     """Open the bus, bring the drives up, stream, stop, report.
 
     ``controls``: operator commands from other threads (:class:`~woodctl.bus.controls.OperatorControls`:
     ``hold()``, ``resume()``, ``set_override(r)``, ``stop()``); SIGUSR1 toggles hold/resume.  One is made
-    when None (SIGUSR1 still works).
+    when None (SIGUSR1 still works).  ``before_stream(session, prep, signals, rpdo_format)`` runs after
+    bring-up, before the job's loop, on the same session: homing (``woodctl.bus.homing_run.homing_hook``;
+    its BusError ends the run with exit 4) or the refusal of unhomed joints (``refusal_hook``, TaskError).
 
     Returns
     -------
@@ -398,6 +406,8 @@ def execute(
                     on_ready()
                 rpdo_fmt = _bring_up(s, prep, sig)
                 info["rpdo_format"] = rpdo_fmt
+                if before_stream is not None:
+                    before_stream(s, prep, sig, rpdo_fmt)
                 loop = build_loop(s, prep, sig, rpdo_fmt, controls)
                 res = loop.run(
                     RealtimeSetup(

@@ -15,6 +15,7 @@ class Phase(enum.StrEnum):
     WAIT_FEEDBACK = "wait-feedback"
     ENABLE = "enable"
     PREROLL = "preroll"
+    HOMING = "homing"  # CiA 402 homing mode (woodctl.bus.homing), instead of PREROLL .. SETTLE
     STREAM = "stream"
     SETTLE = "settle"
     FINISH = "finish"
@@ -27,4 +28,4 @@ class Phase(enum.StrEnum):
 MOTION_PHASES = frozenset({Phase.PREROLL, Phase.STREAM, Phase.SETTLE, Phase.PATH_STOP})
 STOP_PHASES = frozenset({Phase.STOP, Phase.STOP_DISABLE})
 #: phases whose drives must answer every SYNC and stay enabled
-WATCHED_PHASES = MOTION_PHASES | {Phase.ENABLE}
+WATCHED_PHASES = MOTION_PHASES | {Phase.ENABLE, Phase.HOMING}

@@ -24,9 +24,9 @@ import signal
 from array import array
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Protocol
 
-from . import cia402, stops, watchdogs
+from . import cia402, drivelimits, stops, watchdogs
 from .cia402 import Command, State
 from .config import AxisConfig, LoopTimeouts
 from .controls import OperatorControls
@@ -85,6 +85,16 @@ class LoopResult:
     path: dict[str, Any] | None = None  # the path clock's figures (PathSetpoints.describe)
 
 
+class PhaseHandler(Protocol):
+    """A phase run by an outside handler (homing: :class:`woodctl.bus.homing.HomingPhase`), entered from ENABLE."""
+
+    def begin(self, logic: LoopLogic, k: int) -> None:
+        """Every drive is OPERATION_ENABLED in cycle ``k``: the phase starts."""
+
+    def step(self, logic: LoopLogic, k: int, now_ns: int) -> None:
+        """One cycle of the phase (sets ``logic.cw`` / ``logic.target``; ends with ``logic._enter``)."""
+
+
 class LoopLogic:
     """The per-cycle logic of one run (see the module docstring).
 
@@ -110,6 +120,8 @@ class LoopLogic:
         Commands from other threads, taken every cycle (needs a :class:`PathSetpoints` source).
     operator_events : sequence of (at_s, command, value)
         Scripted commands (the ``hold``/``resume``/``override`` injections), seconds after streaming starts.
+    handler : PhaseHandler, optional
+        Runs Phase.HOMING after ENABLE instead of the plan (no start check, no preroll, no stream).
     """
 
     def __init__(
@@ -129,8 +141,10 @@ class LoopLogic:
         hostwatch: HostWatch | None = None,
         controls: OperatorControls | None = None,
         operator_events: Sequence[tuple[float, str, float]] = (),
+        handler: PhaseHandler | None = None,
     ):
         n = len(axes)
+        self.handler = handler
         self.n = n
         self.axes = list(axes)
         self.nodes = [a.node for a in axes]
@@ -194,6 +208,8 @@ class LoopLogic:
             Phase.STOP: lambda k, now: stops.quick_stop(self, k, now),
             Phase.STOP_DISABLE: lambda k, now: stops.stop_disable(self, k, now),
         }
+        if handler is not None:
+            self._handlers[Phase.HOMING] = lambda k, now: handler.step(self, k, now)
 
     # ------------------------------------------------------------------ driver interface
     @property
@@ -240,6 +256,8 @@ class LoopLogic:
             self._monitor(k, now_ns)
         if self.phase is not Phase.START:
             watchdogs.check(self, k, now_ns)
+        if self.phase in MOTION_PHASES:
+            drivelimits.check(self, k, now_ns)
         self._injections(k, now_ns)
         if self.faults.any and self.phase not in STOP_PHASES:
             stops.on_faults(self, k)
@@ -356,7 +374,7 @@ class LoopLogic:
     def _wait_feedback(self, k: int, now_ns: int) -> None:
         tr = self.tr
         if all(s >= 0 for s in tr.sync) and tr.all_fresh():
-            far = self._start_check()
+            far = self._start_check() if self.handler is None else []
             if far:
                 self.res.refusal = "; ".join(far)
                 self._nmt(0x80)  # back to pre-operational
@@ -368,7 +386,7 @@ class LoopLogic:
                 for row in self.ring:
                     row[i] = tr.pos[i]
             self.rpdo_on = True
-            self.preroll = blend(
+            self.preroll = [] if self.handler is not None else blend(
                 list(tr.pos),
                 self.plan_start,
                 [a.counts_per_unit for a in self.axes],
@@ -401,7 +419,11 @@ class LoopLogic:
 
     def _enable(self, k: int, now_ns: int) -> None:
         if self._all_states(State.OPERATION_ENABLED) and self.tr.all_fresh():
-            if self.preroll:
+            if self.handler is not None:
+                self._enter(Phase.HOMING, k)
+                self.handler.begin(self, k)
+                self.handler.step(self, k, now_ns)
+            elif self.preroll:
                 self._enter(Phase.PREROLL, k)
                 self.k_ref = k + len(self.preroll) + 1
                 self._preroll(k, now_ns)

@@ -77,7 +77,7 @@ def ignore_usr1_until_streaming() -> None:
         signal.signal(signal.SIGUSR1, signal.SIG_IGN)
 
 
-def run_with_controls(prep: Any) -> Any:
+def run_with_controls(prep: Any, before_stream: Any = None) -> Any:
     """``execute`` with the operator controls: SIGUSR1, and the terminal keys and live status on a TTY."""
     from ..bus.controls import OperatorControls
     from ..bus.executor import execute
@@ -85,7 +85,7 @@ def run_with_controls(prep: Any) -> Any:
 
     controls = OperatorControls()
     with KeyControls(controls, prep.options.override):
-        return execute(prep, controls=controls)
+        return execute(prep, controls=controls, before_stream=before_stream)
 
 
 def _bitrate(text: str) -> int:
@@ -143,6 +143,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "grows to allow it). Default: the strict limits of 0x1006 x 1.5 and 0x1016",
     )
     add_operator_arguments(p)
+    p.add_argument("--home", action="store_true", help="home the joints of [can.homing] before the job")
 
 
 def load_inputs(ns: argparse.Namespace) -> tuple[Any, Any]:
@@ -215,6 +216,7 @@ def run(ns: argparse.Namespace) -> int:
     check_outputs(ns)
     from ..bus.config import ride_through_heartbeat_ms
     from ..bus.executor import options_from_task, prepare
+    from . import home as home_cmd
 
     plan, task = load_inputs(ns)
     cycle_s = task.can.cycle_ms * 1e-3 if ns.cycle_ms is None else ns.cycle_ms * 1e-3
@@ -250,13 +252,14 @@ def run(ns: argparse.Namespace) -> int:
         ):
             print(line, file=out)
         print("bring-up sequence:", file=out)
-        for line in prep.bringup_lines():
+        for line in prep.bringup_lines() + (home_cmd.dry_run_lines(task, opts) if ns.home else []):
             print("  " + line, file=out)
         return 0
     for line in summary_lines(prep):
         print(line, file=out)
     out.flush()
-    result = run_with_controls(prep)
+    hook = home_cmd.stream_hook(task, ns.home, lambda line: print(line, file=out, flush=True))
+    result = run_with_controls(prep, before_stream=hook)
     return finish(result, "woodctl stream", out)
 
 

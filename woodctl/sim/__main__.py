@@ -29,6 +29,7 @@ from collections.abc import Sequence
 
 from ..bus import cia402 as c4
 from ..errors import UsageError, WoodctlError, one_line
+from . import switch_cli
 
 PROG = "python -m woodctl.sim"
 
@@ -104,6 +105,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="run every thread at SCHED_FIFO with this priority 1..99 (default 0: normal scheduling)",
     )
     p.add_argument("--exit-with-parent", action="store_true", help="stop when the starting process is gone")
+    switch_cli.add_arguments(p)
     return p
 
 
@@ -158,6 +160,7 @@ def _config(ns: argparse.Namespace) -> dict:
         "hb": hb,
         "faults": faults,
         "sync_timeout_factor": factor,
+        "switches": switch_cli.configs(ns, cpu),
     }
 
 
@@ -198,6 +201,7 @@ def _start(ns: argparse.Namespace, cfg: dict):
             following_error_window=cfg["few"],
             sync_timeout_factor=cfg["sync_timeout_factor"],
             eds=ns.eds,
+            switches=cfg["switches"],
         )
     except WoodctlError:
         raise

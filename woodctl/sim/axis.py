@@ -19,8 +19,10 @@ from typing import NamedTuple
 
 from ..bus import cia402 as c4
 from ..bus.cia402 import Command, State
+from . import homing as hm
 from .faults import Injection
 from .servo import ServoModel, ServoParams
+from .switches import SwitchConfig, Switches, clamp_target
 
 __all__ = ["Axis", "AxisSettings", "EmcyRecord", "error_register_bits", "wrap_i32", "FE_OFF", "DEFAULT_FE_TIMEOUT_S"]
 
@@ -84,8 +86,15 @@ class AxisSettings:
     qs_option: int = 6  #: 0x605A quick-stop option code
     abort_option: int = 1  #: 0x6007 abort-connection option code
     decel: float = 1.0  #: 0x6085 quick-stop deceleration, counts/s^2
-    mode: int = 0  #: 0x6060 mode of operation (0 or 8)
+    mode: int = 0  #: 0x6060 mode of operation (0, 6 or 8)
     hb_timeout_s: float = 0.0  #: 0x1016 consumer time, s (0: off)
+    home_method: int = 35  #: 0x6098
+    home_speed_switch: float = 0.0  #: 0x6099:1, counts/s
+    home_speed_zero: float = 0.0  #: 0x6099:2, counts/s
+    home_accel: float = 0.0  #: 0x609A, counts/s^2
+    home_offset: int = 0  #: 0x607C, counts
+    sw_min: int = 0  #: 0x607D:1, counts (off while sw_min >= sw_max)
+    sw_max: int = 0  #: 0x607D:2, counts
 
 
 class Axis:
@@ -108,6 +117,8 @@ class Axis:
         Sends an EMCY frame; returns False when the send failed.
     on_heartbeat_lost : callable()
         Stops the heartbeat producer (``heartbeat-loss`` injection).
+    switches : SwitchConfig, optional
+        Home and limit switches, index marks, power-on offset (:mod:`woodctl.sim.switches`).
     """
 
     def __init__(
@@ -121,6 +132,7 @@ class Axis:
         sync_timeout_factor: float = c4.SYNC_TIMEOUT_FACTOR,
         on_emcy: Callable[[int, int], bool] = lambda code, reg: True,
         on_heartbeat_lost: Callable[[], None] = lambda: None,
+        switches: SwitchConfig | None = None,
     ) -> None:
         self.clock = clock
         self.settings = AxisSettings()
@@ -154,6 +166,11 @@ class Axis:
         self.sync_lost = False
         self.hb_lost = False
         self._tpdo_drop = 0
+        self.switches = Switches(switches)
+        self.homing: hm.HomingEngine | None = None
+        self.homing_cw = 0
+        self.referenced = False  # homing attained since power-on (0x2100)
+        self.limit_active = False  # the last target was clamped to 0x607D (statusword bit 11)
 
     # ------------------------------------------------------------------ values
 
@@ -183,8 +200,12 @@ class Axis:
         if st is State.OPERATION_ENABLED:
             if self.settings.mode == c4.MODE_CSP and not self.stalled:
                 extra |= c4.SW_CSP_FOLLOWING
-            if self.fe_flag:
+            if self.settings.mode == c4.MODE_HOMING:
+                extra |= hm.homing_status(self)
+            elif self.fe_flag:
                 extra |= c4.SW_CSP_FOLLOWING_ERROR
+            if self.limit_active:
+                extra |= c4.SW_INTERNAL_LIMIT
         elif st is State.QUICK_STOP_ACTIVE and self.halted:
             extra |= c4.SW_TARGET_REACHED
         if self.error_register and st not in _FAULTY:
@@ -219,6 +240,8 @@ class Axis:
         self.halted = False
         self.model.reset(self.model.position)
         self.clear_errors(send=False)
+        self.referenced = False
+        self.homing = None
 
     # ------------------------------------------------------------------ cyclic path
 
@@ -231,7 +254,8 @@ class Axis:
         if cw is not None and (cw != self.cw or self.state is not State.OPERATION_ENABLED):
             self.controlword(cw)
         if target is not None and self.state is State.OPERATION_ENABLED and self.settings.mode == c4.MODE_CSP:
-            self.model.set_target(float(target))
+            t, self.limit_active = clamp_target(float(target), self.settings.sw_min, self.settings.sw_max)
+            self.model.set_target(t)
 
     def sync(self, now: float) -> bool:
         """A SYNC: step the axis, apply the kept RPDO.  False when the axis does not see SYNC (sync-loss)."""
@@ -244,8 +268,11 @@ class Axis:
             if self.pending and self.fault_syncs * self.model.dt >= self.pending[0].at - 1e-9:
                 self._inject_due(now)
         if self.state is State.OPERATION_ENABLED:
-            if not self.stalled and self.settings.mode == c4.MODE_CSP:
+            if self.settings.mode == c4.MODE_HOMING and not self.stalled:
+                hm.homing_cycle(self)
+            elif not self.stalled and self.settings.mode == c4.MODE_CSP:
                 self.model.advance()
+                self._check_limit_switches()
             self._check_following_error()
         elif self.ramp is not None:
             self._ramp_update(now)
@@ -262,9 +289,14 @@ class Axis:
             return False
         return True
 
+    def _check_limit_switches(self) -> None:
+        p = self.switches.physical(self.model.position)
+        if self.switches.neg(p) or self.switches.pos(p):
+            self.fault(hm.EMCY_LIMIT_SWITCH, error_register_bits(hm.EMCY_LIMIT_SWITCH))
+
     def _check_following_error(self) -> None:
         window = self.settings.fe_window
-        if window == FE_OFF:
+        if window == FE_OFF or self.settings.mode == c4.MODE_HOMING:
             return
         if abs(self.model.target - self.model.position) > window:
             self.fe_flag = True

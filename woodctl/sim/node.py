@@ -31,6 +31,7 @@ from .axis import Axis, EmcyRecord
 from .faults import Injection
 from .odstore import ObjectStore
 from .servo import ServoParams
+from .switches import SwitchConfig
 
 __all__ = ["SimDrive", "EDS_PATH", "EmcyRecord", "SIM_REQUIRED_OBJECTS", "load_drive_od"]
 
@@ -134,6 +135,8 @@ class SimDrive:
         Object dictionary or EDS path (default: ``EDS_PATH``).
     sync_timeout_factor : float
         SYNC watchdog limit in units of 0x1006.
+    switches : SwitchConfig, optional
+        Home and limit switches, index marks and power-on offset (counts; :mod:`woodctl.sim.switches`).
 
     Attributes
     ----------
@@ -161,6 +164,7 @@ class SimDrive:
         clock: Callable[[], float] = time.monotonic,
         od: Any = None,
         sync_timeout_factor: float = c4.SYNC_TIMEOUT_FACTOR,
+        switches: SwitchConfig | None = None,
     ) -> None:
         _check_args(node_id, cycle_s, counts_per_unit, quick_stop_decel, heartbeat_ms)
         self.id = node_id
@@ -185,6 +189,7 @@ class SimDrive:
             sync_timeout_factor=sync_timeout_factor,
             on_emcy=self._send_emcy,
             on_heartbeat_lost=self.node.nmt.stop_heartbeat,
+            switches=switches,
         )
         interp_value, interp_index = _interp_period(cycle_s)
         stored = {

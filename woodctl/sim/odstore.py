@@ -42,6 +42,10 @@ ABORT_CANNOT_MAP = 0x06040041
 ABORT_PDO_LENGTH = 0x06040042
 ABORT_STATE = 0x08000022
 
+#: objects whose writes the homing and the software limits read (0x6098, 0x6099, 0x609A, 0x607C, 0x607D)
+HOMING_OBJECTS = (0x6098, 0x6099, 0x609A, 0x607C, 0x607D)
+#: manufacturer object of the simulated drive: 1 once homing was attained since power-on (docs/sim.md)
+REFERENCED_OBJECT = 0x2100
 _PDO_INVALID = 1 << 31
 _PDO_EXTENDED = 1 << 29
 #: CAN-IDs a PDO must not use (CiA 301 restricted CAN-IDs), as (first, last)
@@ -164,7 +168,7 @@ class ObjectStore:
             0x1017: lambda sub, v: hooks.heartbeat_producer_written(),
             0x1003: lambda sub, v: axis.error_history.clear(),
         }
-        for index in (0x6060, 0x1006, 0x60C2, 0x6065, 0x6066, 0x605A, 0x6007, 0x6085):
+        for index in (0x6060, 0x1006, 0x60C2, 0x6065, 0x6066, 0x605A, 0x6007, 0x6085, *HOMING_OBJECTS):
             self._apply[index] = lambda sub, v: self.load_settings()
         for index in self.pdo_indices():
             is_map = index & 0x0200
@@ -180,6 +184,8 @@ class ObjectStore:
             0x1001: lambda sub: axis.error_register,
             0x603F: lambda sub: axis.error_code,
             0x1003: self._error_history,
+            0x60FD: lambda sub: axis.switches.inputs(axis.switches.physical(axis.model.position)),
+            REFERENCED_OBJECT: lambda sub: int(axis.referenced),
         }
 
     # ------------------------------------------------------------------ values
@@ -261,7 +267,11 @@ class ObjectStore:
         s.abort_option = int(v(0x6007, 0, 1))
         s.decel = float(v(0x6085, 0, self.decel_fallback))
         mode = int(v(0x6060, 0, 0))
-        s.mode = mode if mode in (0, c4.MODE_CSP) else 0
+        s.mode = mode if mode in (0, c4.MODE_CSP, c4.MODE_HOMING) else 0
+        s.home_method = int(v(0x6098, 0, 35))
+        s.home_speed_switch, s.home_speed_zero = float(v(0x6099, 1, 0)), float(v(0x6099, 2, 0))
+        s.home_accel, s.home_offset = float(v(0x609A, 0, 0)), int(v(0x607C, 0, 0))
+        s.sw_min, s.sw_max = int(v(0x607D, 1, 0)), int(v(0x607D, 2, 0))
         self.axis.set_dt(ip_value, ip_index, s.cycle_us, self.default_cycle_s)
 
     # ------------------------------------------------------------------ checks
@@ -276,8 +286,8 @@ class ObjectStore:
 
     @staticmethod
     def _check_mode(sub: int, value: int) -> None:
-        if value not in (0, c4.MODE_CSP):
-            raise _abort(ABORT_VALUE_RANGE)  # CSP only
+        if value not in (0, c4.MODE_CSP, c4.MODE_HOMING):
+            raise _abort(ABORT_VALUE_RANGE)  # CSP and homing only
 
     @staticmethod
     def _check_sync_cob(sub: int, value: int) -> None:

@@ -28,6 +28,7 @@ from ..errors import UsageError
 from .faults import Injection
 from .node import SimDrive, load_drive_od
 from .servo import ServoParams
+from .switches import SwitchConfig
 
 _log = logging.getLogger(__name__)
 
@@ -110,6 +111,7 @@ class SimulatedDrives:
         watchdog_period_s: float | None = None,
         eds: str | None = None,
         sync_timeout_factor: float = c4.SYNC_TIMEOUT_FACTOR,
+        switches: Sequence[SwitchConfig | None] | None = None,
     ) -> None:
         self._stopped = False
         self._stop_event = threading.Event()
@@ -150,6 +152,7 @@ class SimulatedDrives:
                     clock=clock,
                     od=ods[node],
                     sync_timeout_factor=sync_timeout_factor,
+                    switches=None if switches is None else switches[i],
                 )
             if threaded and self.network.notifier is None:
                 # what Network.connect() does for an existing bus, with a short receive timeout (quick stop())
@@ -293,7 +296,8 @@ def start_drives(
         clock : callable, drive clock in s (default ``time.monotonic``);
         watchdog_period_s : float (default cycle/2 clipped to 1..5 ms);
         sync_timeout_factor : float, SYNC watchdog limit in cycles of 0x1006 (default 1.5);
-        eds : str, another EDS (a foreign drive's; objects it lacks: ``docs/sim.md``).
+        eds : str, another EDS (a foreign drive's; objects it lacks: ``docs/sim.md``);
+        switches : sequence of SwitchConfig or None, per node (home/limit switches, index, power-on offset).
 
     Returns
     -------

@@ -1,0 +1,127 @@
+"""``woodctl home TASK --interface I --channel C``: home the joints of ``[can.homing]`` (CiA 402 mode 6).
+
+Brings the drives up like ``woodctl stream`` (limits inside the drives included), writes
+the homing objects and mode 6 (each read back), runs the cyclic loop with every watchdog
+while the groups of ``can.homing.order`` home in turn, switches back to mode 8 and prints
+the homed positions.  Exit 0 homed; 2 bad input (one line naming the field or flag); 4 a
+homing error, a timeout, a drive fault or a lost heartbeat (every axis stopped under
+control; one line naming the joint and the method); 130 interrupted.  Also the helpers
+``woodctl stream --home`` uses (:func:`stream_hook`).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections.abc import Callable
+from typing import Any
+
+from ..errors import UsageError
+
+__all__ = ["add_arguments", "run", "stream_hook", "dry_run_lines"]
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    """Flags of ``woodctl home``."""
+    from .stream import _bitrate, _cycle_ms, _nodes, _ride_ms
+
+    p.add_argument("task", metavar="TASK", help="task file with a [can.homing] table")
+    p.add_argument("--interface", required=True, help="python-can interface: socketcan, virtual, localcan, ...")
+    p.add_argument("--channel", required=True, help="python-can channel, e.g. vcan0")
+    p.add_argument("--bitrate", type=_bitrate, default=None, help="bus bit rate, bit/s (default: the task's)")
+    p.add_argument("--nodes", type=_nodes, default=None, help="node id per joint (default: the task's)")
+    p.add_argument("--cycle-ms", type=_cycle_ms, default=None, help="cycle period, ms (default: the task's)")
+    p.add_argument("--log", default=None, metavar="FILE", help="frame log, .blf or .asc")
+    p.add_argument("--report", default=None, metavar="FILE", help="homing report, JSON")
+    p.add_argument("--no-realtime", action="store_true", help="no SCHED_FIFO / memory locking")
+    p.add_argument(
+        "--ride-through-ms", type=_ride_ms, default=None, help="ride through host freezes this long (as stream)"
+    )
+    p.add_argument("--dry-run", action="store_true", help="print the bring-up and homing sequence; open no bus")
+
+
+def _config(task: Any, flag: str) -> Any:
+    cfg = task.can.homing
+    if cfg is None:
+        raise UsageError(f"{flag}: the task has no [can.homing] table (docs/inputs.md): nothing to home")
+    return cfg
+
+
+def stream_hook(task: Any, home: bool, out: Callable[[str], None] | None = None) -> Callable[..., None] | None:
+    """``before_stream`` for ``woodctl stream``: homing with ``--home``, else the refusal of unhomed joints."""
+    from ..bus.homing_run import homing_hook, refusal_hook
+
+    if home:
+        return homing_hook(_config(task, "--home"), out)
+    cfg = task.can.homing
+    if cfg is not None and any(j.needs_homing for j in cfg.joints):
+        return refusal_hook(cfg)
+    return None
+
+
+def dry_run_lines(task: Any, options: Any) -> list[str]:
+    """The homing part of a dry run."""
+    from ..bus.homing import homing_lines
+
+    return homing_lines(options.axes, _config(task, "--home"))
+
+
+def run(ns: argparse.Namespace) -> int:
+    """Entry point of ``woodctl home``."""
+    from ..bus.config import ride_through_heartbeat_ms
+    from ..bus.executor import options_from_task
+    from ..bus.homing_run import home, prepare_homing
+    from ..task import load_task
+    from .stream import check_eds, check_outputs
+
+    check_outputs(ns)
+    task = load_task(ns.task)
+    cfg = _config(task, ns.task)
+    cycle_s = task.can.cycle_ms * 1e-3 if ns.cycle_ms is None else ns.cycle_ms * 1e-3
+    ride = None if ns.ride_through_ms is None else ns.ride_through_ms * 1e-3
+    hbt = (
+        None
+        if ride is None
+        else max(task.can.heartbeat_timeout_ms, ride_through_heartbeat_ms(task.can.heartbeat_ms, cycle_s, ride))
+    )
+    opts = options_from_task(
+        task,
+        nodes=ns.nodes,
+        interface=ns.interface,
+        channel=ns.channel,
+        bitrate=ns.bitrate,
+        cycle_s=cycle_s,
+        cycle_flag="--cycle-ms" if ns.cycle_ms is not None else None,
+        log_path=ns.log,
+        report_path=ns.report,
+        realtime=not ns.no_realtime,
+        ride_through_s=ride,
+        heartbeat_timeout_ms=hbt,
+    )
+    check_eds(opts)
+    prep = prepare_homing(opts)
+    out = sys.stdout
+    if ns.dry_run:
+        print(f"dry run: home {ns.task} on {ns.interface} {ns.channel} (no bus opened)", file=out)
+        for line in [*prep.bringup_lines(), *dry_run_lines(task, opts)]:
+            print("  " + line, file=out)
+        return 0
+    if not any(j.needs_homing for j in cfg.joints):
+        print("every joint is absolute = true: nothing to home", file=out)
+        return 0
+    result, report = home(prep, cfg)
+    if ns.report:
+        with open(ns.report, "w") as f:
+            json.dump(report, f, indent=1)
+    assert result is not None
+    for j in report["homing"]["joints"]:
+        if j["homed"]:
+            print(
+                f"homed {j['name']} (node {j['node']}, method {j['method']}): {j['position']:.9g} "
+                f"({j['position_counts']} counts; home offset {j['offset_counts']} counts) in {j['time_s']:.3f} s",
+                file=out,
+            )
+    if result.exit_code:
+        sys.stderr.write(f"woodctl home: {result.message}; controlled stop of every axis done\n")
+    return result.exit_code
