@@ -97,6 +97,7 @@ class HomingEngine:
         self.attained = False
         self.error: str | None = None
         self.event: float | None = None  # physical position of the home event
+        self.event_dir = 0  # direction of motion at the home event (0: standing)
         self.max_travel = max_travel
         self._start_phys = switches.physical(position)
         self._dir = 0
@@ -113,9 +114,6 @@ class HomingEngine:
             self._fail("homing speeds and acceleration must be > 0")
             return
         signal, before, final, _index = spec
-        if switches.edge(signal) is None:
-            self._fail(f"no {signal} switch fitted")
-            return
         in_before = switches.signal(signal, self._start_phys) == before
         self.stage = "slow" if in_before else "fast"
         self._dir = final if in_before else -final
@@ -179,12 +177,11 @@ class HomingEngine:
         if abs(p1 - self._start_phys) > self.max_travel:
             self._fail(f"{signal} switch edge not found within {self.max_travel:.0f} counts")
             return
-        edge = sw.edge(signal)
-        assert edge is not None
+        edge = sw.edge(signal)  # None: not fitted (its state never changes, so no edge below is found)
         st = self.stage
         if st == "fast" and sw.signal(signal, p1) == before:
             self.stage = "reverse"  # stop inside the switch's "before" region, then search the edge slowly
-        elif st == "slow" and sw.signal(signal, p0) == before and sw.signal(signal, p1) != before:
+        elif st == "slow" and edge is not None and sw.signal(signal, p0) == before and sw.signal(signal, p1) != before:
             if not index:
                 self._event(m, edge)
                 return
@@ -203,6 +200,7 @@ class HomingEngine:
         delta = self.sw.shift - new_shift  # every encoder reading moves by this
         self.sw.shift = new_shift
         self.event = p_evt
+        self.event_dir = 0 if self.v == 0 else (1 if self.v > 0 else -1)
         self.cmd += delta
         m.position += delta
         m.target += delta
@@ -269,6 +267,7 @@ def homing_cycle(axis: HomingAxis) -> None:
     start = axis.cw & _CW_HOMING_START
     edge = start and not axis.homing_cw & _CW_HOMING_START
     axis.homing_cw = axis.cw
+    was_error = None
     if edge:
         travel = axis.switches.cfg.max_travel or 1e7
         axis.homing = HomingEngine(axis.switches, params_of(axis.settings), axis.model, travel)
@@ -276,9 +275,10 @@ def homing_cycle(axis: HomingAxis) -> None:
     if h is None:
         axis.model.reset(axis.model.position)
         return
+    if not edge:
+        was_error = h.error
     if not start and h.running:
         h._fail("homing interrupted (controlword bit 4 cleared)")
-    was_error = h.error
     h.step(axis.model, axis.model.dt)
     if h.attained and not axis.referenced:
         axis.referenced = True
