@@ -116,7 +116,7 @@ def run(ns: argparse.Namespace) -> int:
             json.dump(report, f, indent=1)
     assert result is not None
     for j in report["homing"]["joints"]:
-        if j["homed"]:
+        if j["homed"] and j["position"] is not None:
             print(
                 f"homed {j['name']} (node {j['node']}, method {j['method']}): {j['position']:.9g} "
                 f"({j['position_counts']} counts; home offset {j['offset_counts']} counts) in {j['time_s']:.3f} s",
