@@ -152,6 +152,10 @@ class Prepared:
     timeouts: LoopTimeouts
     clock: PathClock | None = None
     sampler: PathSampler | None = None
+    #: ``(session, prep, signals, rpdo_format)`` after bring-up, before the job's loop, on the same session:
+    #: homing (``woodctl.bus.homing_run.homing_hook``; its BusError: exit 4) or the refusal of unhomed joints
+    #: (``refusal_hook``; TaskError: exit 2)
+    before_stream: Callable[[BusSession, Prepared, SignalCatcher, str], None] | None = None
 
     @property
     def names(self) -> list[str]:
@@ -350,18 +354,13 @@ def build_loop(
 
 
 def execute(
-    prep: Prepared,
-    on_ready: Callable[[], None] | None = None,
-    controls: OperatorControls | None = None,
-    before_stream: Callable[[BusSession, Prepared, SignalCatcher, str], None] | None = None,
+    prep: Prepared, on_ready: Callable[[], None] | None = None, controls: OperatorControls | None = None
 ) -> RunOutcome:
     """Open the bus, bring the drives up, stream, stop, report.
 
     ``controls``: operator commands from other threads (:class:`~woodctl.bus.controls.OperatorControls`:
     ``hold()``, ``resume()``, ``set_override(r)``, ``stop()``); SIGUSR1 toggles hold/resume.  One is made
-    when None (SIGUSR1 still works).  ``before_stream(session, prep, signals, rpdo_format)`` runs after
-    bring-up, before the job's loop, on the same session: homing (``woodctl.bus.homing_run.homing_hook``;
-    its BusError ends the run with exit 4) or the refusal of unhomed joints (``refusal_hook``, TaskError).
+    when None (SIGUSR1 still works).  ``prep.before_stream`` runs after bring-up, before the loop.
 
     Returns
     -------
@@ -406,8 +405,8 @@ def execute(
                     on_ready()
                 rpdo_fmt = _bring_up(s, prep, sig)
                 info["rpdo_format"] = rpdo_fmt
-                if before_stream is not None:
-                    before_stream(s, prep, sig, rpdo_fmt)
+                if prep.before_stream is not None:
+                    prep.before_stream(s, prep, sig, rpdo_fmt)
                 loop = build_loop(s, prep, sig, rpdo_fmt, controls)
                 res = loop.run(
                     RealtimeSetup(

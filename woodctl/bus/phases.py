@@ -386,7 +386,9 @@ class LoopLogic:
                 for row in self.ring:
                     row[i] = tr.pos[i]
             self.rpdo_on = True
-            self.preroll = [] if self.handler is not None else blend(
+            if self.handler is not None:
+                self.plan_start = list(tr.pos)  # homing: no plan, no preroll (blend() of no distance is [])
+            self.preroll = blend(
                 list(tr.pos),
                 self.plan_start,
                 [a.counts_per_unit for a in self.axes],

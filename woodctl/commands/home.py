@@ -5,8 +5,8 @@ the homing objects and mode 6 (each read back), runs the cyclic loop with every 
 while the groups of ``can.homing.order`` home in turn, switches back to mode 8 and prints
 the homed positions.  Exit 0 homed; 2 bad input (one line naming the field or flag); 4 a
 homing error, a timeout, a drive fault or a lost heartbeat (every axis stopped under
-control; one line naming the joint and the method); 130 interrupted.  Also the helpers
-``woodctl stream --home`` uses (:func:`stream_hook`).
+control; one line naming the joint and the method); 130 interrupted.  ``woodctl stream
+--home`` uses :mod:`woodctl.commands._homing`.
 """
 
 from __future__ import annotations
@@ -14,12 +14,8 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-from collections.abc import Callable
-from typing import Any
 
-from ..errors import UsageError
-
-__all__ = ["add_arguments", "run", "stream_hook", "dry_run_lines"]
+__all__ = ["add_arguments", "run"]
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -41,38 +37,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--dry-run", action="store_true", help="print the bring-up and homing sequence; open no bus")
 
 
-def _config(task: Any, flag: str) -> Any:
-    cfg = task.can.homing
-    if cfg is None:
-        raise UsageError(f"{flag}: the task has no [can.homing] table (docs/inputs.md): nothing to home")
-    return cfg
-
-
-def stream_hook(task: Any, home: bool, out: Callable[[str], None] | None = None) -> Callable[..., None] | None:
-    """``before_stream`` for ``woodctl stream``: homing with ``--home``, else the refusal of unhomed joints."""
-    from ..bus.homing_run import homing_hook, refusal_hook
-
-    if home:
-        return homing_hook(_config(task, "--home"), out)
-    cfg = task.can.homing
-    if cfg is not None and any(j.needs_homing for j in cfg.joints):
-        return refusal_hook(cfg)
-    return None
-
-
-def dry_run_lines(task: Any, options: Any) -> list[str]:
-    """The homing part of a dry run."""
-    from ..bus.homing import homing_lines
-
-    return homing_lines(options.axes, _config(task, "--home"))
-
-
 def run(ns: argparse.Namespace) -> int:
     """Entry point of ``woodctl home``."""
     from ..bus.config import ride_through_heartbeat_ms
     from ..bus.executor import options_from_task
     from ..bus.homing_run import home, prepare_homing
     from ..task import load_task
+    from ._homing import _config, dry_run_lines
     from .stream import check_eds, check_outputs
 
     check_outputs(ns)

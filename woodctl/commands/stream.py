@@ -77,7 +77,7 @@ def ignore_usr1_until_streaming() -> None:
         signal.signal(signal.SIGUSR1, signal.SIG_IGN)
 
 
-def run_with_controls(prep: Any, before_stream: Any = None) -> Any:
+def run_with_controls(prep: Any) -> Any:
     """``execute`` with the operator controls: SIGUSR1, and the terminal keys and live status on a TTY."""
     from ..bus.controls import OperatorControls
     from ..bus.executor import execute
@@ -85,7 +85,7 @@ def run_with_controls(prep: Any, before_stream: Any = None) -> Any:
 
     controls = OperatorControls()
     with KeyControls(controls, prep.options.override):
-        return execute(prep, controls=controls, before_stream=before_stream)
+        return execute(prep, controls=controls)
 
 
 def _bitrate(text: str) -> int:
@@ -216,7 +216,7 @@ def run(ns: argparse.Namespace) -> int:
     check_outputs(ns)
     from ..bus.config import ride_through_heartbeat_ms
     from ..bus.executor import options_from_task, prepare
-    from . import home as home_cmd
+    from . import _homing as home_cmd
 
     plan, task = load_inputs(ns)
     cycle_s = task.can.cycle_ms * 1e-3 if ns.cycle_ms is None else ns.cycle_ms * 1e-3
@@ -258,8 +258,8 @@ def run(ns: argparse.Namespace) -> int:
     for line in summary_lines(prep):
         print(line, file=out)
     out.flush()
-    hook = home_cmd.stream_hook(task, ns.home, lambda line: print(line, file=out, flush=True))
-    result = run_with_controls(prep, before_stream=hook)
+    prep.before_stream = home_cmd.stream_hook(task, ns.home, lambda line: print(line, file=out, flush=True))
+    result = run_with_controls(prep)
     return finish(result, "woodctl stream", out)
 
 
