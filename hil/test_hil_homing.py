@@ -108,8 +108,8 @@ METHOD_SETS = [
 
 @pytest.mark.parametrize(
     "bus, methods, below, initial",
-    [("localcan", *m) for m in METHOD_SETS] + [pytest.param(vcan, *METHOD_SETS[0], id="vcan-1-2-19-20")],
-    ids=["1-2-19-20", "17-18-21-22", "35-37-3-4", "vcan-1-2-19-20"],
+    [pytest.param("localcan", *m, id="-".join(map(str, m[0]))) for m in METHOD_SETS]
+    + [pytest.param("socketcan", *METHOD_SETS[0], marks=vcan.marks, id="vcan-1-2-19-20")],
 )
 def test_home_every_method_from_random_power_on_positions(bus, methods, below, initial, tmp_path, capsys):
     rng = random.Random(sum(methods))

@@ -33,6 +33,7 @@ from .cia402 import Command, State
 from .config import AxisConfig
 from .faultlog import Fault, FaultKind
 from .phase import Phase
+from .phases import LoopLogic
 
 __all__ = [
     "HomingObjects",
@@ -121,7 +122,7 @@ def homing_steps(h: HomingObjects) -> list[Step]:
 def homing_lines(axes: Sequence[AxisConfig], cfg: HomingConfig) -> list[str]:
     """The homing sequence as text (for ``--dry-run`` and ``woodctl home --dry-run``)."""
     lines = []
-    for i, (a, j) in enumerate(zip(axes, cfg.joints, strict=True)):
+    for a, j in zip(axes, cfg.joints, strict=True):
         if j.absolute:
             lines.append(f"joint {a.name} (node {a.node}): absolute = true, not homed")
             continue
@@ -129,7 +130,6 @@ def homing_lines(axes: Sequence[AxisConfig], cfg: HomingConfig) -> list[str]:
         lines.append(f"joint {a.name} (node {a.node}), by SDO, each read back:")
         lines += [f"  write 0x{idx:04X}:{sub} {text} ({data.hex()})" for text, idx, sub, data in homing_steps(h)]
         lines.append("  read 0x6061 (mode of operation display), expect 6")
-        del i
     groups = "; then ".join(", ".join(axes[i].name for i in g) for g in cfg.order)
     lines.append(
         f"cyclic loop: NMT start, enable, controlword bit 4 to {groups or 'nobody'}; wait for statusword "
@@ -208,11 +208,11 @@ class HomingPhase:
         """Axis indices of the group homing now (empty once all are done)."""
         return self.groups[self.group] if self.group < len(self.groups) else ()
 
-    def begin(self, logic: Any, k: int) -> None:
+    def begin(self, logic: LoopLogic, k: int) -> None:
         """Every drive is enabled: the first group starts."""
         self.group, self.k_group = 0, k
 
-    def step(self, logic: Any, k: int, now_ns: int) -> None:
+    def step(self, logic: LoopLogic, k: int, now_ns: int) -> None:
         """Controlwords for this cycle; the checks of the running group."""
         L = logic
         tr = L.tr

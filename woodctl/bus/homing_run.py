@@ -97,7 +97,8 @@ def run_homing(
     counts: list[int | None] = [None] * len(axes)
     if res.faults:
         msg = failure_line(res.faults, axes, objects, phase.current())
-        return HomingResult(4, homed, counts, [None] * len(axes), res, res.faults, msg, phase.attained_s)
+        code = Interrupted.exit_code if res.exit_reason == "interrupted" else HomingFailed.exit_code
+        return HomingResult(code, homed, counts, [None] * len(axes), res, res.faults, msg, phase.attained_s)
     for i, h in enumerate(objects):
         if h is not None:
             counts[i] = back_to_csp(s.sdo_nodes[i])
@@ -124,6 +125,8 @@ def refusal_hook(cfg: HomingConfig) -> Callable[..., None]:
     """``before_stream``: refuse (exit 2) a joint that needs homing and whose drive is not homed."""
 
     def hook(s: BusSession, prep: Any, sig: SignalCatcher, rpdo_fmt: str) -> None:
+        import canopen
+
         index, sub = REFERENCED_OBJECT
         for i, (a, j) in enumerate(zip(prep.options.axes, cfg.joints, strict=True)):
             if j.absolute:
@@ -132,7 +135,7 @@ def refusal_hook(cfg: HomingConfig) -> Callable[..., None]:
                 raw = bytes(s.sdo_nodes[i].sdo.upload(index, sub))
                 ok = bool(raw) and raw[0] == 1
                 why = "reads 0" if raw and not ok else ""
-            except Exception as exc:  # an abort (no such object) or no answer: not known to be homed
+            except (canopen.SdoAbortedError, canopen.SdoCommunicationError) as exc:  # not known to be homed
                 ok, why = False, f"cannot be read ({exc})"
             if not ok:
                 raise TaskError(

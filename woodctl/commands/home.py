@@ -12,7 +12,6 @@ control; one line naming the joint and the method); 130 interrupted.  ``woodctl 
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 
 __all__ = ["add_arguments", "run"]
@@ -42,6 +41,7 @@ def run(ns: argparse.Namespace) -> int:
     from ..bus.config import ride_through_heartbeat_ms
     from ..bus.executor import options_from_task
     from ..bus.homing_run import home, prepare_homing
+    from ..bus.report import write_report
     from ..task import load_task
     from ._homing import _config, dry_run_lines
     from .stream import check_eds, check_outputs
@@ -83,8 +83,7 @@ def run(ns: argparse.Namespace) -> int:
         return 0
     result, report = home(prep, cfg)
     if ns.report:
-        with open(ns.report, "w") as f:
-            json.dump(report, f, indent=1)
+        write_report(report, ns.report)
     assert result is not None
     for j in report["homing"]["joints"]:
         if j["homed"] and j["position"] is not None:
