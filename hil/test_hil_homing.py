@@ -9,6 +9,7 @@ log (SDO writes, RPDO controlwords), the exit codes and the one-line messages of
 
 from __future__ import annotations
 
+import itertools
 import json
 import os
 import random
@@ -92,9 +93,13 @@ def _sdo_writes(frames, index: int) -> list[tuple[int, bytes]]:
     """(node, data) of every expedited SDO download to ``index`` the executor sent."""
     out = []
     for f in frames:
-        if not f.is_rx and 0x601 <= f.arbitration_id <= 0x67F and f.data[0] & 0xE0 == 0x20:
-            if struct.unpack_from("<H", f.data, 1)[0] == index:
-                out.append((f.arbitration_id - 0x600, bytes(f.data[4:8])))
+        if (
+            not f.is_rx
+            and 0x601 <= f.arbitration_id <= 0x67F
+            and f.data[0] & 0xE0 == 0x20
+            and struct.unpack_from("<H", f.data, 1)[0] == index
+        ):
+            out.append((f.arbitration_id - 0x600, bytes(f.data[4:8])))
     return out
 
 
@@ -136,7 +141,7 @@ def test_home_every_method_from_random_power_on_positions(bus, methods, below, i
     start_x = min(t for t, n, cw in cws if n == 1 and cw == 0x1F)
     assert start_z < start_x  # the order: Z first, then X with A and B
     syncs = [f.timestamp for f in frames if not f.is_rx and f.arbitration_id == 0x80 and f.timestamp > start_z]
-    assert len(syncs) > 20 and max(b - a for a, b in zip(syncs, syncs[1:], strict=False)) < 0.2  # cyclic all along
+    assert len(syncs) > 20 and max(b - a for a, b in itertools.pairwise(syncs)) < 0.2  # cyclic all along
     assert cws[-1][2] in (0x00, 0x06, 0x07)  # disabled at the end
 
 

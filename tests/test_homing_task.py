@@ -51,7 +51,8 @@ def test_homing_table_parses_per_joint_and_order(tmp_path):
     h = task.can.homing
     assert h is not None
     x, z, a, b = h.joints
-    assert (x.method, x.speed_switch, x.speed_zero, x.acceleration, x.offset, x.timeout_s) == (19, 0.2, 0.05, 1.0, 0.8, 20)
+    assert (x.method, x.speed_switch, x.speed_zero, x.acceleration) == (19, 0.2, 0.05, 1.0)
+    assert (x.offset, x.timeout_s) == (0.8, 20)
     assert z.method == 1 and z.offset == 0.0 and z.timeout_s == 60.0
     assert a.method == 35 and a.offset == 3.0 and a.needs_homing
     assert b.absolute and not b.needs_homing
@@ -105,7 +106,7 @@ def test_homing_objects_in_counts_and_their_sdo_bytes():
     assert steps[(0x607C, 0)] == (-250_000).to_bytes(4, "little", signed=True)
     assert steps[(0x6060, 0)] == b"\x06"
     assert [i for _t, i, _s, _d in homing_steps(h)][-1] == 0x6060  # the mode last, after the objects
-    with pytest.raises(TaskError, match="can.homing.offset"):
+    with pytest.raises(TaskError, match=r"can\.homing\.offset"):
         homing_objects(JointHoming(False, 35, offset=3000.0), 1e6)
 
 
@@ -123,16 +124,16 @@ def test_drive_limit_steps_from_the_range_v_max_and_a_max():
 
 
 def test_the_range_bypass_drops_only_range_violations(monkeypatch):
+    from types import SimpleNamespace
+
     from woodctl.errors import LimitExcess
 
-    class Rep:
-        excess = (LimitExcess(0, "X", "range_max", 1.2, 1.0, "m"), LimitExcess(0, "X", "v_max", 0.7, 0.6, "m"))
-        violations = [e.describe() for e in excess]
-
+    excess = (LimitExcess(0, "X", "range_max", 1.2, 1.0, "m"), LimitExcess(0, "X", "v_max", 0.7, 0.6, "m"))
+    rep = SimpleNamespace(excess=excess, violations=[e.describe() for e in excess])
     monkeypatch.delenv(drivelimits.BYPASS_ENV, raising=False)
-    assert len(drivelimits.blocking_violations(Rep)) == 2
+    assert len(drivelimits.blocking_violations(rep)) == 2
     monkeypatch.setenv(drivelimits.BYPASS_ENV, "1")
-    assert drivelimits.blocking_violations(Rep) == [Rep.violations[1]]
+    assert drivelimits.blocking_violations(rep) == [rep.violations[1]]
 
 
 def test_home_dry_run_lists_limits_homing_objects_and_the_groups(tmp_path, capsys):

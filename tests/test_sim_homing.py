@@ -179,3 +179,39 @@ def test_limit_switch_reached_in_csp_is_a_fault_with_emcy():
     assert a.state in (State.FAULT_REACTION_ACTIVE, State.FAULT)
     assert a.emcy[-1].code == EMCY_LIMIT_SWITCH
     assert a.switches.physical(a.model.position) >= 5_000.0 - 200
+
+
+@pytest.mark.parametrize(
+    "flags, named",
+    [
+        (["--limit-switches", "1:0"], "--limit-switches"),
+        (["--limit-switches", "0.1"], "--limit-switches"),
+        (["--home-switch", "0.1,0.2"], "--home-switch"),
+        (["--index-period", "-1"], "--index-period"),
+        (["--power-on-offset", "x"], "--power-on-offset"),
+        (["--homing-max-travel", "0"], "--homing-max-travel"),
+    ],
+)
+def test_bad_switch_flags_are_one_line_exit_2(flags, named, capsys):
+    from woodctl.sim.__main__ import main
+
+    assert main(["--interface", "virtual", "--channel", "x", "--nodes", "1-4", *flags]) == 2
+    err = capsys.readouterr().err.strip()
+    assert named in err and len(err.splitlines()) == 1, err
+
+
+def test_switch_flags_in_counts_and_the_seeded_power_on_offset():
+    import argparse
+
+    from woodctl.sim import switch_cli
+
+    p = argparse.ArgumentParser()
+    switch_cli.add_arguments(p)
+    ns = p.parse_args(["--home-switch", "0.5,none", "--limit-switches=-0.01:1.01,none:2", "--index-period", "0.005",
+                       "--power-on-seed", "4"])
+    a, b = switch_cli.configs(ns, [1e6, 1e3])
+    assert (a.home, b.home, a.limit_neg, a.limit_pos, b.limit_neg, b.limit_pos) == (5e5, None, -1e4, 1.01e6, None, 2e3)
+    assert (a.index_period, b.index_period) == (5e3, 5.0)
+    rng = random.Random(4)
+    assert (a.power_on_offset, b.power_on_offset) == (rng.uniform(-0.1, 0.1) * 1e6, rng.uniform(-0.1, 0.1) * 1e3)
+    assert switch_cli.configs(p.parse_args([]), [1e6]) is None  # no flag: no switches (the earlier drives)
