@@ -154,3 +154,32 @@ def test_home_without_homing_table_is_exit_2_naming_the_file(tmp_path, capsys):
     assert main(["home", str(path), "--interface", "virtual", "--channel", "x"]) == 2
     err = capsys.readouterr().err
     assert str(path) in err and "[can.homing]" in err and len(err.strip().splitlines()) == 1
+
+
+def _plan(tmp_path: Path) -> Path:
+    from woodctl.planner import plan_from_times
+
+    p = plan_from_times(load_task(ROOT / "hil" / "data" / "short.toml"), (0.69, 0.9, 0.78))
+    path = tmp_path / "plan.json"
+    p.to_json(path)
+    return path
+
+
+def test_stream_dry_run_with_home_lists_the_homing(tmp_path, capsys):
+    _, task = _task(tmp_path)
+    plan = _plan(tmp_path)
+    args = ["stream", str(plan), "--task", str(task), "--interface", "virtual", "--channel", "x", "--dry-run"]
+    assert main([*args, "--home"]) == 0
+    out = capsys.readouterr().out
+    assert "write 0x6098:0 homing method = 1 (" in out and "controlword bit 4 to Z; then X, A" in out
+    assert main(args) == 0
+    assert "0x6098" not in capsys.readouterr().out
+
+
+def test_stream_home_without_homing_table_is_exit_2_naming_the_flag(tmp_path, capsys):
+    _, task = _task(tmp_path, "")
+    plan = _plan(tmp_path)
+    code = main(["stream", str(plan), "--task", str(task), "--interface", "virtual", "--channel", "x", "--home",
+                 "--bitrate", "0"])
+    err = capsys.readouterr().err
+    assert code == 2 and "--home" in err and len(err.strip().splitlines()) == 1, err
