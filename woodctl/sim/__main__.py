@@ -4,6 +4,7 @@
         [--initial 0.8,1.2,3.141,0.0] [--counts-per-unit C[,C...]] [--task FILE] [--heartbeat-ms 100]
         [--quick-stop-decel D[,D...]] [--following-error W[,W...]] [--wn-hz 40] [--zeta 0.9]
         [--sync-timeout-factor 1.5] [--eds FILE] [--rt-priority N] [--exit-with-parent]
+        [--home-switch ...] [--limit-switches ...] [--index-period ...] [--power-on-offset ... | --power-on-seed S]
 
 Prints exactly one line on stdout when every drive has booted::
 
