@@ -18,7 +18,7 @@ import time
 from pathlib import Path
 
 import pytest
-from _hil import HAS_VCAN, SHORT_TASK, SHORT_TIMES, SIM_READY_TIMEOUT_S, read_log
+from _hil import HAS_VCAN, SHORT_TASK, SHORT_TIMES, SIM_READY_TIMEOUT_S, cycle_s, read_log
 
 from woodctl.cli import main
 
@@ -27,8 +27,10 @@ CPU = (1e6, 1e6, 166886.05360752725, 166886.05360752725)
 HOME = "0.5,0.75,0.5,0.5"
 LIMITS = "-0.01:1.01,-0.01:1.51,-3.2:3.2,-3.2:3.2"
 INDEX = "0.005,0.005,0.1,0.1"
-#: functional tests on a shared machine: ride through host freezes up to 1 s (the drives: 1.2 s without SYNC)
-RIDE = ["--ride-through-ms", "1000"]
+#: the cycle (2 ms; WOODCTL_CYCLE_MS in the emulated VM)
+CYCLE = cycle_s(2.0)
+#: functional tests on a shared machine: ride through host freezes up to 1 s (the drives: 600 cycles without SYNC)
+RIDE = ["--ride-through-ms", "1000", "--cycle-ms", f"{CYCLE * 1e3:g}"]
 vcan = pytest.param("socketcan", marks=[pytest.mark.socketcan, pytest.mark.skipif(not HAS_VCAN, reason="no vcan0")])
 
 
@@ -61,7 +63,7 @@ class Drives:
             args += ["--home-switch", HOME, f"--limit-switches={LIMITS}", "--index-period", INDEX]
         args += extra  # later flags win
         init = [float(x) for x in initial.split(",")]
-        self.proc = DrivesProcess(self.interface, self.channel, (1, 2, 3, 4), 2e-3, list(CPU), init,
+        self.proc = DrivesProcess(self.interface, self.channel, (1, 2, 3, 4), CYCLE, list(CPU), init,
                                   heartbeat_ms=50, sync_timeout_factor=600.0, ready_timeout_s=SIM_READY_TIMEOUT_S,
                                   rt_priority=DRIVES_RT_PRIORITY, extra_args=args)
 
