@@ -147,8 +147,12 @@ def refusal_hook(cfg: HomingConfig) -> Callable[..., None]:
     return hook
 
 
-def home(prep: Any, cfg: HomingConfig) -> tuple[HomingResult | None, dict[str, Any]]:
-    """``woodctl home``: bus session, bring-up, :func:`run_homing`, release; (result, report)."""
+def home(prep: Any, cfg: HomingConfig) -> tuple[HomingResult | None, dict[str, Any], BaseException | None]:
+    """``woodctl home``: bus session, bring-up, :func:`run_homing`, release; (result, report, error).
+
+    ``error``: what ended the run before homing could (bring-up: BusError, exit 4; Interrupted: 130); the
+    report then has it as ``error``.
+    """
     from .executor import _bring_up, _release_drives
 
     o = prep.options
@@ -195,8 +199,7 @@ def home(prep: Any, cfg: HomingConfig) -> tuple[HomingResult | None, dict[str, A
         report["final_states"] = [s.name if s else None for s in loop.final_states]
     if error is not None:
         report["error"] = str(error)
-        raise error
-    return result, report
+    return result, report, error
 
 
 def prepare_homing(options: Any) -> Any:

@@ -81,9 +81,11 @@ def run(ns: argparse.Namespace) -> int:
     if not any(j.needs_homing for j in cfg.joints):
         print("every joint is absolute = true: nothing to home", file=out)
         return 0
-    result, report = home(prep, cfg)
+    result, report, error = home(prep, cfg)
     if ns.report:
         write_report(report, ns.report)
+    if error is not None:
+        raise error
     assert result is not None
     for j in report["homing"]["joints"]:
         if j["homed"] and j["position"] is not None:
