@@ -28,6 +28,7 @@ COMMANDS: dict[str, str] = {
     "demo": "plan the paper's task and stream it to simulated drives",
     "move": "move the axes from where they stand to a goal (point to point, jerk-limited)",
     "jog": "jog one joint at a time by steps or continuously, with a deadman",
+    "home": "home the drives of a task's [can.homing] (CiA 402 homing mode)",
 }
 
 

@@ -22,6 +22,7 @@ import numpy as np
 from ._input import TOML_STRINGS, check_nesting, read_capped
 from .errors import TaskError, one_line
 from .robot import MDHJoint, ik_woodworking
+from .task_homing import HomingConfig, parse_homing
 
 __all__ = [
     "Joint",
@@ -124,6 +125,8 @@ class CanConfig:
         The end sequence holds SWITCHED_ON (transition 5, brake engaged) this long before disable voltage, ms.
     park : tuple of float or None
         The joint position ``woodctl move --park`` moves to (m or rad per joint), None when not given.
+    homing : HomingConfig or None
+        ``[can.homing]`` (:mod:`woodctl.task_homing`); None: no joint needs homing.
     """
 
     interface: str = "virtual"
@@ -139,6 +142,7 @@ class CanConfig:
     eds: str | None = None
     brake_delay_ms: int = 100
     park: tuple[float, ...] | None = None
+    homing: HomingConfig | None = None
 
 
 @dataclass(frozen=True)
@@ -398,6 +402,7 @@ def _parse_can(ctx: _Ctx, tbl: Any, joints: Sequence[Joint], base_dir: Path | No
         start_tolerance=ctx.per_joint(tbl, "start_tolerance", where, n, default_tol),
         eds=eds,
         **_parse_can_motion(ctx, tbl, joints),
+        homing=parse_homing(ctx, tbl.get("homing"), [j.name for j in joints]),
     )
 
 

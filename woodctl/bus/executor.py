@@ -31,7 +31,7 @@ import can
 import numpy as np
 
 from ..errors import BusError, Interrupted, TaskError, UsageError, VerificationError
-from . import busload, cia402
+from . import busload, cia402, drivelimits
 from .bringup import DriveSettings, configure_drive, describe, executor_od, interpolation_period
 from .config import (
     FE_TIMEOUT_CYCLES,
@@ -124,6 +124,7 @@ def options_from_task(task: Any, nodes: tuple[int, ...] | None = None, **overrid
             a_max=float(j.a_max),
             following_error=float(c.following_error[i]),
             start_tolerance=float(c.start_tolerance[i]),
+            range=(float(j.range[0]), float(j.range[1])),
         )
         for i, j in enumerate(task.joints)
     )
@@ -159,6 +160,10 @@ class Prepared:
     #: after bring-up, called with every drive's actual position (counts, by SDO); the Prepared it returns
     #: is streamed instead (``woodctl move``, ``--move-to-start``, ``woodctl jog``); None: this one
     replan: Callable[[list[int]], Prepared] | None = None
+    #: ``(session, prep, signals, rpdo_format)`` after bring-up, before the job's loop, on the same session:
+    #: homing (``woodctl.bus.homing_run.homing_hook``; its BusError: exit 4) or the refusal of unhomed joints
+    #: (``refusal_hook``; TaskError: exit 2)
+    before_stream: Callable[[BusSession, Prepared, SignalCatcher, str], None] | None = None
 
     @property
     def names(self) -> list[str]:
@@ -226,8 +231,9 @@ def prepare(plan: Any, options: StreamOptions, task_bitrate: int | None = None) 
     hold = math.ceil(o.settle_hold_s / o.cycle_s) if o.settle_hold_s > 0 else 0
     check_table_size(float(plan.total_time), o.cycle_s, hold)
     rep = plan.verify()
-    if not rep.feasible:
-        raise VerificationError("plan fails exact verification: " + "; ".join(rep.violations))
+    violations = drivelimits.blocking_violations(rep)
+    if violations:
+        raise VerificationError("plan fails exact verification: " + "; ".join(violations))
     table = build_table(plan, o.cycle_s, [a.counts_per_unit for a in o.axes], hold=hold, names=[a.name for a in o.axes])
     load = busload.check(J, o.cycle_s, o.bitrate, o.heartbeat_ms * 1e-3)
     ref_rate = o.bitrate or task_bitrate or 1_000_000
@@ -240,6 +246,7 @@ def prepare(plan: Any, options: StreamOptions, task_bitrate: int | None = None) 
             heartbeat_timeout_ms=o.heartbeat_timeout_ms,
             following_error_counts=round(a.fe_counts),
             following_error_timeout_ms=fe_ms,
+            limits=drivelimits.limit_steps(a, a.range),
         )
         for a in o.axes
     ]
@@ -386,7 +393,7 @@ def execute(
 
     ``controls``: operator commands from other threads (:class:`~woodctl.bus.controls.OperatorControls`:
     ``hold()``, ``resume()``, ``set_override(r)``, ``stop()``); SIGUSR1 toggles hold/resume.  One is made
-    when None (SIGUSR1 still works).
+    when None (SIGUSR1 still works).  ``prep.before_stream`` runs after bring-up, before the loop.
 
     Returns
     -------
@@ -430,8 +437,10 @@ def execute(
                 if on_ready is not None:
                     on_ready()
                 rpdo_fmt = _bring_up(s, prep, sig)
-                prep = _replanned(s, prep, info)
                 info["rpdo_format"] = rpdo_fmt
+                if prep.before_stream is not None:  # homing (or the refusal of unhomed joints) first,
+                    prep.before_stream(s, prep, sig, rpdo_fmt)
+                prep = _replanned(s, prep, info)  # then the move from where the axes stand
                 loop = build_loop(s, prep, sig, rpdo_fmt, controls)
                 res = loop.run(
                     RealtimeSetup(

@@ -170,6 +170,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         metavar="S",
         help="share of each joint's v/a/j limits for --move-to-start (default 0.25)",
     )
+    p.add_argument("--home", action="store_true", help="home the joints of [can.homing] before the job")
 
 
 def load_inputs(ns: argparse.Namespace) -> tuple[Any, Any]:
@@ -242,6 +243,7 @@ def run(ns: argparse.Namespace) -> int:
     check_outputs(ns)
     from ..bus.config import ride_through_heartbeat_ms
     from ..bus.executor import options_from_task, prepare
+    from . import _homing as home_cmd
 
     plan, task = load_inputs(ns)
     cycle_s = task.can.cycle_ms * 1e-3 if ns.cycle_ms is None else ns.cycle_ms * 1e-3
@@ -277,12 +279,13 @@ def run(ns: argparse.Namespace) -> int:
         ):
             print(line, file=out)
         print("bring-up sequence:", file=out)
-        for line in prep.bringup_lines():
+        for line in prep.bringup_lines() + (home_cmd.dry_run_lines(task, opts) if ns.home else []):
             print("  " + line, file=out)
         return 0
     for line in summary_lines(prep):
         print(line, file=out)
     out.flush()
+    prep.before_stream = home_cmd.stream_hook(task, ns.home, lambda line: print(line, file=out, flush=True))
     replan = None
     if getattr(ns, "move_to_start", False):
         from ._ptp import move_replan
