@@ -35,7 +35,7 @@ from woodctl.bus.stops import PATH_STOP_KINDS
 # the drive's own quick stop (CiA 402 controlword QUICK_STOP, the drive's ramp 0x605A/0x6085), to every
 # axis at once, in the cycle after detection.  Faults that make the master itself blind (its receive
 # thread died) or that are a failed path stop, and faults outside streaming, are quick stops too.
-# A drive-side limit (statusword bit 11, internal limit active, issue 18a) is drive-side: quick stop.
+# A drive-side limit (statusword bit 11, internal limit active) is drive-side: quick stop.
 # ---------------------------------------------------------------------------------------------------------
 PATH, QUICK = "path", "quick"
 RESTATED = {
@@ -55,19 +55,13 @@ RESTATED = {
     "log-write": QUICK,  # the evidence cannot be written: stop at once
     "enable-timeout": QUICK,  # not streaming yet
     "path-stop-overrun": QUICK,  # the path stop itself failed
-    # i18a: the drive-side limit kind (statusword bit 11) plugs in here as QUICK, and its scenario below
+    "internal-limit": QUICK,  # statusword bit 11: the drive clamped its target at its own limit
 }
-#: the drive-side limit kind, once it exists (issue 18a adds it); its value as written in the report
-LIMIT_KIND_VALUES = ("drive-limit", "internal-limit", "limit")
-
-
-def _limit_kind() -> str | None:
-    return next((v for v in LIMIT_KIND_VALUES if v in {k.value for k in FaultKind}), None)
 
 
 def test_every_fault_kind_is_restated():
     """A new fault kind must be classified here (from the standard's reasoning) before it can pass."""
-    missing = sorted({k.value for k in FaultKind} - set(RESTATED) - set(LIMIT_KIND_VALUES))
+    missing = sorted({k.value for k in FaultKind} - set(RESTATED))
     assert not missing, f"classify the new fault kind(s) {missing} in RESTATED"
 
 
@@ -189,7 +183,7 @@ def _fault_bit(r, k0):
 
 
 def _limit_bit(r, k0):
-    """Statusword bit 11 (internal limit active) on node 2, the drive still OPERATION_ENABLED (i18a)."""
+    """Statusword bit 11 (internal limit active) on node 2, the drive still OPERATION_ENABLED."""
     sw = cia402.encode_statusword(State.OPERATION_ENABLED, cia402.SW_INTERNAL_LIMIT)
     r.tamper = lambda k, m: _rewrite_tpdo(m, sw=sw) if k >= k0 and _tpdo_node(m) == 2 else m
 
@@ -200,12 +194,7 @@ DRIVE_SIDE = [
     ("nmt-state", _nmt_state),
     ("following-error", _following_error),
     ("drive-fault", _fault_bit),
-    pytest.param(
-        _limit_kind() or "drive-limit",
-        _limit_bit,
-        marks=pytest.mark.skipif(_limit_kind() is None, reason="the drive-side limit kind comes with issue 18a"),
-        id="drive-limit",
-    ),
+    ("internal-limit", _limit_bit),
 ]
 
 

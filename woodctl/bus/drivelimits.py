@@ -27,11 +27,12 @@ from typing import Any
 
 from . import cia402
 from .config import AxisConfig
+from .faultlog import FaultKind
 
 __all__ = ["limit_steps", "read_back", "check", "blocking_violations", "BYPASS_ENV", "INTERNAL_LIMIT", "OPTIONAL"]
 
 #: fault kind of a drive that reports statusword bit 11 in a motion phase
-INTERNAL_LIMIT = "internal-limit"
+INTERNAL_LIMIT = FaultKind.INTERNAL_LIMIT
 #: test-only: "1" drops the range violations of the PC-side verification (never set in production)
 BYPASS_ENV = "WOODCTL_TEST_BYPASS_RANGE_CHECK"
 #: objects written only when the drive's object dictionary has them

@@ -377,6 +377,15 @@ def read_positions(s: BusSession, prep: Prepared) -> list[int]:
     return out
 
 
+def _before_loop(s: BusSession, prep: Prepared, sig: SignalCatcher, rpdo_fmt: str, info: dict[str, Any]) -> Prepared:
+    """After bring-up: ``prep.before_stream`` (homing, or the refusal of unhomed joints) first, then
+    ``prep.replan`` from where the axes then stand; returns the Prepared to stream."""
+    info["rpdo_format"] = rpdo_fmt
+    if prep.before_stream is not None:
+        prep.before_stream(s, prep, sig, rpdo_fmt)
+    return _replanned(s, prep, info)
+
+
 def _replanned(s: BusSession, prep: Prepared, info: dict[str, Any]) -> Prepared:
     """``prep.replan`` applied to the actual positions (the same Prepared without one)."""
     if prep.replan is None:
@@ -437,10 +446,7 @@ def execute(
                 if on_ready is not None:
                     on_ready()
                 rpdo_fmt = _bring_up(s, prep, sig)
-                info["rpdo_format"] = rpdo_fmt
-                if prep.before_stream is not None:  # homing (or the refusal of unhomed joints) first,
-                    prep.before_stream(s, prep, sig, rpdo_fmt)
-                prep = _replanned(s, prep, info)  # then the move from where the axes stand
+                prep = _before_loop(s, prep, sig, rpdo_fmt, info)
                 loop = build_loop(s, prep, sig, rpdo_fmt, controls)
                 res = loop.run(
                     RealtimeSetup(

@@ -33,6 +33,7 @@ class FaultKind(enum.StrEnum):
     ENABLE_TIMEOUT = "enable-timeout"  # drives did not reach OPERATION_ENABLED in time
     LOG_WRITE = "log-write"  # the frame log could not be written (full disk)
     PATH_STOP_OVERRUN = "path-stop-overrun"  # a path stop not at standstill within its bound, or an axis blind
+    INTERNAL_LIMIT = "internal-limit"  # statusword bit 11: the drive clamped its target (0x607D)
     SIGINT = "sigint"
     SIGTERM = "sigterm"
     OPERATOR_STOP = "operator-stop"  # OperatorControls.stop() (the q key): a path stop, then exit 130
