@@ -151,10 +151,10 @@ def test_feedback_listener_decodes_tpdo_heartbeat_emcy_sdo():
         assert fb.hb_state[0] == 0x05 and fb.bootup_ns[0] > 0
         fb.on_message_received(can.Message(arbitration_id=0x82, data=bytes([0x00, 0x87, 0x11, 0, 0, 0, 0, 0]),
                                            is_extended_id=False))
-        fb.on_message_received(can.Message(arbitration_id=0x82, data=bytes(8), is_extended_id=False))  # reset: ignored
-        assert len(fb.emcy) == 1
+        fb.on_message_received(can.Message(arbitration_id=0x82, data=bytes(8), is_extended_id=False))  # reset: kept
+        assert len(fb.emcy) == 2  # the error reset is queued too (reported, never a fault: woodctl.bus.emcy)
         _, axis, code, reg, _raw = fb.emcy[0]
-        assert (axis, code, reg) == (1, 0x8700, 0x11)
+        assert (axis, code, reg) == (1, 0x8700, 0x11) and fb.emcy[1][1:4] == (1, 0x0000, 0x00)
         # expedited upload response of 0x6041:0 = 0x0008 (FAULT) from node 2 (CiA 301: 0x4B, index LE, sub, data)
         fb.on_message_received(can.Message(arbitration_id=0x582, data=bytes([0x4B, 0x41, 0x60, 0, 0x08, 0, 0, 0]),
                                            is_extended_id=False))

@@ -90,14 +90,14 @@ def test_unparsable_eds_is_one_line_exit_2(tmp_path, kind):
 
 def test_eds_missing_objects_named(tmp_path):
     text = pathlib.Path(EDS_PATH).read_text()
-    for section in ("[605A]", "[6065]"):  # drop two objects bring-up writes
+    for section in ("[6060]", "[6065]"):  # drop two objects bring-up writes (0x605A is optional: CiA 402)
         text = text.replace(section, "[2" + section[2:])
     path = _write(tmp_path, "lacking.eds", text)
     with pytest.raises(TaskError) as info:
         check_eds(path, 1)
     msg = str(info.value)
     assert "can.eds" in msg and path in msg and "\n" not in msg
-    assert "0x605A:0 (quick stop option code)" in msg and "0x6065:0 (following error window)" in msg
+    assert "0x6060:0 (modes of operation)" in msg and "0x6065:0 (following error window)" in msg
 
 
 def test_simulated_drive_refuses_a_bad_eds_with_one_line(tmp_path, channel):

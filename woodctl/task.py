@@ -22,6 +22,7 @@ import numpy as np
 from ._input import TOML_STRINGS, check_nesting, read_capped
 from .errors import TaskError, one_line
 from .robot import MDHJoint, ik_woodworking
+from .task_drive import parse_drive_keys
 
 __all__ = [
     "Joint",
@@ -120,6 +121,11 @@ class CanConfig:
         axis' actual position at bring-up, per joint, m or rad.
     eds : str or None
         Path of the drives' EDS file (default: the simulated drive's).
+    enable_timeout_s, mode_timeout_s, quick_stop_options, emcy_warnings, identity, heartbeat_node, fault_reset
+        The keys for real drives (:mod:`woodctl.task_drive`, docs/inputs.md): enable and mode-display
+        time limits, s; 0x605A preference list; EMCY warning patterns ``(value, mask)``; expected
+        0x1018 (vendor, product, revision), None entries unchecked; the executor's heartbeat node id;
+        whether a drive in FAULT at bring-up is reset.
     """
 
     interface: str = "virtual"
@@ -133,6 +139,13 @@ class CanConfig:
     following_error: tuple[float, ...] = ()
     start_tolerance: tuple[float, ...] = ()
     eds: str | None = None
+    enable_timeout_s: float = 5.0
+    mode_timeout_s: float = 0.5
+    quick_stop_options: tuple[int, ...] = (6, 5, 2, 1)
+    emcy_warnings: tuple[tuple[int, int], ...] = ()
+    identity: tuple[int | None, int | None, int | None] | None = None
+    heartbeat_node: int = 0x7F
+    fault_reset: bool = False
 
 
 @dataclass(frozen=True)
@@ -379,6 +392,10 @@ def _parse_can(ctx: _Ctx, tbl: Any, joints: Sequence[Joint], base_dir: Path | No
     if hbt <= hb:
         raise ctx.fail("can.heartbeat_timeout_ms", f"must be > heartbeat_ms ({hb}), got {hbt}")
     eds = _eds_path(ctx, tbl.get("eds"), base_dir)
+    drive = parse_drive_keys(ctx, tbl)
+    if drive["heartbeat_node"] in nodes:
+        hb_node = drive["heartbeat_node"]
+        raise ctx.fail("can.heartbeat_node", f"must differ from every drive's node id {nodes!r}, got {hb_node}")
     return CanConfig(
         interface=ctx.string(tbl, "interface", where, default="virtual"),
         channel=str(tbl.get("channel", "woodctl")),
@@ -391,6 +408,7 @@ def _parse_can(ctx: _Ctx, tbl: Any, joints: Sequence[Joint], base_dir: Path | No
         following_error=ctx.per_joint(tbl, "following_error", where, n, default_fe),
         start_tolerance=ctx.per_joint(tbl, "start_tolerance", where, n, default_tol),
         eds=eds,
+        **drive,
     )
 
 

@@ -20,16 +20,16 @@ RPDO frame layout of the cyclic loop comes from the map read back (:class:`PdoLa
 from __future__ import annotations
 
 import struct
-import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import canopen
 from canopen.objectdictionary import ObjectDictionary, ODRecord, ODVariable
 from canopen.objectdictionary import datatypes as dt
 
 from ..errors import BusError
-from . import cia402
+from . import cia402, drivecheck
 from .eds import OPTIONAL_OBJECTS, skipped_objects
 
 __all__ = [
@@ -167,6 +167,21 @@ class DriveSettings:
     following_error_counts: int
     following_error_timeout_ms: int
     quick_stop_option: int = QUICK_STOP_OPTION
+    #: 0x605A options tried in order (the first the drive accepts is used); empty: ``quick_stop_option``
+    quick_stop_options: tuple[int, ...] = ()
+    #: node id of the executor's heartbeat, written into 0x1016:1
+    heartbeat_node: int = cia402.EXECUTOR_NODE_ID
+    #: how long 0x6061 may take to show CSP after 0x6060 is written, s
+    mode_timeout_s: float = 0.5
+    #: expected 0x1018 (vendor, product, revision); None: the EDS's
+    identity: tuple[int | None, int | None, int | None] | None = None
+    #: reset a drive found in FAULT before enabling (else refuse it)
+    fault_reset: bool = False
+
+    @property
+    def qs_options(self) -> tuple[int, ...]:
+        """The 0x605A preference list."""
+        return self.quick_stop_options or (self.quick_stop_option,)
 
 
 def interpolation_period(cycle_us: int) -> tuple[int, int]:
@@ -184,6 +199,11 @@ def _u(fmt: str, v: int) -> bytes:
     return struct.pack(fmt, v)
 
 
+def _qs_else(options: Sequence[int]) -> str:
+    rest = ", ".join(map(str, options[1:]))
+    return f" (refused: the first accepted of {rest})" if rest else ""
+
+
 def _sdo_steps(
     s: DriveSettings, node: int | None = None, od: ObjectDictionary | None = None
 ) -> list[tuple[str, int, int, bytes]]:
@@ -197,10 +217,10 @@ def _sdo_steps(
         (f"communication cycle period = {s.cycle_us} us", 0x1006, 0, _u("<I", s.cycle_us)),
         (f"heartbeat producer = {s.heartbeat_ms} ms", 0x1017, 0, _u("<H", s.heartbeat_ms)),
         (
-            f"heartbeat consumer: node 0x{cia402.EXECUTOR_NODE_ID:02X}, {s.heartbeat_timeout_ms} ms",
+            f"heartbeat consumer: node 0x{s.heartbeat_node:02X}, {s.heartbeat_timeout_ms} ms",
             0x1016,
             1,
-            _u("<I", (cia402.EXECUTOR_NODE_ID << 16) | s.heartbeat_timeout_ms),
+            _u("<I", (s.heartbeat_node << 16) | s.heartbeat_timeout_ms),
         ),
         (f"following error window = {s.following_error_counts} counts", 0x6065, 0, _u("<I", s.following_error_counts)),
         (
@@ -209,35 +229,66 @@ def _sdo_steps(
             0,
             _u("<H", s.following_error_timeout_ms),
         ),
-        (f"quick stop option code = {s.quick_stop_option}", 0x605A, 0, _u("<h", s.quick_stop_option)),
+        (
+            f"quick stop option code = {s.qs_options[0]}" + _qs_else(s.qs_options),
+            0x605A,
+            0,
+            _u("<h", s.qs_options[0]),
+        ),
     ]
     skip = set(skipped_objects(od)) if od is not None else set()
     return [step for step in steps if step[1] not in skip]
 
 
+#: how bring-up covers an optional object the drive lacks (``--dry-run`` says it)
+COVERED_BY = {
+    0x1006: "the drive takes its cycle from 0x60C2 (interpolation period)",
+    0x6066: "the executor's stale-TPDO and following-error checks watch the axis",
+    0x1016: "no drive-side heartbeat consumer: the drive relies on its SYNC watchdog, the executor on its own",
+    0x605A: "the drive's own quick-stop reaction is used; standstill is judged from the position feedback",
+}
+
+
 def describe(
-    nodes: Sequence[int], settings: Sequence[DriveSettings], ods: Sequence[ObjectDictionary] | None = None
+    nodes: Sequence[int], settings: Sequence[DriveSettings], ods: Sequence[ObjectDictionary | None] | None = None
 ) -> list[str]:
     """The bring-up sequence as text lines (for ``--dry-run``); per-node values listed where they differ.
 
-    ``ods`` (one object dictionary per node, from the EDS) names the optional objects that are skipped.
+    ``ods`` (one object dictionary per node, from the EDS) names the optional objects that are skipped;
+    every ``write`` line is an SDO download the real run makes, in its order (the quick-stop option shown
+    is the first of the preference list; a drive that refuses it gets the next).
     """
     lines = ["NMT reset communication (each node); wait for the boot-up of nodes " + ", ".join(str(n) for n in nodes)]
     lines.append(f"per node ({', '.join(str(n) for n in nodes)}), by SDO:")
+    s0 = settings[0]
+    ident = "can.identity" if s0.identity is not None else "the EDS's 0x1018 values (where not 0)"
+    lines.append(f"  read 0x1000 (device type: profile 402) and 0x1018:1..3 (identity), compare with {ident}")
+    lines.append(
+        "  read 0x6041: a drive in FAULT is "
+        + ("reset (0x6040 = 0x0000, then 0x0080)" if s0.fault_reset else "refused (can.fault_reset = false)")
+    )
     steps = [_sdo_steps(s) for s in settings]
-    skipped = {i for od in ods or () for i in skipped_objects(od)}
+    per_od = [set(skipped_objects(od)) if od is not None else set() for od in (ods or [None] * len(nodes))]
+    if not any(0x1016 in sk for sk in per_od):
+        lines.append("  read 0x1016:1 (consumer heartbeat; written back at the end)")
     for j, (text, index, sub, data) in enumerate(steps[0]):
-        if index in skipped:
-            lines.append(f"  skip 0x{index:04X}:{sub} {OPTIONAL_OBJECTS[index]}: the EDS has no such object")
+        skip = [n for n, sk in zip(nodes, per_od, strict=True) if index in sk]
+        if skip:
+            who = "" if len(skip) == len(nodes) else f" on node(s) {', '.join(map(str, skip))}"
+            lines.append(f"  skip 0x{index:04X}:{sub} {OPTIONAL_OBJECTS[index]}{who}: the EDS has no such object")
+            lines.append(f"    covered: {COVERED_BY.get(index, 'not needed')}")
+        rows = [(n, st) for n, st, sk in zip(nodes, steps, per_od, strict=True) if index not in sk]
+        if not rows:
             continue
-        values = {st[j][3] for st in steps}
+        who = "" if len(rows) == len(nodes) else f" (node(s) {', '.join(str(n) for n, _ in rows)})"
+        values = {st[j][3] for _, st in rows}
         if len(values) == 1:
-            lines.append(f"  write 0x{index:04X}:{sub} {text} ({data.hex()})")
+            lines.append(f"  write 0x{index:04X}:{sub} {text} ({data.hex()}){who}")
         else:
             name = text.split(" = ")[0]
-            per = ", ".join(f"node {n}: {st[j][0].split(' = ')[-1]}" for n, st in zip(nodes, steps, strict=True))
+            per = ", ".join(f"node {n}: {st[j][0].split(' = ')[-1]}" for n, st in rows)
             lines.append(f"  write 0x{index:04X}:{sub} {name} = {per}")
-    lines.append("  read 0x6061 (mode of operation display), expect 8")
+    lines.append(f"  read 0x6061 (mode of operation display) until it shows 8, at most {s0.mode_timeout_s:g} s")
     lines.append("  RPDO1 0x1400/0x1600 (COB-ID 0x200+n): 0x6040 controlword u16 + 0x607A target position i32")
     lines.append(
         "  TPDO1 0x1800/0x1A00 (COB-ID 0x180+n, transmission type 1 = every SYNC): 0x6041 statusword u16 "
@@ -247,11 +298,13 @@ def describe(
     lines.append("  every other RPDO and TPDO the drive has: disabled (COB-ID bit 31 set), read back")
     lines.append(
         f"cyclic loop: SYNC 0x080, one RPDO per drive each cycle, executor heartbeat "
-        f"0x{cia402.EXECUTOR_HEARTBEAT_COB_ID:03X}; NMT start; actual positions from the first TPDOs "
+        f"0x{0x700 + s0.heartbeat_node:03X}; NMT start; actual positions from the first TPDOs "
         f"(refuse beyond the start tolerance); first target = actual position; CiA 402 enable "
         f"(SHUTDOWN, SWITCH_ON, ENABLE_OPERATION); stream; hold the final setpoint to settle; "
         f"DISABLE_VOLTAGE; NMT pre-operational"
     )
+    if not any(0x1016 in sk for sk in per_od):
+        lines.append("at the end, per node: write 0x1016:1 back to the value read at bring-up")
     return lines
 
 
@@ -269,14 +322,18 @@ def _check_map(pdo_map, expected, cob_id: int, trans: int | None) -> str | None:
     return "; ".join(problems) or None
 
 
-def _write_map(pdo_map, expected, cob_id: int, trans: int) -> None:
-    pdo_map.clear()
-    for index, sub, bits in expected:
-        pdo_map.add_variable(index, sub, bits)
-    pdo_map.cob_id = cob_id
-    pdo_map.trans_type = trans
-    pdo_map.enabled = True
-    pdo_map.save()
+def _write_map(node: canopen.RemoteNode, comm: int, expected, cob_id: int, trans: int) -> None:
+    """The CiA 301 sequence by plain SDO (canopen's ``PdoMap.save`` swallows some aborts): invalidate,
+    transmission type, count 0, entries, count, valid COB-ID.  An abort raises with its code."""
+    old = _u32(node.sdo.upload(comm, 1))
+    rtr = old & (1 << 30)
+    node.sdo.download(comm, 1, _u("<I", cob_id | rtr | PDO_INVALID))
+    node.sdo.download(comm, 2, _u("<B", trans))
+    node.sdo.download(comm + 0x200, 0, _u("<B", 0))
+    for k, (index, sub, bits) in enumerate(expected, start=1):
+        node.sdo.download(comm + 0x200, k, _u("<I", (index << 16) | (sub << 8) | bits))
+    node.sdo.download(comm + 0x200, 0, _u("<B", len(expected)))
+    node.sdo.download(comm, 1, _u("<I", cob_id | rtr))
 
 
 def _configure_pdo1(node: canopen.RemoteNode, label: str) -> PdoLayout:
@@ -294,7 +351,13 @@ def _configure_pdo1(node: canopen.RemoteNode, label: str) -> PdoLayout:
         )
     pdo_map.read()
     if _check_map(pdo_map, expected, cob, trans) is not None:
-        _write_map(pdo_map, expected, cob, trans if trans is not None else cia402.RPDO_TRANSMISSION_TYPE)
+        _write_map(
+            node,
+            0x1400 if label == "RPDO1" else 0x1800,
+            expected,
+            cob,
+            trans if trans is not None else cia402.RPDO_TRANSMISSION_TYPE,
+        )
         pdo_map.read()
         bad = _check_map(pdo_map, expected, cob, trans)
         if bad is not None:
@@ -346,33 +409,48 @@ def disable_unused_pdos(node: canopen.RemoteNode, check_abort: Callable[[], None
 
 
 def configure_drive(
-    node: canopen.RemoteNode, s: DriveSettings, check_abort: Callable[[], None] = lambda: None
+    node: canopen.RemoteNode,
+    s: DriveSettings,
+    check_abort: Callable[[], None] = lambda: None,
+    notes: dict[str, Any] | None = None,
 ) -> tuple[PdoLayout, PdoLayout]:
-    """Write and check one drive's settings and PDOs; return its RPDO1 and TPDO1 layouts.
+    """Check one drive, write its settings and PDOs; return its RPDO1 and TPDO1 layouts.
+
+    ``notes`` (when given) receives what bring-up found for the report: ``identity``, ``fault_reset``,
+    ``consumer_1016`` (the old 0x1016:1, written back at the end), ``quick_stop_option`` (the one the
+    drive accepted), ``mode_wait_s`` (how long 0x6061 took).
 
     Raises
     ------
+    IdentityError
+        (exit 2) 0x1000 is not a CiA 402 device or 0x1018 differs from the task's or the EDS's identity.
     BusError
-        On an SDO timeout or abort, a mode that does not read back as 8, a
-        PDO map that cannot be set to the CiA 402 layout of :mod:`cia402`, or
-        another PDO that cannot be disabled.
+        On an SDO timeout or abort (one line with the code and its meaning), a drive in FAULT that may
+        not be reset, a mode that does not show 8 within ``mode_timeout_s``, every quick-stop option
+        refused, a PDO map that cannot be set to the CiA 402 layout of :mod:`cia402`, or another PDO
+        that cannot be disabled.
     """
     n = node.id
+    notes = {} if notes is None else notes
     node.sdo.RESPONSE_TIMEOUT = SDO_TIMEOUT_S
-    step = "?"
+    od = node.object_dictionary
+    step = "0x1000/0x1018 (device type, identity)"
     try:
-        for text, index, sub, data in _sdo_steps(s, od=node.object_dictionary):
+        notes["identity"] = drivecheck.check_identity(node, s.identity, od if len(od) and 0x1018 in od else None)
+        step = "0x6041 (statusword before enabling)"
+        notes["fault_reset"] = drivecheck.check_not_in_fault(node, s.fault_reset, 2.0)
+        if 0x1016 not in skipped_objects(od):
+            step = "0x1016:1 (consumer heartbeat, read)"
+            notes["consumer_1016"] = drivecheck.saved_consumer(node)
+        for text, index, sub, data in _sdo_steps(s, od=od):
             step = f"0x{index:04X}:{sub} ({text})"
-            node.sdo.download(index, sub, data)
+            if index == 0x605A:
+                notes["quick_stop_option"] = drivecheck.choose_quick_stop(node, s.qs_options)
+            else:
+                node.sdo.download(index, sub, data)
             check_abort()
         step = "0x6061:0 (mode of operation display)"
-        mode = struct.unpack("<b", node.sdo.upload(0x6061, 0)[:1])[0]
-        if mode != cia402.MODE_CSP:
-            # some drives switch mode asynchronously: give it a moment
-            time.sleep(0.05)
-            mode = struct.unpack("<b", node.sdo.upload(0x6061, 0)[:1])[0]
-        if mode != cia402.MODE_CSP:
-            raise BusError(f"node {n}: mode of operation display 0x6061 reads {mode}, expected {cia402.MODE_CSP} (CSP)")
+        notes["mode_wait_s"] = round(drivecheck.wait_mode(node, cia402.MODE_CSP, s.mode_timeout_s, check_abort), 4)
         layouts = []
         for label in ("RPDO1", "TPDO1"):
             step = f"{label} map"
@@ -382,6 +460,6 @@ def configure_drive(
         disable_unused_pdos(node, check_abort)
         return layouts[0], layouts[1]
     except canopen.SdoAbortedError as exc:
-        raise BusError(f"node {n}: SDO {step} aborted: {exc}") from None
+        raise BusError(drivecheck.sdo_abort_line(n, step, exc)) from None
     except canopen.SdoCommunicationError as exc:
         raise BusError(f"node {n}: SDO {step}: {exc}") from None

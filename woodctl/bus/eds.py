@@ -4,7 +4,7 @@
 every parse failure into one line naming the field and the path.
 ``check_eds`` is the check ``prepare()`` runs so that ``--dry-run`` refuses
 what bring-up would trip over: it names every object bring-up writes or reads
-that the EDS lacks.  Two objects are optional (:data:`OPTIONAL_OBJECTS`,
+that the EDS lacks.  Four objects are optional (:data:`OPTIONAL_OBJECTS`,
 optional in CiA 301/402 too): bring-up skips them when the EDS has none.
 ``default_tpdos`` lists the TPDOs a drive sends by default (before
 bring-up disables the ones it does not use).
@@ -46,9 +46,7 @@ REQUIRED_OBJECTS = (
     (0x60C2, 1, "interpolation period value"),
     (0x60C2, 2, "interpolation period index"),
     (0x1017, 0, "producer heartbeat time"),
-    (0x1016, 1, "consumer heartbeat time"),
     (0x6065, 0, "following error window"),
-    (0x605A, 0, "quick stop option code"),
     (0x1400, 1, "RPDO1 COB-ID"),
     (0x1400, 2, "RPDO1 transmission type"),
     (0x1600, 0, "RPDO1 mapping"),
@@ -61,7 +59,14 @@ REQUIRED_OBJECTS = (
     (0x1A00, 2, "TPDO1 mapping entry 2"),
 )
 #: objects bring-up writes when the EDS has them and skips otherwise: index -> what
-OPTIONAL_OBJECTS = {0x1006: "communication cycle period", 0x6066: "following error time out"}
+OPTIONAL_OBJECTS = {
+    0x1006: "communication cycle period",
+    0x6066: "following error time out",
+    0x1016: "consumer heartbeat time",
+    0x605A: "quick stop option code",
+}
+#: the sub-index whose presence decides (0x1016: its first entry)
+_OPTIONAL_SUB = {0x1016: 1}
 
 
 def load_eds(path: str | os.PathLike, node_id: int, field: str = "can.eds") -> Any:
@@ -130,7 +135,7 @@ def missing_objects(od: Any) -> list[str]:
 
 def skipped_objects(od: Any) -> list[int]:
     """The optional objects (:data:`OPTIONAL_OBJECTS`) bring-up skips because ``od`` has none."""
-    return [i for i in OPTIONAL_OBJECTS if od_object(od, i, 0) is None]
+    return [i for i in OPTIONAL_OBJECTS if od_object(od, i, _OPTIONAL_SUB.get(i, 0)) is None]
 
 
 def check_eds(path: str | os.PathLike, node_id: int) -> None:

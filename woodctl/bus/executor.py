@@ -43,6 +43,7 @@ from .config import (
 )
 from .controls import OperatorControls, check_override
 from .cyclic import CyclicLoop
+from .drivecheck import restore_consumers
 from .faultlog import Fault, FaultKind
 from .hostwatch import HostWatch
 from .pathclock import MAX_OVERRIDE, PathClock, PathSampler
@@ -99,6 +100,14 @@ class StreamOptions:
     cycle_flag: str = "can.cycle_ms"
     log_flag: str = "--log"
     bus_kwargs: dict[str, Any] = field(default_factory=dict)
+    #: the ``[can]`` keys for real drives (woodctl.task_drive); ``enable_timeout_s`` None keeps the timeouts'
+    enable_timeout_s: float | None = None
+    mode_timeout_s: float = 0.5
+    quick_stop_options: tuple[int, ...] = (6, 5, 2, 1)
+    emcy_warnings: tuple[tuple[int, int], ...] = ()
+    identity: tuple[int | None, int | None, int | None] | None = None
+    heartbeat_node: int = cia402.EXECUTOR_NODE_ID
+    fault_reset: bool = False
 
     @property
     def nodes(self) -> tuple[int, ...]:
@@ -134,6 +143,13 @@ def options_from_task(task: Any, nodes: tuple[int, ...] | None = None, **overrid
         heartbeat_ms=c.heartbeat_ms,
         heartbeat_timeout_ms=c.heartbeat_timeout_ms,
         eds=c.eds,
+        enable_timeout_s=c.enable_timeout_s,
+        mode_timeout_s=c.mode_timeout_s,
+        quick_stop_options=tuple(c.quick_stop_options),
+        emcy_warnings=tuple(c.emcy_warnings),
+        identity=c.identity,
+        heartbeat_node=c.heartbeat_node,
+        fault_reset=c.fault_reset,
     )
     return replace(o, **{k: v for k, v in overrides.items() if v is not None})
 
@@ -158,8 +174,9 @@ class Prepared:
         return [a.name for a in self.options.axes]
 
     def bringup_lines(self) -> list[str]:
-        """The bring-up sequence as text."""
-        return describe(self.options.nodes, self.settings)
+        """The bring-up sequence as text, for the object dictionaries the real run uses (the EDS's)."""
+        o = self.options
+        return describe(o.nodes, self.settings, [drive_od(o.eds, n) for n in o.nodes])
 
 
 def _check_cycle(o: StreamOptions) -> int:
@@ -186,12 +203,26 @@ def _check_cycle(o: StreamOptions) -> int:
 
 
 def loop_timeouts(o: StreamOptions) -> LoopTimeouts:
-    """The loop's time limits for these options (see :mod:`woodctl.bus.config`)."""
+    """The loop's time limits for these options (see :mod:`woodctl.bus.config`); ``enable_timeout_s``
+    (``can.enable_timeout_s``) raises the enable limit, never lowers it."""
     if o.timeouts is not None:
-        return o.timeouts
-    if o.ride_through_s is not None:
-        return ride_through_timeouts(o.cycle_s, o.heartbeat_ms, o.ride_through_s)
-    return strict_timeouts(o.cycle_s, o.heartbeat_ms, o.heartbeat_timeout_ms)
+        to = o.timeouts
+    elif o.ride_through_s is not None:
+        to = ride_through_timeouts(o.cycle_s, o.heartbeat_ms, o.ride_through_s)
+    else:
+        to = strict_timeouts(o.cycle_s, o.heartbeat_ms, o.heartbeat_timeout_ms)
+    if o.enable_timeout_s is not None and o.enable_timeout_s > to.enable_s:
+        to = to.scaled(enable_s=o.enable_timeout_s)
+    return to
+
+
+def drive_od(eds: str | None, node: int) -> Any:
+    """The object dictionary bring-up uses for ``node``: the EDS's, else :func:`executor_od`."""
+    if eds:
+        from .eds import load_eds
+
+        return load_eds(eds, node)
+    return executor_od(node)
 
 
 def prepare(plan: Any, options: StreamOptions, task_bitrate: int | None = None) -> Prepared:
@@ -230,6 +261,11 @@ def prepare(plan: Any, options: StreamOptions, task_bitrate: int | None = None) 
             heartbeat_timeout_ms=o.heartbeat_timeout_ms,
             following_error_counts=round(a.fe_counts),
             following_error_timeout_ms=fe_ms,
+            quick_stop_options=o.quick_stop_options,
+            heartbeat_node=o.heartbeat_node,
+            mode_timeout_s=o.mode_timeout_s,
+            identity=o.identity,
+            fault_reset=o.fault_reset,
         )
         for a in o.axes
     ]
@@ -291,12 +327,15 @@ def _bring_up(s: BusSession, prep: Prepared, sig: SignalCatcher) -> str:
             )
         time.sleep(0.002)
     rpdo_fmt = "<Hi"
+    s.drive_notes = {}
     for i, n in enumerate(o.nodes):
         od = canopen.import_od(o.eds, n) if o.eds else executor_od(n)
         node = canopen.RemoteNode(n, od)
         s.network.add_node(node)
         s.sdo_nodes[i] = node
-        rl, tl = configure_drive(node, prep.settings[i], sig.check)
+        notes: dict[str, Any] = {}
+        s.drive_notes[n] = notes
+        rl, tl = configure_drive(node, prep.settings[i], sig.check, notes)
         node.sdo.RESPONSE_TIMEOUT = prep.timeouts.sdo_s
         fb.set_tpdo_format(tl.struct_format)
         rpdo_fmt = rl.struct_format
@@ -304,13 +343,12 @@ def _bring_up(s: BusSession, prep: Prepared, sig: SignalCatcher) -> str:
     return rpdo_fmt
 
 
-def _release_drives(s: BusSession) -> None:
-    """0x1016:1 = 0 on every drive: they stop watching the executor's heartbeat (best effort)."""
-    for node in getattr(s, "sdo_nodes", {}).values():
-        try:
-            node.sdo.download(0x1016, 1, b"\x00\x00\x00\x00")
-        except Exception:
-            pass
+def _release_drives(s: BusSession) -> dict[int, str]:
+    """0x1016:1 back to the value bring-up read (0 where it could not): the drives stop watching the
+    executor's heartbeat (best effort; drives without 0x1016 are left alone)."""
+    notes = getattr(s, "drive_notes", {})
+    nodes = [nd for nd in getattr(s, "sdo_nodes", {}).values() if "consumer_1016" in notes.get(nd.id, {})]
+    return restore_consumers(nodes, {n: v.get("consumer_1016") for n, v in notes.items()})
 
 
 def setpoint_source(prep: Prepared) -> TableSetpoints:
@@ -341,7 +379,9 @@ def build_loop(
         controls=controls,
         operator_events=o.operator_events,
     )
+    logic.emcy_warnings = o.emcy_warnings
     loop = CyclicLoop(s.bus, s.log, s.feedback, logic, o.heartbeat_ms, rpdo_format=rpdo_fmt)
+    loop.hb_msg.arbitration_id = cia402.heartbeat_cob_id(o.heartbeat_node)
     s.log.gate = loop.gate
     return loop
 
@@ -408,7 +448,7 @@ def execute(
                     )
                 )
                 faults, exit_reason = res.faults, res.exit_reason
-                _release_drives(s)
+                info["restored"] = _release_drives(s)
             except (BusError, can.CanError, OSError) as exc:
                 if not isinstance(exc, BusError):
                     exc = BusError(f"{o.interface} {o.channel}: bus error during bring-up: {exc}")
@@ -417,6 +457,7 @@ def execute(
                 kind = sig.first[0] if sig.first else "sigint"
                 faults, exit_reason, error = [Fault(0.0, None, kind, str(exc))], "interrupted", exc
             info["threads"] = {str(t.native_id): t.name for t in threading.enumerate()}
+            info["drives"] = {str(n): v for n, v in getattr(s, "drive_notes", {}).items()}
         log = getattr(s, "log", None)
     if (
         log is not None

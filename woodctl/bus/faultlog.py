@@ -36,6 +36,7 @@ class FaultKind(enum.StrEnum):
     SIGINT = "sigint"
     SIGTERM = "sigterm"
     OPERATOR_STOP = "operator-stop"  # OperatorControls.stop() (the q key): a path stop, then exit 130
+    NOT_FOLLOWING = "not-following"  # CSP statusword bit 12 clear while OPERATION_ENABLED (drive ignores targets)
 
 
 #: kinds that end the run as "interrupted" (exit 130) instead of "fault" (exit 4)

@@ -83,6 +83,7 @@ class LoopResult:
     stop_deviation: list[float] = field(default_factory=list)  # per axis, m or rad (docs/executor.md)
     events: list[tuple[float, str, float]] = field(default_factory=list)  # (stream time, command, value)
     path: dict[str, Any] | None = None  # the path clock's figures (PathSetpoints.describe)
+    emcy: list = field(default_factory=list)  # every EMCY received, as report rows (woodctl.bus.emcy)
 
 
 class LoopLogic:

@@ -124,8 +124,7 @@ class Feedback:
         if i is not None:
             if len(msg.data) >= 3:
                 code = msg.data[0] | (msg.data[1] << 8)
-                if code != cia402.EMCY_NO_ERROR:
-                    self.emcy.append((self.clock(), i, code, msg.data[2], bytes(msg.data)))
+                self.emcy.append((self.clock(), i, code, msg.data[2], bytes(msg.data)))  # 0x0000 too: reported
             return
         i = self.sdo_axis.get(cid)
         if (

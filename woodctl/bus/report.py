@@ -84,6 +84,7 @@ def build_report(
         ],
         "operator": operator_summary(res, prep.options.override),
         "exit_reason": exit_reason,
+        "emcy": list(res.emcy) if res is not None else [],
         "joints": joints,
         "info": info,
     }

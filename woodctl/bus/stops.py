@@ -38,6 +38,10 @@ PATH_STOP_KINDS = frozenset(
 )
 #: the controlled stop disables the drives once every axis has stood still for this many cycles
 STANDSTILL_CYCLES = 10
+#: ... or for this many cycles when every axis is in QUICK_STOP_ACTIVE with bit 10 (target reached) set
+BIT10_STANDSTILL_CYCLES = 2
+#: an axis whose position changed by at most this many counts in a cycle stands still (encoder jitter)
+STANDSTILL_TOL_COUNTS = 1
 #: Read the statusword of a drive without TPDOs by SDO every this many cycles (stop phases).
 SDO_POLL_CYCLES = 10
 _STOPPED = frozenset({State.QUICK_STOP_ACTIVE, State.SWITCH_ON_DISABLED, State.FAULT})
@@ -135,7 +139,10 @@ def quick_stop(L: Any, k: int, now_ns: int) -> None:
         L.res.standstill_s = (now_ns - (L.faults.first_ns or now_ns)) / 1e9
         if L.stop_k is not None:
             L.res.stop_duration_s = (k - L.stop_k) * L.cycle_s
-    if L.still_cycles >= STANDSTILL_CYCLES or L._elapsed(k) > L.to.quick_stop_s:
+    # bit 10 is optional in QUICK_STOP_ACTIVE (CiA 402): where every drive sets it, it shortens the wait
+    bit10 = all(s is State.QUICK_STOP_ACTIVE and L.tr.sw[i] & cia402.SW_TARGET_REACHED for i, s in enumerate(states))
+    need = BIT10_STANDSTILL_CYCLES if bit10 else STANDSTILL_CYCLES
+    if L.still_cycles >= need or L._elapsed(k) > L.to.quick_stop_s:
         _states_at_stop(L)
         L._enter(Phase.STOP_DISABLE, k)
 
@@ -147,13 +154,11 @@ def _states_at_stop(L: Any) -> None:
 
 
 def _standing(L: Any, i: int) -> bool:
-    """Axis ``i`` stands still: its position unchanged since the last cycle, and, in QUICK_STOP_ACTIVE,
-    the statusword's bit 10 (target reached: the quick-stop ramp is over) set."""
+    """Axis ``i`` stands still: its position moved by at most ``STANDSTILL_TOL_COUNTS`` since the last
+    cycle (judged from the feedback alone: bit 10 may be absent in QUICK_STOP_ACTIVE)."""
     tr = L.tr
-    moved = tr.pos[i] != L.last_pos[i]
+    moved = abs(tr.pos[i] - L.last_pos[i]) > STANDSTILL_TOL_COUNTS
     L.last_pos[i] = tr.pos[i]
-    if tr.states[i] is State.QUICK_STOP_ACTIVE and not tr.sw[i] & cia402.SW_TARGET_REACHED:
-        return False
     return not moved
 
 

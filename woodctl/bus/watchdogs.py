@@ -11,7 +11,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from . import cia402
+from . import cia402, emcy
 from .cia402 import State
 from .faultlog import FaultKind
 from .phase import MOTION_PHASES, WATCHED_PHASES
@@ -42,8 +42,7 @@ def check(L: Any, k: int, now: int) -> None:
         L.fault(FaultKind.LOG_WRITE, None, err, now, k)
     fb = L.fb
     while fb.emcy:
-        ns, i, code, reg, raw = fb.emcy.popleft()
-        L.fault(FaultKind.EMCY, i, f"EMCY 0x{code:04X} register 0x{reg:02X} ({raw.hex()})", ns, k)
+        emcy.take(L, k, *fb.emcy.popleft())
     flag = L.signal_flag()
     if flag is not None:
         kind, ns = flag
@@ -67,6 +66,27 @@ def check(L: Any, k: int, now: int) -> None:
                 L.fault(
                     FaultKind.DRIVE_STATE, i, f"drive left OPERATION_ENABLED: {s.name if s else hex(tr.sw[i])}", now, k
                 )
+            elif L.phase in MOTION_PHASES and tr.fresh[i]:
+                _following(L, i, k, now)
+
+
+def _following(L: Any, i: int, k: int, now: int) -> None:
+    """CSP bit 12 (drive follows the command value) set once, then clear for as long as a TPDO may be
+    stale: the drive stopped following, a fault.  Armed by the first bit 12 seen (-1: not yet)."""
+    nf = L.__dict__.setdefault("not_following", [-1] * L.n)
+    sw = L.tr.sw[i]
+    if sw & cia402.SW_CSP_FOLLOWING:
+        nf[i] = 0
+    elif nf[i] >= 0:
+        nf[i] += 1
+    if nf[i] == L._stale:
+        L.fault(
+            FaultKind.NOT_FOLLOWING,
+            i,
+            f"statusword 0x{sw:04X}: bit 12 (follows the command value) clear for {nf[i]} cycles in CSP",
+            now,
+            k,
+        )
 
 
 def _heartbeats(L: Any, k: int, now: int, watched: bool) -> None:
