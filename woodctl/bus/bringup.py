@@ -30,6 +30,7 @@ from canopen.objectdictionary import datatypes as dt
 
 from ..errors import BusError
 from . import cia402, drivecheck
+from .drywrites import pdo_writes
 from .eds import OPTIONAL_OBJECTS, skipped_objects
 
 __all__ = [
@@ -296,6 +297,13 @@ def describe(
     )
     lines.append("  (PDO maps read back, written if different, read back again)")
     lines.append("  every other RPDO and TPDO the drive has: disabled (COB-ID bit 31 set), read back")
+    if ods and all(od is not None for od in ods):
+        for n, od in zip(nodes, ods, strict=True):
+            writes = pdo_writes(od, n)
+            if not writes:
+                lines.append(f"  node {n}: the EDS's PDO defaults are what the cycle needs: no PDO write")
+            for text, index, sub, data in writes:
+                lines.append(f"  write 0x{index:04X}:{sub} {text} ({data.hex()}) (node {n})")
     lines.append(
         f"cyclic loop: SYNC 0x080, one RPDO per drive each cycle, executor heartbeat "
         f"0x{0x700 + s0.heartbeat_node:03X}; NMT start; actual positions from the first TPDOs "
@@ -444,10 +452,18 @@ def configure_drive(
             notes["consumer_1016"] = drivecheck.saved_consumer(node)
         for text, index, sub, data in _sdo_steps(s, od=od):
             step = f"0x{index:04X}:{sub} ({text})"
-            if index == 0x605A:
-                notes["quick_stop_option"] = drivecheck.choose_quick_stop(node, s.qs_options)
-            else:
-                node.sdo.download(index, sub, data)
+            try:
+                if index == 0x605A:
+                    notes["quick_stop_option"] = drivecheck.choose_quick_stop(node, s.qs_options)
+                else:
+                    node.sdo.download(index, sub, data)
+            except canopen.SdoAbortedError as exc:
+                # an optional object the EDS names but the drive lacks: covered as if the EDS had none
+                if index not in OPTIONAL_OBJECTS or exc.code not in _NO_OBJECT_ABORTS:
+                    raise
+                notes.setdefault("absent", []).append(f"0x{index:04X}: {COVERED_BY[index]}")
+                if index == 0x1016:
+                    notes.pop("consumer_1016", None)
             check_abort()
         step = "0x6061:0 (mode of operation display)"
         notes["mode_wait_s"] = round(drivecheck.wait_mode(node, cia402.MODE_CSP, s.mode_timeout_s, check_abort), 4)

@@ -104,13 +104,12 @@ class CyclicLoop:
 
     def _send(self, msg: can.Message) -> bool:
         try:
-            self.bus.send(msg, timeout=self.send_timeout_s)
+            self.log.send(self.bus, msg, self.send_timeout_s)  # stamped as it goes to the bus (bus order)
         except can.CanError as exc:
             self.send_errors += 1
             if self.logic.send_error is None:
                 self.logic.send_error = f"0x{msg.arbitration_id:03X}: {exc}"
             return False
-        self.log.sent(msg.arbitration_id, bytes(msg.data))
         return True
 
     def _wait(self, deadline: int) -> int:

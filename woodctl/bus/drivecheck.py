@@ -150,17 +150,18 @@ def check_not_in_fault(node: canopen.RemoteNode, allow_reset: bool, timeout_s: f
             f"node {n}: in FAULT before enabling (statusword 0x{sw:04X}, {err}); nothing was enabled; "
             f"set [can] fault_reset = true to let bring-up reset it"
         )
-    node.sdo.download(0x6040, 0, struct.pack("<H", cia402.CONTROLWORD[cia402.Command.DISABLE_VOLTAGE]))
-    node.sdo.download(0x6040, 0, struct.pack("<H", cia402.CONTROLWORD[cia402.Command.FAULT_RESET]))
     deadline = time.monotonic() + timeout_s
     while True:
+        # a rising edge of bit 7 each time: a drive still in FAULT REACTION ACTIVE ignores the first
+        node.sdo.download(0x6040, 0, struct.pack("<H", cia402.CONTROLWORD[cia402.Command.DISABLE_VOLTAGE]))
+        node.sdo.download(0x6040, 0, struct.pack("<H", cia402.CONTROLWORD[cia402.Command.FAULT_RESET]))
+        time.sleep(0.02)
         sw = struct.unpack("<H", node.sdo.upload(0x6041, 0)[:2])[0]
         if not sw & cia402.SW_FAULT:
             _check_remote(n, sw)
             return f"node {n}: was in FAULT ({err}), reset at bring-up"
         if time.monotonic() > deadline:
             raise BusError(f"node {n}: still in FAULT {timeout_s:g} s after FAULT_RESET (statusword 0x{sw:04X}, {err})")
-        time.sleep(0.01)
 
 
 def _check_remote(n: int | None, sw: int) -> None:

@@ -176,7 +176,7 @@ class Prepared:
     def bringup_lines(self) -> list[str]:
         """The bring-up sequence as text, for the object dictionaries the real run uses (the EDS's)."""
         o = self.options
-        return describe(o.nodes, self.settings, [drive_od(o.eds, n) for n in o.nodes])
+        return describe(o.nodes, self.settings, [drive_od(o.eds, n) for n in o.nodes] if o.eds else None)
 
 
 def _check_cycle(o: StreamOptions) -> int:

@@ -7,6 +7,13 @@ id, data)`` to :meth:`FrameLog.sent`.  Received frames come from the receive
 thread (:meth:`FrameLog.received`).  No ``receive_own_messages``, hence
 nothing to de-duplicate.
 
+Bus order (issue 19): every frame is stamped from one monotonic clock (:func:`log_clock`:
+``perf_counter`` shifted to the epoch once), a sent frame just before it goes to the bus
+(:meth:`FrameLog.send`, holding the log's order lock through the send) and a received one when the
+receive thread takes it (:meth:`FrameLog.received`, under the same lock).  A response can only be
+taken after its request went out, so the queue -- and the file -- is in bus order with
+non-decreasing stamps; :mod:`woodctl.bus.logorder` checks a log for it.
+
 Both only append to a deque.  :meth:`FrameLog.pump` turns queued entries
 into ``can.Message`` objects and writes them with ``can.Logger`` (``.blf``
 uncompressed or ``.asc``, both readable by ``can.LogReader``); the receive
@@ -34,10 +41,16 @@ import can
 
 from ..errors import UsageError
 
-__all__ = ["FrameLog", "CountingBus", "LOG_SUFFIXES", "check_log_path"]
+__all__ = ["FrameLog", "CountingBus", "LOG_SUFFIXES", "check_log_path", "log_clock"]
 
 LOG_SUFFIXES = (".blf", ".asc")
 _CHUNK = 64
+_EPOCH_SHIFT = time.time() - time.perf_counter()
+
+
+def log_clock() -> float:
+    """The frame log's clock, s: monotonic (``perf_counter``), shifted once to the epoch."""
+    return _EPOCH_SHIFT + time.perf_counter()
 
 
 def check_log_path(path: str | os.PathLike[str], flag: str = "--log") -> Path:
@@ -72,6 +85,7 @@ class FrameLog:
         self.error: OSError | None = None
         self._q: collections.deque = collections.deque()
         self._lock = threading.Lock()
+        self._order = threading.Lock()  # stamp + send + queue (senders) / stamp + queue (receive thread)
         self._closed = False
         self._writer: Any = None
         self._tmp: str | None = None
@@ -89,15 +103,25 @@ class FrameLog:
                 raise UsageError(f"{flag}: {self.path}: cannot write ({exc.strerror or exc})") from None
 
     # -- producers (any thread) -------------------------------------------
+    def send(self, bus: Any, msg: can.Message, timeout: float | None) -> None:
+        """Stamp, send on ``bus`` and record ``msg``, in bus order; a failing send raises and is not logged."""
+        with self._order:
+            ts = log_clock()
+            bus.send(msg, timeout=timeout)
+            self.n_sent += 1
+            self._q.append((ts, msg.arbitration_id, bytes(msg.data)))
+
     def sent(self, arbitration_id: int, data: bytes, timestamp: float | None = None) -> None:
         """Record a frame this process sent (``data`` must be an immutable copy)."""
         self.n_sent += 1
-        self._q.append((time.time() if timestamp is None else timestamp, arbitration_id, data))
+        self._q.append((log_clock() if timestamp is None else timestamp, arbitration_id, data))
 
     def received(self, msg: can.Message) -> None:
         """Record a received frame (python-can gives each receiver its own object)."""
-        self.n_received += 1
-        self._q.append(msg)
+        with self._order:
+            msg.timestamp = log_clock()  # when the receive thread took it (the bus' own stamp: another clock)
+            self.n_received += 1
+            self._q.append(msg)
 
     # -- writing -----------------------------------------------------------
     @property
@@ -206,11 +230,10 @@ class CountingBus:
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
         """Send and record; a failing send is counted and re-raised (not logged)."""
         try:
-            self._bus.send(msg, timeout=timeout if timeout is not None else 0.1)
+            self._log.send(self._bus, msg, timeout if timeout is not None else 0.1)
         except can.CanError:
             self.send_errors += 1
             raise
-        self._log.sent(msg.arbitration_id, bytes(msg.data))
 
     def __getattr__(self, name: str) -> Any:
         return getattr(self._bus, name)

@@ -4,6 +4,7 @@
         [--initial 0.8,1.2,3.141,0.0] [--counts-per-unit C[,C...]] [--task FILE] [--heartbeat-ms 100]
         [--quick-stop-decel D[,D...]] [--following-error W[,W...]] [--wn-hz 40] [--zeta 0.9]
         [--sync-timeout-factor 1.5] [--eds FILE] [--rt-priority N] [--exit-with-parent]
+        [--quirks [node=N:]NAME[=VALUE]:... ...]   (real-drive quirks: woodctl.sim.quirks, docs/sim.md)
 
 Prints exactly one line on stdout when every drive has booted::
 
@@ -104,6 +105,13 @@ def build_parser() -> argparse.ArgumentParser:
         help="run every thread at SCHED_FIFO with this priority 1..99 (default 0: normal scheduling)",
     )
     p.add_argument("--exit-with-parent", action="store_true", help="stop when the starting process is gone")
+    p.add_argument(
+        "--quirks",
+        action="append",
+        default=[],
+        metavar="SPEC",
+        help="real-drive quirks, e.g. node=2:late-mode=0.3:slow-enable=2.5 (repeatable; docs/sim.md)",
+    )
     return p
 
 
@@ -158,7 +166,14 @@ def _config(ns: argparse.Namespace) -> dict:
         "hb": hb,
         "faults": faults,
         "sync_timeout_factor": factor,
+        "quirks": _quirks(ns.quirks, nodes),
     }
+
+
+def _quirks(specs: list[str], nodes: list[int]) -> dict:
+    from .quirks import parse_quirks
+
+    return parse_quirks(specs, nodes)
 
 
 def _realtime(priority: int) -> str:
@@ -198,6 +213,7 @@ def _start(ns: argparse.Namespace, cfg: dict):
             following_error_window=cfg["few"],
             sync_timeout_factor=cfg["sync_timeout_factor"],
             eds=ns.eds,
+            quirks=cfg["quirks"],
         )
     except WoodctlError:
         raise

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Iterable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import NamedTuple
 
 from ..bus import cia402 as c4
@@ -437,7 +437,10 @@ class Axis:
                 self._on_heartbeat_lost()
             elif kind == "emcy":
                 code = inj.emcy_code
-                self.fault(code, error_register_bits(code))
+                if inj.fault:
+                    self.fault(code, error_register_bits(code))
+                else:  # a warning: EMCY, 0x603F and 0x1001 set, no state change
+                    self.signal_error(code, error_register_bits(code), now)
             elif kind == "stall":
                 self.stalled = True
                 self.model.velocity = 0.0
@@ -448,5 +451,5 @@ class Axis:
 
     def inject(self, injection: Injection) -> None:
         """Inject now, ignoring ``injection.at``."""
-        self.pending.insert(0, Injection(injection.kind, 0.0, injection.node, injection.k, injection.code))
+        self.pending.insert(0, replace(injection, at=0.0))
         self._inject_due(self.clock())

@@ -6,7 +6,8 @@ kinds: seconds after that drive first entered OPERATION_ENABLED, counted in
 SYNCs x cycle; executor kinds: seconds after streaming starts).
 
 Drive side: ``heartbeat-loss``, ``emcy`` (optional ``code=0xNNNN``, a CiA
-301/402 error code), ``stall``, ``tpdo-drop`` (``k`` frames), ``sync-loss``.
+301/402 error code, and ``fault=0``: a warning EMCY, the drive stays
+enabled), ``stall``, ``tpdo-drop`` (``k`` frames), ``sync-loss``.
 Executor side: ``sigint``, ``master-stall`` (``ms``: the executor loop
 freezes), and the operator controls ``hold``, ``resume``, ``override``
 (``r``: feed-rate factor in [0, 1.2]).
@@ -60,7 +61,7 @@ MASTER_STALL_MAX_MS = 60_000.0
 #: required and optional keys per kind
 _KEYS: dict[str, tuple[frozenset[str], frozenset[str]]] = {
     "heartbeat-loss": (frozenset({"node", "at"}), frozenset()),
-    "emcy": (frozenset({"node", "at"}), frozenset({"code"})),
+    "emcy": (frozenset({"node", "at"}), frozenset({"code", "fault"})),
     "stall": (frozenset({"node", "at"}), frozenset()),
     "tpdo-drop": (frozenset({"node", "at"}), frozenset({"k"})),
     "sync-loss": (frozenset({"node", "at"}), frozenset()),
@@ -106,6 +107,9 @@ class Injection:
         Freeze length of ``master-stall``, ms.
     r : float or None
         Feed-rate factor of ``override``, 0..1.2.
+    fault : bool
+        ``emcy`` only: False sends the EMCY as a warning (the drive stays in its state, as real drives
+        do for warnings); True (default) puts the drive into FAULT.
     """
 
     kind: str
@@ -115,6 +119,7 @@ class Injection:
     code: int | None = None
     ms: float | None = None
     r: float | None = None
+    fault: bool = True
 
     @property
     def on_drive(self) -> bool:
@@ -140,6 +145,8 @@ class Injection:
             parts.append(f"ms={self.ms:g}")
         if self.r is not None:
             parts.append(f"r={self.r:g}")
+        if not self.fault:
+            parts.append("fault=0")
         return ":".join(parts)
 
     def __str__(self) -> str:
@@ -243,6 +250,10 @@ def parse_inject(spec: str) -> Injection:
         why = emcy_code_problem(out["code"])
         if why:
             raise _bad(spec, why)
+    if "fault" in v:
+        if v["fault"] not in ("0", "1"):
+            raise _bad(spec, f"fault={v['fault']!r} must be 0 (a warning: the drive stays enabled) or 1 (FAULT)")
+        out["fault"] = v["fault"] == "1"
     if "ms" in v:
         out["ms"] = _float(spec, "ms", v["ms"], "milliseconds")
         if not 0 < out["ms"] <= MASTER_STALL_MAX_MS:

@@ -30,6 +30,7 @@ from ..errors import UsageError
 from .axis import Axis, EmcyRecord
 from .faults import Injection
 from .odstore import ObjectStore
+from .quirks import gate_sdo
 from .servo import ServoParams
 
 __all__ = ["SimDrive", "EDS_PATH", "EmcyRecord", "SIM_REQUIRED_OBJECTS", "load_drive_od"]
@@ -198,6 +199,7 @@ class SimDrive:
             stored[(0x6065, 0)] = max(0, min(0xFFFFFFFE, round(following_error_window * self.cpu)))
         self.store = ObjectStore(od, self.node.data_store, self.axis, stored, float(cycle_s), self)
         network[node_id] = self.node  # associates SDO server + canopen NMT handler
+        gate_sdo(self)  # CiA 301: no SDO in NMT STOPPED
         self._send_lock = network.send_lock
         self.node.add_read_callback(self._on_read)
         self.node.add_write_callback(self._on_write)

@@ -110,7 +110,10 @@ class SimulatedDrives:
         watchdog_period_s: float | None = None,
         eds: str | None = None,
         sync_timeout_factor: float = c4.SYNC_TIMEOUT_FACTOR,
+        quirks: Mapping[int, Any] | Sequence[str] | None = None,
     ) -> None:
+        from .quirks import apply_quirks, quirks_from
+
         self._stopped = False
         self._stop_event = threading.Event()
         self._watchdog: threading.Thread | None = None
@@ -151,6 +154,8 @@ class SimulatedDrives:
                     od=ods[node],
                     sync_timeout_factor=sync_timeout_factor,
                 )
+            for node, q in quirks_from(quirks, nodes).items():
+                apply_quirks(self.drives[node], q)
             if threaded and self.network.notifier is None:
                 # what Network.connect() does for an existing bus, with a short receive timeout (quick stop())
                 assert self.network.bus is not None
@@ -293,7 +298,8 @@ def start_drives(
         clock : callable, drive clock in s (default ``time.monotonic``);
         watchdog_period_s : float (default cycle/2 clipped to 1..5 ms);
         sync_timeout_factor : float, SYNC watchdog limit in cycles of 0x1006 (default 1.5);
-        eds : str, another EDS (a foreign drive's; objects it lacks: ``docs/sim.md``).
+        eds : str, another EDS (a foreign drive's; objects it lacks: ``docs/sim.md``);
+        quirks : ``--quirks`` strings or ``{node: Quirks}`` (:mod:`woodctl.sim.quirks`).
 
     Returns
     -------
