@@ -151,6 +151,8 @@ def test_mode_display_late_is_polled_up_to_the_timeout(channel, net):
         # poll starts a few SDO round trips (well under 0.1 s on the virtual bus) after it
         assert 0.1 < notes["mode_wait_s"] < 0.5
         drives[2].od_write(0x6060, 0, 0)
+        time.sleep(0.3)  # the display has followed to 0
+        assert drives[2].od_read(0x6061) == 0
         with pytest.raises(BusError, match=r"0x6061 reads 0 after .* within can.mode_timeout_s = 0.05 s"):
             configure_drive(node, DriveSettings(**{**SETTINGS.__dict__, "mode_timeout_s": 0.05}))
 
