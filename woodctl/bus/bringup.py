@@ -285,10 +285,9 @@ def describe(
         values = {st[j][3] for _, st in rows}
         if len(values) == 1:
             lines.append(f"  write 0x{index:04X}:{sub} {text} ({data.hex()}){who}")
-        else:
-            name = text.split(" = ")[0]
-            per = ", ".join(f"node {n}: {st[j][0].split(' = ')[-1]}" for n, st in rows)
-            lines.append(f"  write 0x{index:04X}:{sub} {name} = {per}")
+        else:  # per-node values: one line each
+            for n, st in rows:
+                lines.append(f"  write 0x{index:04X}:{sub} {st[j][0]} ({st[j][3].hex()}) (node {n})")
     lines.append(f"  read 0x6061 (mode of operation display) until it shows 8, at most {s0.mode_timeout_s:g} s")
     lines.append("  RPDO1 0x1400/0x1600 (COB-ID 0x200+n): 0x6040 controlword u16 + 0x607A target position i32")
     lines.append(
