@@ -340,6 +340,8 @@ def _bring_up(s: BusSession, prep: Prepared, sig: SignalCatcher) -> str:
         fb.set_tpdo_format(tl.struct_format)
         rpdo_fmt = rl.struct_format
         sig.check()
+    # bring-up read 0x6041 by SDO: those answers are not the loop's polls of drives without TPDOs
+    fb.sdo_status.clear()
     return rpdo_fmt
 
 

@@ -9,10 +9,13 @@ nothing to de-duplicate.
 
 Bus order (issue 19): every frame is stamped from one monotonic clock (:func:`log_clock`:
 ``perf_counter`` shifted to the epoch once), a sent frame just before it goes to the bus
-(:meth:`FrameLog.send`, holding the log's order lock through the send) and a received one when the
-receive thread takes it (:meth:`FrameLog.received`, under the same lock).  A response can only be
-taken after its request went out, so the queue -- and the file -- is in bus order with
-non-decreasing stamps; :mod:`woodctl.bus.logorder` checks a log for it.
+(:meth:`FrameLog.send`) and a received one when the receive thread takes it
+(:meth:`FrameLog.received`).  A response can only be taken after its request went out, so its stamp
+is later.  The queue itself may hold a sent frame after a frame received during its send (the
+sender appends once ``send`` returned), so :meth:`FrameLog.pump` writes through a heap in stamp
+order, holding back what is younger than :data:`ORDER_HORIZON_S` (longer than any send may block);
+:meth:`FrameLog.close` writes the rest in order.  No lock is shared with the receive thread.
+:mod:`woodctl.bus.logorder` checks a log for bus order.
 
 Both only append to a deque.  :meth:`FrameLog.pump` turns queued entries
 into ``can.Message`` objects and writes them with ``can.Logger`` (``.blf``
@@ -29,6 +32,8 @@ from __future__ import annotations
 
 import collections
 import contextlib
+import heapq
+import itertools
 import os
 import tempfile
 import threading
@@ -41,11 +46,13 @@ import can
 
 from ..errors import UsageError
 
-__all__ = ["FrameLog", "CountingBus", "LOG_SUFFIXES", "check_log_path", "log_clock"]
+__all__ = ["FrameLog", "CountingBus", "LOG_SUFFIXES", "check_log_path", "log_clock", "ORDER_HORIZON_S"]
 
 LOG_SUFFIXES = (".blf", ".asc")
 _CHUNK = 64
 _EPOCH_SHIFT = time.time() - time.perf_counter()
+#: frames younger than this stay in the reorder heap (a send blocks at most 0.1 s: CountingBus' timeout)
+ORDER_HORIZON_S = 0.25
 
 
 def log_clock() -> float:
@@ -85,7 +92,8 @@ class FrameLog:
         self.error: OSError | None = None
         self._q: collections.deque = collections.deque()
         self._lock = threading.Lock()
-        self._order = threading.Lock()  # stamp + send + queue (senders) / stamp + queue (receive thread)
+        self._heap: list[tuple[float, int, Any]] = []  # (stamp, arrival, entry): the reorder buffer
+        self._seq = itertools.count()
         self._closed = False
         self._writer: Any = None
         self._tmp: str | None = None
@@ -105,11 +113,10 @@ class FrameLog:
     # -- producers (any thread) -------------------------------------------
     def send(self, bus: Any, msg: can.Message, timeout: float | None) -> None:
         """Stamp, send on ``bus`` and record ``msg``, in bus order; a failing send raises and is not logged."""
-        with self._order:
-            ts = log_clock()
-            bus.send(msg, timeout=timeout)
-            self.n_sent += 1
-            self._q.append((ts, msg.arbitration_id, bytes(msg.data)))
+        ts = log_clock()
+        bus.send(msg, timeout=timeout)
+        self.n_sent += 1
+        self._q.append((ts, msg.arbitration_id, bytes(msg.data)))
 
     def sent(self, arbitration_id: int, data: bytes, timestamp: float | None = None) -> None:
         """Record a frame this process sent (``data`` must be an immutable copy)."""
@@ -118,16 +125,15 @@ class FrameLog:
 
     def received(self, msg: can.Message) -> None:
         """Record a received frame (python-can gives each receiver its own object)."""
-        with self._order:
-            msg.timestamp = log_clock()  # when the receive thread took it (the bus' own stamp: another clock)
-            self.n_received += 1
-            self._q.append(msg)
+        msg.timestamp = log_clock()  # when the receive thread took it (the bus' own stamp: another clock)
+        self.n_received += 1
+        self._q.append(msg)
 
     # -- writing -----------------------------------------------------------
     @property
     def pending(self) -> int:
         """Entries not written yet."""
-        return len(self._q)
+        return len(self._q) + len(self._heap)
 
     def pump(self, limit: int | None = _CHUNK) -> int:
         """Write up to ``limit`` queued entries (None: all) when the gate is open; returns how many."""
@@ -137,12 +143,17 @@ class FrameLog:
             return self._write_some(limit)
 
     def _write_some(self, limit: int | None) -> int:
-        q = self._q
+        """Write up to ``limit`` entries in stamp order; None: everything (at close), else only the ripe."""
+        q, heap, seq = self._q, self._heap, self._seq
+        while q:
+            item = q.popleft()
+            heapq.heappush(heap, (item.timestamp if isinstance(item, can.Message) else item[0], next(seq), item))
+        cut = None if limit is None else log_clock() - ORDER_HORIZON_S
         n = 0
         w = self._writer if self.error is None else None
         try:
-            while q and (limit is None or n < limit):
-                item = q.popleft()
+            while heap and (limit is None or n < limit) and (cut is None or heap[0][0] <= cut):
+                item = heapq.heappop(heap)[2]
                 if w is not None:
                     w.on_message_received(_to_message(item))
                 n += 1

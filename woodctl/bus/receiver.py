@@ -98,6 +98,7 @@ class Feedback:
 
     def on_message_received(self, msg: can.Message) -> None:
         """Log and decode one received frame."""
+        si = self.sync_index  # before the log's order lock, which a send of the next SYNC may hold
         self.log.received(msg)
         if msg.is_error_frame or msg.is_remote_frame:
             return
@@ -108,7 +109,7 @@ class Feedback:
                 sw, pos = self._unpack(msg.data)
                 n = self.tpdo_count[i] + 1
                 self.tpdo_count[i] = n
-                self.latest[i] = (sw, pos, self.sync_index, n)  # one atomic slot
+                self.latest[i] = (sw, pos, si, n)  # one atomic slot
             return
         i = self.hb_axis.get(cid)
         if i is not None:

@@ -230,7 +230,9 @@ def _slow_enable(axis: Any, delay_s: float) -> None:
     pending = {"at": None}
 
     def _enter(new: State) -> None:
-        if new is State.OPERATION_ENABLED and axis.state is State.SWITCHED_ON:
+        if new is State.OPERATION_ENABLED and axis.state in (State.READY_TO_SWITCH_ON, State.SWITCHED_ON):
+            if axis.state is State.READY_TO_SWITCH_ON:
+                enter(State.SWITCHED_ON)  # transitions 3 + 4 in one controlword: 3 now, 4 after the delay
             if pending["at"] is None:
                 pending["at"] = axis.clock() + delay_s
             return  # still switching on (brake release, commutation search)
