@@ -90,9 +90,9 @@ def _listed(lines, node):
 
 
 def test_dry_run_lists_exactly_the_sdo_writes_of_the_real_run_foreign_eds(tmp_path):
+    from woodctl.bus.drywrites import default_value
     from woodctl.bus.eds import load_eds
     from woodctl.bus.executor import execute, options_from_task, prepare
-    from woodctl.bus.drywrites import default_value
     from woodctl.planner import plan_from_times
     from woodctl.sim.rig import sim_sync_timeout_factor, start_drives
     from woodctl.task import load_task
@@ -120,12 +120,12 @@ def test_dry_run_lists_exactly_the_sdo_writes_of_the_real_run_foreign_eds(tmp_pa
         real = _downloads(frames[:first_sync], n)
         listed = _listed(lines, n)
         assert len(real) > 10
-        assert real == listed, (n, [(hex(i), s, d.hex()) for i, s, d in real], [(hex(i), s, d.hex()) for i, s, d in listed])
+        assert real == listed, (n, [(hex(i), s, d.hex()) for i, s, d in real], lines)
         # at the end: 0x1016:1 back to what the drive held (its EDS default after the NMT reset)
         end = _downloads(frames[first_sync:], n)
         old = default_value(load_eds(FOREIGN, n), 0x1016, 1)
         assert end[-1] == (0x1016, 1, old.to_bytes(4, "little")), end[-3:]
-    assert out.report["info"]["restored"] == {n: f"0x1016:1 restored to 0x{old:08X}" for n in NODES}
+    assert out.report["info"]["restored"] == dict.fromkeys(NODES, f"0x1016:1 restored to 0x{old:08X}")
 
 
 @pytest.mark.parametrize("eds", [None, FOREIGN])

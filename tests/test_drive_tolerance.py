@@ -36,7 +36,8 @@ SHORT_TASK = ROOT / "hil" / "data" / "short.toml"
 FOREIGN = str(ROOT / "tests" / "data" / "cia402_slave.eds")
 _ids = itertools.count()
 SETTINGS = DriveSettings(
-    cycle_us=2000, heartbeat_ms=0, heartbeat_timeout_ms=150, following_error_counts=10_000, following_error_timeout_ms=20
+    cycle_us=2000, heartbeat_ms=0, heartbeat_timeout_ms=150, following_error_counts=10_000,
+    following_error_timeout_ms=20,
 )
 
 
@@ -185,9 +186,9 @@ def test_identity_checked_against_the_eds_without_a_task_identity(channel, net):
     eds_product = 0x402  # woodctl/sim/drive.eds [1018sub2] DefaultValue
     from woodctl.sim.node import EDS_PATH
     drives, node = _drive(channel, net, Quirks(identity={2: 0x999}), eds=EDS_PATH)
-    with drives:
-        with pytest.raises(IdentityError, match=f"0x1018:2 \\(product\\) reads 0x00000999, the EDS expects 0x{eds_product:08X}"):
-            configure_drive(node, SETTINGS)
+    want = f"0x1018:2 \\(product\\) reads 0x00000999, the EDS expects 0x{eds_product:08X}"
+    with drives, pytest.raises(IdentityError, match=want):
+        configure_drive(node, SETTINGS)
 
 
 def test_drive_in_fault_before_enable_refused_or_reset(channel, net):
@@ -230,7 +231,7 @@ def test_static_pdo_map_abort_reported_with_code_and_meaning(channel, net):
         with pytest.raises(BusError) as info:
             configure_drive(node, SETTINGS)
         msg = str(info.value)
-        assert "node 2: SDO RPDO1 map aborted: code 0x06010002 (Attempt to write a read only object)" == msg, msg
+        assert msg == "node 2: SDO RPDO1 map aborted: code 0x06010002 (Attempt to write a read only object)", msg
 
 
 def test_no_sdo_in_nmt_stopped(channel, net):
@@ -248,7 +249,7 @@ def test_no_sdo_in_nmt_stopped(channel, net):
 
 
 def test_slow_enable_and_no_bit10_quirks_on_the_axis(channel, net):
-    drives, node = _drive(channel, net, Quirks(slow_enable_s=0.3, no_bit10=True))
+    drives, _node = _drive(channel, net, Quirks(slow_enable_s=0.3, no_bit10=True))
     with drives:
         d = drives[2]
         d.od_write(0x6060, 0, 8)

@@ -69,7 +69,7 @@ def _eds_identity(od: Any) -> tuple[int | None, int | None, int | None]:
     return (out[0], out[1], out[2])
 
 
-def check_identity(node: canopen.RemoteNode, expected: Sequence[int | None] | None, od: Any) -> dict[str, int | None]:
+def check_identity(node: canopen.RemoteNode, expected: Sequence[int | None] | None, od: Any) -> dict[str, Any]:
     """Read 0x1000 and 0x1018:1..3; refuse a drive that is not CiA 402 or not the expected one.
 
     Parameters

@@ -1,30 +1,17 @@
-"""Frame log: every frame sent and received, written off the loop's deadlines.
+"""Frame log: every frame sent and received, in bus order, written off the loop's deadlines.
 
-Sent frames never come back on python-can's ``virtual`` bus (nor, by default,
-on SocketCAN), so the executor logs them from its send path: every ``send``
-goes through :class:`CountingBus` or the cyclic loop, which hands ``(time,
-id, data)`` to :meth:`FrameLog.sent`.  Received frames come from the receive
-thread (:meth:`FrameLog.received`).  No ``receive_own_messages``, hence
-nothing to de-duplicate.
+Sent frames never come back on python-can's ``virtual`` bus (nor, by default, on SocketCAN), so
+every ``send`` (:class:`CountingBus`, the cyclic loop) goes through :meth:`FrameLog.send`, which
+stamps the frame just before it goes to the bus; the receive thread stamps a frame when it takes
+it (:meth:`FrameLog.received`).  One monotonic clock (:func:`log_clock`) for both, so a response is
+stamped after its request and a TPDO after its SYNC; :meth:`FrameLog.pump` writes in stamp order
+through a reorder heap (docs/executor.md, "Frame log in bus order").  No ``receive_own_messages``.
 
-Bus order (issue 19): every frame is stamped from one monotonic clock (:func:`log_clock`:
-``perf_counter`` shifted to the epoch once), a sent frame just before it goes to the bus
-(:meth:`FrameLog.send`) and a received one when the receive thread takes it
-(:meth:`FrameLog.received`).  A response can only be taken after its request went out, so its stamp
-is later.  The queue itself may hold a sent frame after a frame received during its send (the
-sender appends once ``send`` returned), so :meth:`FrameLog.pump` writes through a heap in stamp
-order, holding back what is younger than :data:`ORDER_HORIZON_S` (longer than any send may block);
-:meth:`FrameLog.close` writes the rest in order.  No lock is shared with the receive thread.
-:mod:`woodctl.bus.logorder` checks a log for bus order.
-
-Both only append to a deque.  :meth:`FrameLog.pump` turns queued entries
-into ``can.Message`` objects and writes them with ``can.Logger`` (``.blf``
-uncompressed or ``.asc``, both readable by ``can.LogReader``); the receive
-thread calls it while the loop is idle (:attr:`FrameLog.gate`), so writing
-never holds the GIL at a deadline.  The file is written under a temporary
-name next to the target and renamed at :meth:`close`: a run that ends early
-leaves the complete log or none.  A write error (full disk) is kept in
-:attr:`FrameLog.error` -- the loop turns it into a fault -- and the partial
+Both only append to a deque; :meth:`FrameLog.pump` writes with ``can.Logger`` (``.blf``
+uncompressed or ``.asc``) from the receive thread while the loop is idle (:attr:`FrameLog.gate`),
+so writing never holds the GIL at a deadline.  The file is written under a temporary name and
+renamed at :meth:`close`: a run that ends early leaves the complete log or none.  A write error
+(full disk) is kept in :attr:`FrameLog.error` -- the loop turns it into a fault -- and the partial
 file is removed.
 """
 

@@ -177,6 +177,7 @@ class LoopLogic:
         self.plan_start = [0] * n
         setpoints.first(self.plan_start)
         self.outbox: list = []  # extra frames to send this cycle (NMT, SDO)
+        self.emcy_warnings: tuple[tuple[int, int], ...] = ()  # [can] emcy_warnings (woodctl.bus.emcy)
         self.send_error: str | None = None
         self.missed_run = 0
         self.last_sync_ns = 0  # the SYNC before a run of missed cycles

@@ -78,6 +78,7 @@ class BusSession:
         self.want_probes = probes
         self.probes: list[FreezeProbe] = []
         self.sdo_nodes: dict[int, Any] = {}
+        self.drive_notes: dict[int, dict[str, Any]] = {}  # what bring-up found per node (executor)
 
     def __enter__(self) -> BusSession:
         import canopen  # here, not at module level: ``--dry-run`` and ``--help`` never need it

@@ -15,10 +15,9 @@
 ``vendor=V``           0x1018:1 reads V (another vendor's identity); ``product=P``, ``revision=R`` too
 =====================  ==========================================================================
 
-A warning EMCY while streaming is the injection ``emcy:node=N:at=T:code=0xNNNN:fault=0``
-(:mod:`woodctl.sim.faults`).  The hooks replace methods on one drive's instances (``Axis``,
-``ObjectStore``, ``SimDrive``), so quirks apply per node and one run can meet several.
-:func:`gate_sdo` (always on, not a quirk) makes the SDO server silent in NMT STOPPED (CiA 301).
+A warning EMCY while streaming: ``--inject emcy:node=N:at=T:code=0xNNNN:fault=0``.  The hooks
+replace methods on one drive's instances, so quirks apply per node (docs/sim.md, "Quirks").
+:func:`gate_sdo` (always on) silences the SDO server in NMT STOPPED (CiA 301).
 """
 
 from __future__ import annotations
@@ -191,7 +190,7 @@ def apply_quirks(drive: Any, q: Quirks) -> None:
         store._check[0x605A] = check_qs
     if q.no_bit10:
         plain = axis.statusword
-        axis.statusword = lambda: plain() & ~c4.SW_TARGET_REACHED  # type: ignore[method-assign]
+        axis.statusword = lambda: plain() & ~c4.SW_TARGET_REACHED
     if q.static_pdo:
         for index in [i for i in store.pdo_indices() if 0x1600 <= i < 0x1800 or 0x1A00 <= i < 0x1C00]:
             store._check[index] = _read_only(store, index)
