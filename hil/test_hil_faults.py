@@ -35,7 +35,7 @@ CASES = [
     ("heartbeat-loss:node=3:at=1.0", 4, {"heartbeat-loss"}, 3, _Q),
     ("emcy:node=2:at=1.0", 4, {"emcy", "drive-fault"}, 2, _Q),
     ("emcy:node=4:at=1.0:code=0x2310", 4, {"emcy", "drive-fault"}, 4, _Q),
-    ("stall:node=1:at=1.0", 4, {"following-error", "emcy", "drive-fault"}, 1, _Q),
+    ("stall:node=1:at=1.0", 4, {"following-error", "emcy", "drive-fault", "not-following"}, 1, _Q),
     ("tpdo-drop:node=4:at=1.0:k=100", 4, {"tpdo-stale"}, 4, _PQ),
     ("sync-loss:node=2:at=1.0", 4, {"tpdo-stale", "emcy", "drive-fault"}, 2, _PQ),
     ("sigint:at=1.0", 130, {"sigint"}, None, {"path"}),
