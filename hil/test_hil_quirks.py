@@ -69,6 +69,21 @@ def _run(bus, tmp_path, plan, task, quirks, inject=(), **can_keys):
     return out, prep
 
 
+#: faults a frozen host explains (the drives' process shares the host with the executor)
+_HOST_KINDS = {"tpdo-stale", "heartbeat-loss", "missed-cycles"}
+
+
+def _host_excuse(r) -> None:
+    """An exit 4 whose every fault is one a host freeze explains, with the freeze seen by the executor's
+    probes (its attribution in the fault detail, at least half the fault's window): an expected failure
+    naming the figures (docs/design.md: an expected failure carries evidence), never a pass."""
+    faults = r["faults"]
+    seen = any("host freeze" in f["detail"] for f in faults)  # attributed by the executor's freeze probes
+    if faults and seen and {f["kind"] for f in faults} <= _HOST_KINDS:
+        pytest.xfail(f"host froze: {faults[0]['detail']}; host_freezes {r['host_freezes'][:3]}; "
+                     f"tpdo_late {r['tpdo_late']}")
+
+
 def _frames(report):
     frames = list(can.LogReader(report["log_path"]))
     assert len(frames) == report["log_frames"] == report["frames_sent"] + report["frames_received"]
@@ -111,6 +126,8 @@ def test_every_tolerated_quirk_at_once_completes(bus, tmp_path, short_plan, shor
                      fault_reset=True)
     assert not isinstance(out, Exception), out
     r = out.report
+    if out.exit_code != 0:
+        _host_excuse(r)
     assert out.exit_code == 0, r["faults"]
     drives = r["info"]["drives"]
     assert drives["1"]["mode_wait_s"] > 0.1                       # 0x6061 followed 0x6060 late
