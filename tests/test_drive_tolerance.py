@@ -234,6 +234,27 @@ def test_static_pdo_map_abort_reported_with_code_and_meaning(channel, net):
         assert msg == "node 2: SDO RPDO1 map aborted: code 0x06010002 (Attempt to write a read only object)", msg
 
 
+def test_factor_group_read_where_present_and_reported_not_checkable(channel, net):
+    from woodctl.bus.drywrites import default_value
+    from woodctl.bus.eds import load_eds
+
+    od = load_eds(FOREIGN, 2)
+    assert default_value(od, 0x608F, 1) is None  # the EDS gives the encoder increments no value ...
+    drives, node = _drive(channel, net, eds=FOREIGN)
+    with drives:
+        notes = {}
+        configure_drive(node, SETTINGS, notes=notes)
+    fg = notes["factor_group"]
+    # ... so the drive built from it cannot answer: the abort is reported, bring-up goes on
+    assert list(fg["objects"]) == ["0x608F"] and fg["objects"]["0x608F"].startswith("abort 0x")
+    assert fg["check"].startswith("not checkable against can.counts_per_unit")
+    drives, node = _drive(channel, net, node=3)  # executor_od (no EDS): no factor group at all
+    with drives:
+        notes = {}
+        configure_drive(node, SETTINGS, notes=notes)
+    assert notes["factor_group"]["objects"] == {} and "has no factor group" in notes["factor_group"]["check"]
+
+
 def test_no_sdo_in_nmt_stopped(channel, net):
     drives, node = _drive(channel, net)
     with drives:

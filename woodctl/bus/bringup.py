@@ -264,6 +264,7 @@ def describe(
     s0 = settings[0]
     ident = "can.identity" if s0.identity is not None else "the EDS's 0x1018 values (where not 0)"
     lines.append(f"  read 0x1000 (device type: profile 402) and 0x1018:1..3 (identity), compare with {ident}")
+    lines.append("  read the factor group 0x608F/0x6091/0x6092/0x6093 where the EDS has it (reported)")
     lines.append(
         "  read 0x6041: a drive in FAULT is "
         + ("reset (0x6040 = 0x0000, then 0x0080)" if s0.fault_reset else "refused (can.fault_reset = false)")
@@ -444,6 +445,8 @@ def configure_drive(
     step = "0x1000/0x1018 (device type, identity)"
     try:
         notes["identity"] = drivecheck.check_identity(node, s.identity, od if len(od) and 0x1018 in od else None)
+        step = "factor group (0x608F/0x6091/0x6092/0x6093)"
+        notes["factor_group"] = drivecheck.factor_group(node, od if len(od) else None)
         step = "0x6041 (statusword before enabling)"
         notes["fault_reset"] = drivecheck.check_not_in_fault(node, s.fault_reset, 2.0)
         if 0x1016 not in skipped_objects(od):

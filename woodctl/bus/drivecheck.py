@@ -29,6 +29,7 @@ from .compat import od_object
 __all__ = [
     "IdentityError",
     "check_identity",
+    "factor_group",
     "check_not_in_fault",
     "choose_quick_stop",
     "wait_mode",
@@ -120,6 +121,45 @@ def check_identity(node: canopen.RemoteNode, expected: Sequence[int | None] | No
         "product": got[1],
         "revision": got[2],
         "checked_against": source if any(r is not None for r in ref) else None,
+    }
+
+
+_FACTOR_GROUP = {
+    0x608F: "position encoder resolution (increments / motor revolutions)",
+    0x6091: "gear ratio (motor revolutions / shaft revolutions)",
+    0x6092: "feed constant (feed / shaft revolutions)",
+    0x6093: "position factor (numerator / divisor)",
+}
+
+
+def factor_group(node: canopen.RemoteNode, od: Any) -> dict[str, Any]:
+    """Read the CiA 402 factor group where the object dictionary has it; say what can be checked.
+
+    Returns ``{"objects": {"0x608F": [num, den] | "abort ...", ...}, "check": text}``.  The group
+    relates the drive's position units (0x607A/0x6064) to encoder increments and shaft revolutions;
+    ``counts_per_unit`` (position units per m or rad) also needs the machine's lead or gearing, which
+    no object holds, so it is reported as not checkable (with 0x6093 != 1 named: the units are scaled).
+    """
+    out: dict[str, Any] = {}
+    for index in _FACTOR_GROUP:
+        if od is None or od_object(od, index, 1) is None or od_object(od, index, 2) is None:
+            continue
+        try:
+            out[f"0x{index:04X}"] = [_u32(node, index, 1), _u32(node, index, 2)]
+        except canopen.SdoAbortedError as exc:
+            out[f"0x{index:04X}"] = f"abort 0x{exc.code:08X}"
+    if not out:
+        return {
+            "objects": {},
+            "check": "not checkable: the drive's EDS has no factor group (0x608F/0x6091/0x6092/0x6093)",
+        }
+    note = ""
+    pf = out.get("0x6093")
+    if isinstance(pf, list) and pf[0] != pf[1]:
+        note = f"; position factor {pf[0]}/{pf[1]}: 0x607A counts are scaled position units, not increments"
+    return {
+        "objects": out,
+        "check": "not checkable against can.counts_per_unit: the factor group has no machine lead or gearing" + note,
     }
 
 
