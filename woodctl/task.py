@@ -23,6 +23,7 @@ from ._input import TOML_STRINGS, check_nesting, read_capped
 from .errors import TaskError, one_line
 from .robot import MDHJoint, ik_woodworking
 from .task_homing import HomingConfig, parse_homing
+from .task_drive import parse_drive_keys
 
 __all__ = [
     "Joint",
@@ -127,6 +128,11 @@ class CanConfig:
         The joint position ``woodctl move --park`` moves to (m or rad per joint), None when not given.
     homing : HomingConfig or None
         ``[can.homing]`` (:mod:`woodctl.task_homing`); None: no joint needs homing.
+    enable_timeout_s, mode_timeout_s, quick_stop_options, emcy_warnings, identity, heartbeat_node, fault_reset
+        The keys for real drives (:mod:`woodctl.task_drive`, docs/inputs.md): enable and mode-display
+        time limits, s; 0x605A preference list; EMCY warning patterns ``(value, mask)``; expected
+        0x1018 (vendor, product, revision), None entries unchecked; the executor's heartbeat node id;
+        whether a drive in FAULT at bring-up is reset.
     """
 
     interface: str = "virtual"
@@ -143,6 +149,13 @@ class CanConfig:
     brake_delay_ms: int = 100
     park: tuple[float, ...] | None = None
     homing: HomingConfig | None = None
+    enable_timeout_s: float = 5.0
+    mode_timeout_s: float = 0.5
+    quick_stop_options: tuple[int, ...] = (6, 5, 2, 1)
+    emcy_warnings: tuple[tuple[int, int], ...] = ()
+    identity: tuple[int | None, int | None, int | None] | None = None
+    heartbeat_node: int = 0x7F
+    fault_reset: bool = False
 
 
 @dataclass(frozen=True)
@@ -389,6 +402,10 @@ def _parse_can(ctx: _Ctx, tbl: Any, joints: Sequence[Joint], base_dir: Path | No
     if hbt <= hb:
         raise ctx.fail("can.heartbeat_timeout_ms", f"must be > heartbeat_ms ({hb}), got {hbt}")
     eds = _eds_path(ctx, tbl.get("eds"), base_dir)
+    drive = parse_drive_keys(ctx, tbl)
+    if drive["heartbeat_node"] in nodes:
+        hb_node = drive["heartbeat_node"]
+        raise ctx.fail("can.heartbeat_node", f"must differ from every drive's node id {nodes!r}, got {hb_node}")
     return CanConfig(
         interface=ctx.string(tbl, "interface", where, default="virtual"),
         channel=str(tbl.get("channel", "woodctl")),
@@ -403,6 +420,7 @@ def _parse_can(ctx: _Ctx, tbl: Any, joints: Sequence[Joint], base_dir: Path | No
         eds=eds,
         **_parse_can_motion(ctx, tbl, joints),
         homing=parse_homing(ctx, tbl.get("homing"), [j.name for j in joints]),
+        **drive,
     )
 
 

@@ -1,20 +1,17 @@
-"""Frame log: every frame sent and received, written off the loop's deadlines.
+"""Frame log: every frame sent and received, in bus order, written off the loop's deadlines.
 
-Sent frames never come back on python-can's ``virtual`` bus (nor, by default,
-on SocketCAN), so the executor logs them from its send path: every ``send``
-goes through :class:`CountingBus` or the cyclic loop, which hands ``(time,
-id, data)`` to :meth:`FrameLog.sent`.  Received frames come from the receive
-thread (:meth:`FrameLog.received`).  No ``receive_own_messages``, hence
-nothing to de-duplicate.
+Sent frames never come back on python-can's ``virtual`` bus (nor, by default, on SocketCAN), so
+every ``send`` (:class:`CountingBus`, the cyclic loop) goes through :meth:`FrameLog.send`, which
+stamps the frame just before it goes to the bus; the receive thread stamps a frame when it takes
+it (:meth:`FrameLog.received`).  One monotonic clock (:func:`log_clock`) for both, so a response is
+stamped after its request and a TPDO after its SYNC; :meth:`FrameLog.pump` writes in stamp order
+through a reorder heap (docs/executor.md, "Frame log in bus order").  No ``receive_own_messages``.
 
-Both only append to a deque.  :meth:`FrameLog.pump` turns queued entries
-into ``can.Message`` objects and writes them with ``can.Logger`` (``.blf``
-uncompressed or ``.asc``, both readable by ``can.LogReader``); the receive
-thread calls it while the loop is idle (:attr:`FrameLog.gate`), so writing
-never holds the GIL at a deadline.  The file is written under a temporary
-name next to the target and renamed at :meth:`close`: a run that ends early
-leaves the complete log or none.  A write error (full disk) is kept in
-:attr:`FrameLog.error` -- the loop turns it into a fault -- and the partial
+Both only append to a deque; :meth:`FrameLog.pump` writes with ``can.Logger`` (``.blf``
+uncompressed or ``.asc``) from the receive thread while the loop is idle (:attr:`FrameLog.gate`),
+so writing never holds the GIL at a deadline.  The file is written under a temporary name and
+renamed at :meth:`close`: a run that ends early leaves the complete log or none.  A write error
+(full disk) is kept in :attr:`FrameLog.error` -- the loop turns it into a fault -- and the partial
 file is removed.
 """
 
@@ -22,6 +19,8 @@ from __future__ import annotations
 
 import collections
 import contextlib
+import heapq
+import itertools
 import os
 import tempfile
 import threading
@@ -34,10 +33,18 @@ import can
 
 from ..errors import UsageError
 
-__all__ = ["FrameLog", "CountingBus", "LOG_SUFFIXES", "check_log_path"]
+__all__ = ["FrameLog", "CountingBus", "LOG_SUFFIXES", "check_log_path", "log_clock", "ORDER_HORIZON_S"]
 
 LOG_SUFFIXES = (".blf", ".asc")
 _CHUNK = 64
+_EPOCH_SHIFT = time.time() - time.perf_counter()
+#: frames younger than this stay in the reorder heap (a send blocks at most 0.1 s: CountingBus' timeout)
+ORDER_HORIZON_S = 0.25
+
+
+def log_clock() -> float:
+    """The frame log's clock, s: monotonic (``perf_counter``), shifted once to the epoch."""
+    return _EPOCH_SHIFT + time.perf_counter()
 
 
 def check_log_path(path: str | os.PathLike[str], flag: str = "--log") -> Path:
@@ -72,6 +79,8 @@ class FrameLog:
         self.error: OSError | None = None
         self._q: collections.deque = collections.deque()
         self._lock = threading.Lock()
+        self._heap: list[tuple[float, int, Any]] = []  # (stamp, arrival, entry): the reorder buffer
+        self._seq = itertools.count()
         self._closed = False
         self._writer: Any = None
         self._tmp: str | None = None
@@ -89,13 +98,21 @@ class FrameLog:
                 raise UsageError(f"{flag}: {self.path}: cannot write ({exc.strerror or exc})") from None
 
     # -- producers (any thread) -------------------------------------------
+    def send(self, bus: Any, msg: can.Message, timeout: float | None) -> None:
+        """Stamp, send on ``bus`` and record ``msg``, in bus order; a failing send raises and is not logged."""
+        ts = log_clock()
+        bus.send(msg, timeout=timeout)
+        self.n_sent += 1
+        self._q.append((ts, msg.arbitration_id, bytes(msg.data)))
+
     def sent(self, arbitration_id: int, data: bytes, timestamp: float | None = None) -> None:
         """Record a frame this process sent (``data`` must be an immutable copy)."""
         self.n_sent += 1
-        self._q.append((time.time() if timestamp is None else timestamp, arbitration_id, data))
+        self._q.append((log_clock() if timestamp is None else timestamp, arbitration_id, data))
 
     def received(self, msg: can.Message) -> None:
         """Record a received frame (python-can gives each receiver its own object)."""
+        msg.timestamp = log_clock()  # when the receive thread took it (the bus' own stamp: another clock)
         self.n_received += 1
         self._q.append(msg)
 
@@ -103,7 +120,7 @@ class FrameLog:
     @property
     def pending(self) -> int:
         """Entries not written yet."""
-        return len(self._q)
+        return len(self._q) + len(self._heap)
 
     def pump(self, limit: int | None = _CHUNK) -> int:
         """Write up to ``limit`` queued entries (None: all) when the gate is open; returns how many."""
@@ -113,12 +130,17 @@ class FrameLog:
             return self._write_some(limit)
 
     def _write_some(self, limit: int | None) -> int:
-        q = self._q
+        """Write up to ``limit`` entries in stamp order; None: everything (at close), else only the ripe."""
+        q, heap, seq = self._q, self._heap, self._seq
+        while q:
+            item = q.popleft()
+            heapq.heappush(heap, (item.timestamp if isinstance(item, can.Message) else item[0], next(seq), item))
+        cut = None if limit is None else log_clock() - ORDER_HORIZON_S
         n = 0
         w = self._writer if self.error is None else None
         try:
-            while q and (limit is None or n < limit):
-                item = q.popleft()
+            while heap and (limit is None or n < limit) and (cut is None or heap[0][0] <= cut):
+                item = heapq.heappop(heap)[2]
                 if w is not None:
                     w.on_message_received(_to_message(item))
                 n += 1
@@ -206,11 +228,10 @@ class CountingBus:
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
         """Send and record; a failing send is counted and re-raised (not logged)."""
         try:
-            self._bus.send(msg, timeout=timeout if timeout is not None else 0.1)
+            self._log.send(self._bus, msg, timeout if timeout is not None else 0.1)
         except can.CanError:
             self.send_errors += 1
             raise
-        self._log.sent(msg.arbitration_id, bytes(msg.data))
 
     def __getattr__(self, name: str) -> Any:
         return getattr(self._bus, name)

@@ -84,6 +84,7 @@ class LoopResult:
     events: list[tuple[float, str, float]] = field(default_factory=list)  # (stream time, command, value)
     path: dict[str, Any] | None = None  # the path clock's figures (PathSetpoints.describe)
     skipped: list[tuple[int, int]] = field(default_factory=list)  # (deadline, lateness) ns of each missed deadline
+    emcy: list = field(default_factory=list)  # every EMCY received, as report rows (woodctl.bus.emcy)
 
 
 class PhaseHandler(Protocol):
@@ -193,6 +194,7 @@ class LoopLogic:
         self.plan_start = [0] * n
         setpoints.first(self.plan_start)
         self.outbox: list = []  # extra frames to send this cycle (NMT, SDO)
+        self.emcy_warnings: tuple[tuple[int, int], ...] = ()  # [can] emcy_warnings (woodctl.bus.emcy)
         self.send_error: str | None = None
         self.missed_run = 0
         self.last_sync_ns = 0  # the SYNC before a run of missed cycles

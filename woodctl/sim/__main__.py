@@ -5,6 +5,7 @@
         [--quick-stop-decel D[,D...]] [--following-error W[,W...]] [--wn-hz 40] [--zeta 0.9]
         [--sync-timeout-factor 1.5] [--eds FILE] [--rt-priority N] [--exit-with-parent]
         [--home-switch ...] [--limit-switches ...] [--index-period ...] [--power-on-offset ... | --power-on-seed S]
+        [--quirks [node=N:]NAME[=VALUE]:... ...]   (real-drive quirks: woodctl.sim.quirks, docs/sim.md)
 
 Prints exactly one line on stdout when every drive has booted::
 
@@ -107,6 +108,13 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--exit-with-parent", action="store_true", help="stop when the starting process is gone")
     switch_cli.add_arguments(p)
+    p.add_argument(
+        "--quirks",
+        action="append",
+        default=[],
+        metavar="SPEC",
+        help="real-drive quirks, e.g. node=2:late-mode=0.3:slow-enable=2.5 (repeatable; docs/sim.md)",
+    )
     return p
 
 
@@ -162,7 +170,14 @@ def _config(ns: argparse.Namespace) -> dict:
         "faults": faults,
         "sync_timeout_factor": factor,
         "switches": switch_cli.configs(ns, cpu),
+        "quirks": _quirks(ns.quirks, nodes),
     }
+
+
+def _quirks(specs: list[str], nodes: list[int]) -> dict:
+    from .quirks import parse_quirks
+
+    return parse_quirks(specs, nodes)
 
 
 def _realtime(priority: int) -> str:
@@ -203,6 +218,7 @@ def _start(ns: argparse.Namespace, cfg: dict):
             sync_timeout_factor=cfg["sync_timeout_factor"],
             eds=ns.eds,
             switches=cfg["switches"],
+            quirks=cfg["quirks"],
         )
     except WoodctlError:
         raise

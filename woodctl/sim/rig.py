@@ -112,7 +112,10 @@ class SimulatedDrives:
         eds: str | None = None,
         sync_timeout_factor: float = c4.SYNC_TIMEOUT_FACTOR,
         switches: Sequence[SwitchConfig | None] | None = None,
+        quirks: Mapping[int, Any] | Sequence[str] | None = None,
     ) -> None:
+        from .quirks import apply_quirks, quirks_from
+
         self._stopped = False
         self._stop_event = threading.Event()
         self._watchdog: threading.Thread | None = None
@@ -154,6 +157,8 @@ class SimulatedDrives:
                     sync_timeout_factor=sync_timeout_factor,
                     switches=None if switches is None else switches[i],
                 )
+            for node, q in quirks_from(quirks, nodes).items():
+                apply_quirks(self.drives[node], q)
             if threaded and self.network.notifier is None:
                 # what Network.connect() does for an existing bus, with a short receive timeout (quick stop())
                 assert self.network.bus is not None
@@ -298,6 +303,7 @@ def start_drives(
         sync_timeout_factor : float, SYNC watchdog limit in cycles of 0x1006 (default 1.5);
         eds : str, another EDS (a foreign drive's; objects it lacks: ``docs/sim.md``);
         switches : sequence of SwitchConfig or None, per node (home/limit switches, index, power-on offset).
+        quirks : ``--quirks`` strings or ``{node: Quirks}`` (:mod:`woodctl.sim.quirks`).
 
     Returns
     -------
