@@ -56,6 +56,7 @@ RESTATED = {
     "enable-timeout": QUICK,  # not streaming yet
     "path-stop-overrun": QUICK,  # the path stop itself failed
     "internal-limit": QUICK,  # statusword bit 11: the drive clamped its target at its own limit
+    "not-following": QUICK,  # CSP bit 12 clear: the drive ignores the setpoints, a path cannot be followed
 }
 
 
@@ -188,6 +189,13 @@ def _limit_bit(r, k0):
     r.tamper = lambda k, m: _rewrite_tpdo(m, sw=sw) if k >= k0 and _tpdo_node(m) == 2 else m
 
 
+def _not_following(r, k0):
+    """CSP statusword bit 12 (drive follows the command value) clear on node 2, the drive still enabled."""
+    r.tamper = lambda k, m: (
+        _rewrite_tpdo(m, sw=(m.data[0] | m.data[1] << 8) & ~0x1000) if k >= k0 and _tpdo_node(m) == 2 else m
+    )
+
+
 DRIVE_SIDE = [
     ("emcy", _emcy),
     ("heartbeat-loss", _heartbeat_loss),
@@ -195,6 +203,7 @@ DRIVE_SIDE = [
     ("following-error", _following_error),
     ("drive-fault", _fault_bit),
     ("internal-limit", _limit_bit),
+    ("not-following", _not_following),
 ]
 
 

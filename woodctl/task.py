@@ -22,8 +22,8 @@ import numpy as np
 from ._input import TOML_STRINGS, check_nesting, read_capped
 from .errors import TaskError, one_line
 from .robot import MDHJoint, ik_woodworking
-from .task_homing import HomingConfig, parse_homing
 from .task_drive import parse_drive_keys
+from .task_homing import HomingConfig, parse_homing
 
 __all__ = [
     "Joint",

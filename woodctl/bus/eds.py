@@ -66,7 +66,6 @@ OPTIONAL_OBJECTS = {
     0x607F: "max profile velocity",
     0x60C5: "max acceleration",
     0x60C6: "max deceleration",
-}
     0x1016: "consumer heartbeat time",
     0x605A: "quick stop option code",
 }
