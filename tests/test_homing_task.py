@@ -140,9 +140,11 @@ def test_home_dry_run_lists_limits_homing_objects_and_the_groups(tmp_path, capsy
     _, path = _task(tmp_path)
     assert main(["home", str(path), "--interface", "virtual", "--channel", "x", "--dry-run"]) == 0
     out = capsys.readouterr().out
-    for text in ("write 0x607D:1 software position limit min = node 1: 0 counts, node 2: 0 counts, node 3: -524288",
-                 "write 0x607D:2 software position limit max = node 1: 1000000 counts, node 2: 1500000 counts",
-                 "write 0x607F:0 max profile velocity = node 1: 600000 counts/s",
+    for text in ("write 0x607D:1 software position limit min = 0 counts (00000000) (node 1)",
+                 "write 0x607D:1 software position limit min = -524288 counts (0000f8ff) (node 3)",
+                 "write 0x607D:2 software position limit max = 1000000 counts (40420f00) (node 1)",
+                 "write 0x607D:2 software position limit max = 1500000 counts (60e31600) (node 2)",
+                 "write 0x607F:0 max profile velocity = 600000 counts/s (c0270900) (node 1)",
                  "write 0x6098:0 homing method = 19", "write 0x6099:1 homing speed, switch search = 200000",
                  "write 0x607C:0 home offset = 800000 counts", "write 0x6060:0 mode of operation = 6",
                  "joint B (node 4): absolute = true", "controlword bit 4 to Z; then X, A"):

@@ -314,7 +314,7 @@ def describe(
         f"0x{0x700 + s0.heartbeat_node:03X}; NMT start; actual positions from the first TPDOs "
         f"(refuse beyond the start tolerance); first target = actual position; CiA 402 enable "
         f"(SHUTDOWN, SWITCH_ON, ENABLE_OPERATION); stream; hold the final setpoint to settle; "
-        f"DISABLE_VOLTAGE; NMT pre-operational"
+        f"DISABLE_OPERATION (transition 5, brake engaged), the brake delay, DISABLE_VOLTAGE; NMT pre-operational"
     )
     if not any(0x1016 in sk for sk in per_od):
         lines.append("at the end, per node: write 0x1016:1 back to the value read at bring-up")
