@@ -379,7 +379,7 @@ def _parse_can(ctx: _Ctx, tbl: Any, joints: Sequence[Joint], base_dir: Path | No
     if hbt <= hb:
         raise ctx.fail("can.heartbeat_timeout_ms", f"must be > heartbeat_ms ({hb}), got {hbt}")
     eds = _eds_path(ctx, tbl.get("eds"), base_dir)
-    return CanConfig(
+    cfg = CanConfig(
         interface=ctx.string(tbl, "interface", where, default="virtual"),
         channel=str(tbl.get("channel", "woodctl")),
         bitrate=ctx.integer(tbl, "bitrate", where, 1_000_000, lo=10_000, hi=1_000_000),
@@ -392,6 +392,24 @@ def _parse_can(ctx: _Ctx, tbl: Any, joints: Sequence[Joint], base_dir: Path | No
         start_tolerance=ctx.per_joint(tbl, "start_tolerance", where, n, default_tol),
         eds=eds,
     )
+    _check_can_numbers(ctx, cfg)
+    return cfg
+
+
+def _check_can_numbers(ctx: _Ctx, cfg: CanConfig) -> None:
+    """The cycle floor and the counts bring-up writes (0x6065 following error: UNSIGNED32), exit 2."""
+    from .numbers import MIN_CYCLE_MS
+
+    if cfg.cycle_ms < MIN_CYCLE_MS:
+        raise ctx.fail(
+            "can.cycle_ms", f"must be at least {MIN_CYCLE_MS:g} ms (what the loop can serve), got {cfg.cycle_ms:.6g}"
+        )
+    for i, (f, c) in enumerate(zip(cfg.following_error, cfg.counts_per_unit, strict=False)):
+        if not f * c < 2**32 - 1:
+            raise ctx.fail(
+                f"can.following_error[{i}]",
+                f"{f:.6g} x counts_per_unit {c:.6g} does not fit the drive's 0x6065 (at most {2**32 - 1} counts)",
+            )
 
 
 def _parse_waypoints(

@@ -23,6 +23,7 @@ from ._input import JSON_STRINGS, check_nesting, read_capped
 from ._io import write_text
 from .errors import LimitExcess, TaskError
 from .methods import METHODS, PLAN_MODES
+from .planchecks import check_degree, numbers, parse_json_int, rest_violations
 from .spline import PiecewisePolynomial
 from .tolerance import RANGE_TOL, REL_TOL
 
@@ -195,6 +196,7 @@ class Plan:
             for i, jt in enumerate(joints):
                 if not (np.all(np.isfinite(pk[i])) and np.all(np.isfinite(pos[i]))):
                     viol.append(f"joint {i + 1} ({jt.name}) has non-finite coefficients")
+            viol += rest_violations(self.pp, self.waypoint_times, joints)
             wp_err = float(np.abs(self.pp(self.waypoint_times) - self.waypoints).max())
             cont = float(self.pp.continuity_defect(2).max()) if self.pp.coeffs.shape[1] > 1 else 0.0
         return VerificationReport(joints, pk, ratios, pos, tuple(excess), viol, wp_err, cont)
@@ -333,15 +335,7 @@ class Plan:
         J = len(joints)
 
         def arr(key: str, ndim: int) -> np.ndarray:
-            try:
-                a = np.asarray(d[key], dtype=float)
-            except (TypeError, ValueError):
-                raise fail(key, "must be a (rectangular) array of numbers") from None
-            if a.ndim != ndim:
-                raise fail(key, f"must have {ndim} dimensions, got {a.ndim}")
-            if not np.all(np.isfinite(a)):
-                raise fail(key, "contains NaN or inf")
-            return a
+            return numbers(d[key], ndim, key, source)
 
         breaks = arr("breaks", 1)
         coeffs = arr("coefficients", 3)
@@ -349,6 +343,7 @@ class Plan:
         wpt = arr("waypoint_times", 1)
         if breaks.size < 2 or not np.all(np.diff(breaks) > 0):
             raise fail("breaks", "must be strictly increasing with at least 2 entries")
+        check_degree(coeffs, source)
         if coeffs.shape[0] != J or coeffs.shape[1] != breaks.size - 1:
             raise fail("coefficients", f"shape {coeffs.shape} does not match {J} joints x {breaks.size - 1} pieces")
         if wp.shape[1] != J or wp.shape[0] != wpt.size:
@@ -382,7 +377,7 @@ class Plan:
             raise TaskError(f"{p}: not a UTF-8 text file") from None
         check_nesting(text, JSON_STRINGS, MAX_PLAN_NESTING, str(p))
         try:
-            d = json.loads(text)
+            d = json.loads(text, parse_int=parse_json_int)
         except json.JSONDecodeError as exc:
             raise TaskError(f"{p}: malformed JSON ({exc.msg} at line {exc.lineno})") from None
         except RecursionError:

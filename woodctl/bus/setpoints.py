@@ -188,9 +188,10 @@ def build_table(
     if hold > 0:
         counts = np.vstack([counts, np.repeat(counts[-1:], hold, axis=0)])
     c = counts.astype(np.int64)
-    # the hold continues the table at rest (at least one more row for the check)
-    ext = np.vstack([c, c[-1:]])
-    d1 = np.diff(ext, axis=0)
+    # the drives stand at the first setpoint before it (a plan starts at rest), and the hold continues the
+    # table at rest (at least one more row for the check): a plan that starts or ends moving shows as a step
+    ext = np.vstack([c[:1], c, c[-1:]])
+    d1 = np.diff(ext, axis=0)[1:]
     d2 = np.diff(ext, 2, axis=0)
     max1 = np.abs(d1).max(axis=0)
     max2 = np.abs(d2).max(axis=0) if d2.shape[0] else np.zeros(J, dtype=np.int64)
@@ -206,10 +207,10 @@ def build_table(
                 f"beyond rounding"
             )
         if max2[j] > lim2:
-            k = int(np.argmax(np.abs(d2[:, j]))) + 1
-            a = d2[k - 1, j] / cpu[j] / cycle_s**2
+            k = int(np.argmax(np.abs(d2[:, j])))
+            a = d2[k, j] / cpu[j] / cycle_s**2
             raise VerificationError(
                 f"setpoint table: joint {j + 1} ({names[j]}) second difference at step {k} (t = {k * cycle_s:.6g} s) "
-                f"is {d2[k - 1, j]} counts = {a:.6g} /s^2, over a_max {jt.a_max:g} /s^2 beyond rounding"
+                f"is {d2[k, j]} counts = {a:.6g} /s^2, over a_max {jt.a_max:g} /s^2 beyond rounding"
             )
     return SetpointTable(counts, cpu, float(cycle_s), K + 1, max1, max2)

@@ -3,23 +3,19 @@
 from __future__ import annotations
 
 import argparse
-import math
 from collections.abc import Sequence
 
 from ..errors import UsageError
 
 
 def parse_floats(text: str, flag: str, n: int | None = None) -> list[float]:
-    """Parse ``"a,b,c"`` into floats; :class:`UsageError` names the flag and value."""
-    try:
-        vals = [float(x) for x in text.split(",") if x.strip() != ""]
-    except ValueError:
-        raise UsageError(f"{flag}: expected comma-separated numbers, got {text!r}") from None
-    if n is not None and len(vals) != n:
-        raise UsageError(f"{flag}: expected {n} numbers, got {len(vals)} in {text!r}")
-    if not all(math.isfinite(v) for v in vals):
-        raise UsageError(f"{flag}: numbers must be finite, got {text!r}")
-    return vals
+    """Parse ``"a,b,c"`` into finite floats (:func:`woodctl.numbers.parse_numbers`: an empty item is bad input).
+
+    :class:`UsageError` (exit 2) names the flag and value.
+    """
+    from ..numbers import parse_numbers
+
+    return parse_numbers(text, flag, n)
 
 
 def bounded_int(flag: str, lo: int, hi: int | None = None):

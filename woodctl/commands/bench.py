@@ -159,14 +159,23 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", default="bench-out", help="output directory (default bench-out)")
 
 
+#: Caps of the size flags (docs/inputs.md): runs, iterations, particles, dimension, workers, seed; and the
+#: largest swarm state (runs x particles x dim numbers, 8 bytes each: 1.6 GB) one pair may allocate.
+BENCH_CAPS = {
+    "--runs": 10_000,
+    "--iters": 100_000_000,
+    "--particles": 100_000,
+    "--dim": 10_000,
+    "--workers": 256,
+    "--seed": 2**63 - 1,
+}
+MAX_SWARM_NUMBERS = 200_000_000
+
+
 def _int_flag(flag: str, value: Any, minimum: int) -> int:
-    try:
-        v = int(str(value).strip())
-    except ValueError:
-        raise UsageError(f"{flag} must be an integer >= {minimum}, got {value!r}") from None
-    if v < minimum:
-        raise UsageError(f"{flag} must be an integer >= {minimum}, got {v}")
-    return v
+    from ..numbers import parse_number
+
+    return int(parse_number(str(value), flag, minimum, BENCH_CAPS.get(flag), integer=True))
 
 
 def _list_flag(flag: str, value: str, known: Sequence[str], upper: bool) -> tuple[str, ...]:
@@ -194,7 +203,7 @@ def parse_config(ns: argparse.Namespace) -> Config:
         raise UsageError("--out must be a directory name, got ''")
     if os.path.exists(out) and not os.path.isdir(out):
         raise UsageError(f"--out {out!r} exists and is not a directory")
-    return Config(
+    cfg = Config(
         runs=_int_flag("--runs", ns.runs, 1),
         iters=_int_flag("--iters", ns.iters, 1),
         particles=_int_flag("--particles", ns.particles, 1),
@@ -206,6 +215,13 @@ def parse_config(ns: argparse.Namespace) -> Config:
         coords=coords,
         out=out,
     )
+    size = cfg.runs * cfg.particles * cfg.dim
+    if size > MAX_SWARM_NUMBERS:
+        raise UsageError(
+            f"--runs x --particles x --dim: {cfg.runs} x {cfg.particles} x {cfg.dim} = {size} numbers per swarm, "
+            f"at most {MAX_SWARM_NUMBERS} ({MAX_SWARM_NUMBERS * 8 / 1e9:.1f} GB)"
+        )
+    return cfg
 
 
 def pair_seed(seed: int, algorithm: str, function: str) -> np.random.SeedSequence:

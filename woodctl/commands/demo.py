@@ -96,7 +96,7 @@ def operator_events(injections: Sequence) -> tuple[tuple[float, str, float], ...
 
 def check_outputs(ns: argparse.Namespace) -> Path | None:
     """``--json`` and ``--out`` (a folder, created if missing, and the files in it), before any work (exit 2)."""
-    from .._io import check_writable
+    from .._io import check_distinct, check_writable
     from ..errors import UsageError
 
     if ns.json:
@@ -112,6 +112,7 @@ def check_outputs(ns: argparse.Namespace) -> Path | None:
         raise UsageError(f"--out: {str(out_dir)!r}: cannot create ({exc.strerror or exc})") from None
     for name in OUT_FILES:
         check_writable(out_dir / name, "--out")
+    check_distinct({"--json": ns.json, **{f"--out ({n})": out_dir / n for n in OUT_FILES}}, {})
     return out_dir
 
 

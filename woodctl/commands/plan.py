@@ -7,7 +7,11 @@ import sys
 
 from ..methods import CONSTRAINTS, COORDS, METHODS, MODES
 from ..task import DEFAULT_PATIENCE, MAX_ITERATIONS, MAX_PARTICLES
+from ..numbers import number_type
 from ._common import bounded_int, nonneg_int, parse_floats, positive_int, table
+
+#: Range of ``--jerk-scale`` (j_max = S x a_max), 1/s (docs/inputs.md).
+JERK_SCALE_MIN, JERK_SCALE_MAX = 1e-3, 1e4
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -57,7 +61,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument(
         "--jerk-scale",
-        type=float,
+        type=number_type("--jerk-scale", JERK_SCALE_MIN, JERK_SCALE_MAX),
         default=None,
         metavar="S",
         help="--method jerk: j_max = S * a_max for every joint (overrides the task's j_max)",
@@ -74,17 +78,16 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def run(ns: argparse.Namespace) -> int:
     """Plan; exit 0 when the plan is exactly feasible, 1 when it violates a limit."""
-    from .._io import check_writable
-    from ..errors import UsageError
+    from .._io import check_distinct, check_writable
     from ..planner import plan
     from ..task import load_task
 
     if ns.out is not None:
         check_writable(ns.out, "--out")
+        check_distinct({"--out": ns.out}, {"TASK": ns.task})
     task = load_task(ns.task)
+    check_distinct({"--out": ns.out}, {"TASK": ns.task, "can.eds": task.can.eds})
     times = parse_floats(ns.times, "--times", 3) if ns.times is not None else None
-    if ns.jerk_scale is not None and not ns.jerk_scale > 0:
-        raise UsageError(f"--jerk-scale: must be > 0, got {ns.jerk_scale}")
     p = plan(
         task,
         method=ns.method,

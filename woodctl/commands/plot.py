@@ -24,7 +24,7 @@ def run(ns: argparse.Namespace) -> int:
     """Write the figure (atomically); exit 0."""
     import pathlib
 
-    from .._io import check_writable
+    from .._io import check_distinct, check_writable
     from ..errors import TaskError, UsageError
     from ..task import load_task
     from ..trajectory import Plan
@@ -33,6 +33,7 @@ def run(ns: argparse.Namespace) -> int:
     if out.suffix.lower() not in FORMATS:
         raise UsageError(f"--out: use a {', '.join(FORMATS)} file name, got {ns.out!r}")
     check_writable(out, "--out")
+    check_distinct({"--out": out}, {"PLAN": ns.plan, "--task": ns.task})
     p = Plan.from_json(ns.plan)
     task = load_task(ns.task) if (ns.cartesian or ns.task) else None
     if task is not None and task.n_joints != p.n_joints:

@@ -23,13 +23,10 @@ from typing import Any
 
 
 def _cycle_ms(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"--cycle-ms must be a number of milliseconds, got {text!r}") from None
-    if not math.isfinite(v) or v <= 0:
-        raise argparse.ArgumentTypeError(f"--cycle-ms must be > 0, got {text!r}")
-    return v
+    """``--cycle-ms``: in [MIN_CYCLE_MS, MAX_CYCLE_MS] (woodctl.numbers; the floor is what the loop can serve)."""
+    from ..numbers import MAX_CYCLE_MS, MIN_CYCLE_MS, number_type
+
+    return number_type("--cycle-ms", MIN_CYCLE_MS, MAX_CYCLE_MS, unit="ms")(text)
 
 
 def _ride_ms(text: str) -> float:
@@ -200,13 +197,17 @@ def summary_lines(prep, heading: str = "") -> list[str]:
 
 def check_outputs(ns: argparse.Namespace) -> None:
     """Every output path checked before any reading, planning or bus traffic (exit 2)."""
-    from .._io import check_writable
+    from .._io import check_distinct, check_writable
     from ..bus.log import check_log_path
 
     if getattr(ns, "log", None):
         check_log_path(ns.log, "--log")
     if getattr(ns, "report", None):
         check_writable(ns.report, "--report")
+    check_distinct(
+        {"--log": getattr(ns, "log", None), "--report": getattr(ns, "report", None)},
+        {"PLAN": getattr(ns, "plan", None), "--task": getattr(ns, "task", None)},
+    )
 
 
 def run(ns: argparse.Namespace) -> int:
