@@ -9,15 +9,19 @@ line on stderr and its exit code; argparse errors exit 2 with one line.
 
 from __future__ import annotations
 
-import argparse
-import importlib
-import signal
-import sys
-import threading
-from collections.abc import Sequence
+from . import _startup
 
-from . import __version__
-from .errors import WoodctlError, one_line
+# before the imports (``woodctl`` installed it already when it imported the package)
+_EARLY = _startup.install_early_handlers() if _startup.is_console_script() or __name__ == "__main__" else False
+
+import argparse  # noqa: E402
+import importlib  # noqa: E402
+import sys  # noqa: E402
+import threading  # noqa: E402
+from collections.abc import Sequence  # noqa: E402
+
+from . import __version__  # noqa: E402
+from .errors import WoodctlError, one_line  # noqa: E402
 
 COMMANDS: dict[str, str] = {
     "plan": "plan a trajectory for a task file and write a plan file",
@@ -50,16 +54,14 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
     return parser
 
 
-def _sigterm(signum: int, frame: object) -> None:
-    """SIGTERM outside the streaming loop: unwind like Ctrl-C (finally blocks run), exit 130."""
-    raise KeyboardInterrupt
-
-
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``woodctl`` console script; returns the exit code."""
     args = list(sys.argv[1:] if argv is None else argv)
     if threading.current_thread() is threading.main_thread() and argv is None:
-        signal.signal(signal.SIGTERM, _sigterm)  # the executor installs its own while it streams
+        # SIGINT, SIGTERM, SIGHUP: KeyboardInterrupt, one line, exit 130 (the executor installs its own while
+        # it streams); a closed stdout stops the status lines only
+        _startup.install_run_handlers()
+        _startup.protect_stdout()
     command = next((a for a in args if not a.startswith("-")), None)
     if command not in COMMANDS:
         command = None if not args or args[0] in ("-h", "--help") else command
@@ -75,7 +77,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         sys.stderr.write(f"woodctl: error: {one_line(exc)}\n")
         return exc.exit_code
     except KeyboardInterrupt:
-        sys.stderr.write("woodctl: interrupted\n")
+        name = _startup.last_signal()
+        sys.stderr.write(f"woodctl: interrupted{f' ({name})' if name else ''}\n")
         return 130
     except BrokenPipeError:
         return 0

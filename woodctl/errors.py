@@ -14,6 +14,8 @@ its limit" used everywhere.
 
 from __future__ import annotations
 
+import contextlib
+import math
 from dataclasses import dataclass
 
 
@@ -134,10 +136,11 @@ class LimitExcess:
                 f"{head} position goes up to {self.value:.6g} {self.unit}, above its range's upper end "
                 f"{self.bound:.6g} {self.unit} (by {self.overshoot:.3g} {self.unit})"
             )
-        return (
-            f"{head} {qty} peak {self.value:.6g} {u} exceeds limit {self.bound:.6g} {u} "
-            f"({100 * (self.ratio - 1):.3g} % over)"
-        )
+        with contextlib.suppress(ZeroDivisionError, OverflowError):
+            over = 100 * (self.ratio - 1)
+            if math.isfinite(over):
+                return f"{head} {qty} peak {self.value:.6g} {u} exceeds limit {self.bound:.6g} {u} ({over:.3g} % over)"
+        return f"{head} {qty} peak {self.value:.6g} {u} exceeds limit {self.bound:.6g} {u} (by a factor over 1e300)"
 
     __str__ = describe
 

@@ -224,8 +224,13 @@ class TimingProblem:
                 f"best times found ({', '.join(f'{x:.4g}' for x in t)} s) {e.describe()} (widen "
                 f"robot.joints[{e.joint}].range, change the path points, or use --method jerk)"
             )
-        t = t * (self.hi / t.max())
+        with np.errstate(all="ignore"):
+            t = t * (self.hi / t.max())
+        if not np.all(np.isfinite(t)) or not np.all(t > 0):
+            t = np.full(3, self.hi)  # degenerate bounds or limits: say what fails at the upper bound itself
         e = self.worst_excess(t)
+        if e is not None and not (np.isfinite(e.value) and np.isfinite(e.ratio)):
+            e = self._raw_excess(t)
         what = (
             f"{e.describe()} (raise task.segment_time_bounds or robot.joints[{e.joint}].{e.limit})"
             if e
@@ -235,6 +240,18 @@ class TimingProblem:
             f"no segment times in [{self.lo:g}, {self.hi:g}] s meet the limits: at the best times found, "
             f"stretched to the upper bound ({', '.join(f'{x:.4g}' for x in t)} s), {what}"
         )
+
+    def _raw_excess(self, t: np.ndarray) -> LimitExcess | None:
+        """The limit most exceeded at ``t``, from the unscaled peaks (limits too small for ``1/limit``: issue 20)."""
+        with np.errstate(all="ignore"):
+            pk = np.asarray(Peaks353(self.waypoints, None, None, lower=self.lo)(t), dtype=float).reshape(-1, 2)
+            lim = np.stack([self.v_max, self.a_max], axis=-1)
+            over = np.isfinite(pk) & (pk > lim * (1.0 + REL_TOL))
+            r = np.where(over, np.nan_to_num(pk / lim, posinf=np.finfo(float).max), -1.0)
+        if not over.any():
+            return None
+        j, k = np.unravel_index(int(np.argmax(r)), r.shape)
+        return LimitExcess(int(j), self.names[j], LIMITS[k], float(pk[j, k]), float(lim[j, k]), self.units[j])
 
     def per_joint(self) -> list[TimingProblem]:
         """One single-joint problem per joint."""

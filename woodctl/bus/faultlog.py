@@ -35,11 +35,12 @@ class FaultKind(enum.StrEnum):
     PATH_STOP_OVERRUN = "path-stop-overrun"  # a path stop not at standstill within its bound, or an axis blind
     SIGINT = "sigint"
     SIGTERM = "sigterm"
+    SIGHUP = "sighup"  # the terminal or ssh session closed: stopped like SIGTERM
     OPERATOR_STOP = "operator-stop"  # OperatorControls.stop() (the q key): a path stop, then exit 130
 
 
 #: kinds that end the run as "interrupted" (exit 130) instead of "fault" (exit 4)
-SIGNAL_KINDS = frozenset({FaultKind.SIGINT, FaultKind.SIGTERM, FaultKind.OPERATOR_STOP})
+SIGNAL_KINDS = frozenset({FaultKind.SIGINT, FaultKind.SIGTERM, FaultKind.SIGHUP, FaultKind.OPERATOR_STOP})
 
 
 @dataclass

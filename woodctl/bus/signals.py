@@ -1,4 +1,4 @@
-"""SIGINT and SIGTERM during a run: remembered, never raised, so the controlled stop can run.
+"""SIGINT, SIGTERM and SIGHUP during a run: remembered, never raised, so the controlled stop can run.
 
 :class:`SignalCatcher` is the one place the executor installs its handlers
 (main thread only; elsewhere it does nothing), and SIGUSR1 when asked to
@@ -22,6 +22,8 @@ from ..errors import Interrupted
 __all__ = ["SignalCatcher"]
 
 _KINDS = {signal.SIGINT: "sigint", signal.SIGTERM: "sigterm"}
+if hasattr(signal, "SIGHUP"):  # a closed terminal or ssh session: the same controlled stop as SIGTERM
+    _KINDS[signal.SIGHUP] = "sighup"
 
 
 class SignalCatcher:
@@ -51,7 +53,7 @@ class SignalCatcher:
 
     def _on_signal(self, signum: int, frame: Any) -> None:
         if self.first is None:
-            kind = "sigterm" if signum == signal.SIGTERM else "sigint"
+            kind = _KINDS.get(signum, "sigint")
             self.first = (kind, time.perf_counter_ns())
 
     def flag(self) -> tuple[str, int] | None:

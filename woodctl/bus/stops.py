@@ -30,6 +30,7 @@ PATH_STOP_KINDS = frozenset(
     {
         FaultKind.SIGINT,
         FaultKind.SIGTERM,
+        FaultKind.SIGHUP,
         FaultKind.OPERATOR_STOP,
         FaultKind.MISSED_CYCLES,
         FaultKind.TPDO_STALE,

@@ -5,8 +5,6 @@ from __future__ import annotations
 import argparse
 from collections.abc import Sequence
 
-from ..errors import UsageError
-
 
 def parse_floats(text: str, flag: str, n: int | None = None) -> list[float]:
     """Parse ``"a,b,c"`` into finite floats (:func:`woodctl.numbers.parse_numbers`: an empty item is bad input).

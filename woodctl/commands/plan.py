@@ -6,8 +6,8 @@ import argparse
 import sys
 
 from ..methods import CONSTRAINTS, COORDS, METHODS, MODES
-from ..task import DEFAULT_PATIENCE, MAX_ITERATIONS, MAX_PARTICLES
 from ..numbers import number_type
+from ..task import DEFAULT_PATIENCE, MAX_ITERATIONS, MAX_PARTICLES
 from ._common import bounded_int, nonneg_int, parse_floats, positive_int, table
 
 #: Range of ``--jerk-scale`` (j_max = S x a_max), 1/s (docs/inputs.md).
@@ -88,21 +88,24 @@ def run(ns: argparse.Namespace) -> int:
     task = load_task(ns.task)
     check_distinct({"--out": ns.out}, {"TASK": ns.task, "can.eds": task.can.eds})
     times = parse_floats(ns.times, "--times", 3) if ns.times is not None else None
-    p = plan(
-        task,
-        method=ns.method,
-        mode=ns.mode,
-        seed=ns.seed,
-        times=times,
-        constraints=ns.constraints,
-        polish=not ns.no_polish,
-        coords=ns.coords,
-        particles=ns.particles,
-        iterations=ns.iterations,
-        jerk_scale=ns.jerk_scale,
-        jerk_intervals=ns.jerk_intervals,
-        patience=ns.patience,
-    )
+    import numpy as np
+
+    with np.errstate(all="ignore"):  # degenerate limits overflow inside the search; judged exactly below
+        p = plan(
+            task,
+            method=ns.method,
+            mode=ns.mode,
+            seed=ns.seed,
+            times=times,
+            constraints=ns.constraints,
+            polish=not ns.no_polish,
+            coords=ns.coords,
+            particles=ns.particles,
+            iterations=ns.iterations,
+            jerk_scale=ns.jerk_scale,
+            jerk_intervals=ns.jerk_intervals,
+            patience=ns.patience,
+        )
     rep = p.verify()
     print(f"task {task.source}: method {p.method}, mode {p.mode}")
     if p.per_joint:

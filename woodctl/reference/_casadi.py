@@ -67,7 +67,7 @@ except ValueError:
 #: At most one progress line per this many seconds.
 PROGRESS_EVERY = 1.0
 
-_SIGNALS = (signal.SIGINT, signal.SIGTERM)
+_SIGNALS = (signal.SIGINT, signal.SIGTERM) + ((signal.SIGHUP,) if hasattr(signal, "SIGHUP") else ())
 _ACTIVE: list[SolveMonitor] = []
 _CALLBACKS: list[Any] = []  # keep the Python callback objects alive as long as their solvers
 

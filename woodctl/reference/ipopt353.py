@@ -417,7 +417,8 @@ def _solve_problem(pr: Problem353) -> ProblemResult:
             )
             raise InfeasibleError(
                 f"{pr.source}: task.segment_time_bounds: upper bound {pr.hi:g} s too small: with t{seg + 1} = "
-                f"{pr.hi:g} s the cubic segment's {e.describe()}; it needs t{seg + 1} >= {lb[seg]:.4g} s"
+                f"{pr.hi:g} s the cubic segment's {e.describe()}; "
+                + (f"it needs t{seg + 1} >= {lb[seg]:.4g} s" if math.isfinite(lb[seg]) else "no finite time meets it")
             )
     solver, setup = _solver_353(pr.J)
     rc = Range353(pr.wp, pr.ranges)
