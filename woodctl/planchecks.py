@@ -35,6 +35,8 @@ __all__ = [
     "numbers",
     "check_degree",
     "parse_json_int",
+    "path_problems",
+    "PATH_TOL",
 ]
 
 #: Velocity and acceleration at the start and the end must be at most ``REST_TOL`` times the joint's
@@ -119,6 +121,30 @@ def check_degree(coeffs: np.ndarray, source: str) -> None:
             f"{source}: coefficients: {k} per piece (degree {k - 1}); at most {MAX_PLAN_COEFFS} (degree "
             f"{MAX_PLAN_COEFFS - 1}) allowed"
         )
+
+
+#: Largest path-point miss and break discontinuity (q, v, a) accepted by ``verify`` and ``stream``.
+PATH_TOL = 1e-6
+
+
+def path_problems(rep: Any) -> list[str]:
+    """The exact limits' violations plus a missed path point or a discontinuity (``verify`` and ``stream`` alike).
+
+    Parameters
+    ----------
+    rep : VerificationReport
+
+    Returns
+    -------
+    list of str
+        Empty when the plan passes.
+    """
+    problems = list(rep.violations)
+    if not rep.waypoint_error <= PATH_TOL:
+        problems.append(f"path points missed by {rep.waypoint_error:.3g} (at most {PATH_TOL:g})")
+    if not rep.continuity_defect <= PATH_TOL:
+        problems.append(f"discontinuous by {rep.continuity_defect:.3g} (at most {PATH_TOL:g})")
+    return problems
 
 
 def _unit(jt: Any, d: int) -> str:

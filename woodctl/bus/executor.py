@@ -45,6 +45,7 @@ from .controls import OperatorControls, check_override
 from .cyclic import CyclicLoop
 from .faultlog import Fault, FaultKind
 from .hostwatch import HostWatch
+from .listen import listen_window_s, refuse_other_master
 from .pathclock import MAX_OVERRIDE, PathClock, PathSampler
 from .pathsource import PathSetpoints
 from .phases import LoopLogic, LoopResult
@@ -304,6 +305,14 @@ def _bring_up(s: BusSession, prep: Prepared, sig: SignalCatcher) -> str:
     return rpdo_fmt
 
 
+def listen_first(s: BusSession, o: StreamOptions, sig: SignalCatcher) -> float:
+    """Listen for another master before sending anything (woodctl.bus.listen), then watch for one."""
+    window = listen_window_s(o.heartbeat_ms, o.cycle_s)
+    t = refuse_other_master(s.feedback.watch, window, f"--interface {o.interface} --channel {o.channel}", sig.check)
+    s.feedback.watch.arm()
+    return t
+
+
 def _release_drives(s: BusSession) -> None:
     """0x1016:1 = 0 on every drive: they stop watching the executor's heartbeat (best effort)."""
     for node in getattr(s, "sdo_nodes", {}).values():
@@ -396,6 +405,7 @@ def execute(
             try:
                 if on_ready is not None:
                     on_ready()
+                info["listened_s"] = listen_first(s, o, sig)  # exit 2 when another master is heard
                 rpdo_fmt = _bring_up(s, prep, sig)
                 info["rpdo_format"] = rpdo_fmt
                 loop = build_loop(s, prep, sig, rpdo_fmt, controls)

@@ -35,6 +35,7 @@ class FaultKind(enum.StrEnum):
     PATH_STOP_OVERRUN = "path-stop-overrun"  # a path stop not at standstill within its bound, or an axis blind
     SIGINT = "sigint"
     SIGTERM = "sigterm"
+    OTHER_MASTER = "other-master"  # a SYNC or NMT command another master sent while we stream
     SIGHUP = "sighup"  # the terminal or ssh session closed: stopped like SIGTERM
     OPERATOR_STOP = "operator-stop"  # OperatorControls.stop() (the q key): a path stop, then exit 130
 

@@ -32,6 +32,7 @@ from typing import Any
 
 import can
 
+from .._io import file_mode
 from ..errors import UsageError
 
 __all__ = ["FrameLog", "CountingBus", "LOG_SUFFIXES", "check_log_path"]
@@ -153,7 +154,7 @@ class FrameLog:
             if self._tmp is not None:
                 if self.error is None:
                     try:
-                        os.chmod(self._tmp, 0o644)
+                        os.chmod(self._tmp, file_mode())  # 0666 less the umask, as open() would
                         os.replace(self._tmp, str(self.path))
                         self._tmp = None
                     except OSError as exc:

@@ -26,6 +26,7 @@ from typing import Any
 import can
 
 from . import cia402
+from .listen import MasterWatch
 from .log import FrameLog
 
 __all__ = ["Feedback", "Receiver", "sdo_read_request", "sdo_write_u16_request"]
@@ -91,6 +92,8 @@ class Feedback:
         self.sdo_status: dict[int, tuple[int, int]] = {}
         self.sync_index = -1
         self._unpack = cia402.PDO_STRUCT.unpack_from
+        self.watch = MasterWatch(nodes, clock)  # another master's frames (woodctl.bus.listen)
+        self._watch_ids = frozenset(self.watch.ids)
 
     def set_tpdo_format(self, fmt: str) -> None:
         """Decode TPDOs with ``fmt`` (from the PDO map read at bring-up)."""
@@ -136,6 +139,8 @@ class Feedback:
             and msg.data[2] == 0x60
         ):
             self.sdo_status[i] = (msg.data[4] | (msg.data[5] << 8), self.clock())
+        elif cid in self._watch_ids:
+            self.watch.saw(msg)
 
 
 class Receiver:

@@ -44,6 +44,10 @@ def check(L: Any, k: int, now: int) -> None:
     while fb.emcy:
         ns, i, code, reg, raw = fb.emcy.popleft()
         L.fault(FaultKind.EMCY, i, f"EMCY 0x{code:04X} register 0x{reg:02X} ({raw.hex()})", ns, k)
+    watch = getattr(L.fb, "watch", None)
+    other = watch.new_fault() if watch is not None else None
+    if other is not None:
+        L.fault(FaultKind.OTHER_MASTER, None, other, now, k)
     flag = L.signal_flag()
     if flag is not None:
         kind, ns = flag

@@ -94,6 +94,28 @@ def operator_events(injections: Sequence) -> tuple[tuple[float, str, float], ...
     )
 
 
+def check_demo_ends(override: float, injections: Sequence) -> None:
+    """A demo is a script and must end: refuse a feed that stays at 0 or a hold never resumed (exit 2).
+
+    Replays ``--override`` and the ``hold`` / ``resume`` / ``override`` injections in time order.
+    """
+    from ..errors import UsageError
+
+    held: float | None = None
+    rate, rate_from = float(override), "--override"
+    for i in sorted((i for i in injections if i.kind in ("hold", "resume", "override")), key=lambda i: i.at):
+        if i.kind == "hold":
+            held = i.at if held is None else held
+        elif i.kind == "resume":
+            held = None
+        else:
+            rate, rate_from = float(i.r), f"--inject {i.spec()}"
+    if held is not None:
+        raise UsageError(f"--inject hold:at={held:g}: no resume after it; a demo must end (add resume:at=...)")
+    if not rate > 0:
+        raise UsageError(f"{rate_from}: the feed stays at 0 to the end; a demo must end (give a rate > 0)")
+
+
 def check_outputs(ns: argparse.Namespace) -> Path | None:
     """``--json`` and ``--out`` (a folder, created if missing, and the files in it), before any work (exit 2)."""
     from .._io import check_distinct, check_writable
@@ -159,6 +181,7 @@ def run(ns: argparse.Namespace) -> int:
     """Entry point of ``woodctl demo``."""
     ignore_usr1_until_streaming()
     injections, stalls = split_injections(ns.inject)  # bad --inject: exit 2 before any work
+    check_demo_ends(getattr(ns, "override", 1.0), injections)
     out_dir = check_outputs(ns)
     from ..bus.executor import prepare
     from ..planner import plan as make_plan

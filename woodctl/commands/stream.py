@@ -151,12 +151,19 @@ def load_inputs(ns: argparse.Namespace) -> tuple[Any, Any]:
     """
     import dataclasses
 
+    from ..errors import TaskError
     from ..task import load_task
     from ..trajectory import Plan
 
     task = load_task(ns.task)
     plan = Plan.from_json(ns.plan)
-    return dataclasses.replace(plan, joints=plan.limits_for(task)), task
+    joints = plan.limits_for(task)
+    if task.waypoints.shape != plan.waypoints.shape:  # as verify --task
+        raise TaskError(
+            f"{ns.task}: task.waypoints: {task.waypoints.shape[0]} path points, "
+            f"plan {ns.plan} has {plan.waypoints.shape[0]}"
+        )
+    return dataclasses.replace(plan, joints=joints, waypoints=task.waypoints), task
 
 
 def summary_lines(prep, heading: str = "") -> list[str]:
@@ -214,6 +221,7 @@ def run(ns: argparse.Namespace) -> int:
     """Entry point of ``woodctl stream``."""
     ignore_usr1_until_streaming()
     check_outputs(ns)
+    from .._io import check_distinct
     from ..bus.config import ride_through_heartbeat_ms
     from ..bus.executor import options_from_task, prepare
 
@@ -241,7 +249,10 @@ def run(ns: argparse.Namespace) -> int:
         override=ns.override,
     )
     check_eds(opts)
+    check_distinct({"--log": ns.log, "--report": ns.report}, {"can.eds": opts.eds})
     prep = prepare(plan, opts, task_bitrate=task.can.bitrate)
+    check_plan_path(prep.plan, ns.plan)
+    check_output_space(prep, ns.log, ns.report)
     out = sys.stdout
     if ns.dry_run:
         for line in summary_lines(
@@ -259,6 +270,39 @@ def run(ns: argparse.Namespace) -> int:
     out.flush()
     result = run_with_controls(prep)
     return finish(result, "woodctl stream", out)
+
+
+def check_plan_path(plan: Any, name: str) -> None:
+    """The plan's path points and continuity, as ``verify --task`` judges them (exit 1, nothing sent)."""
+    from ..errors import VerificationError
+    from ..planchecks import path_problems
+
+    problems = path_problems(plan.verify())
+    if problems:
+        raise VerificationError(f"{name}: {len(problems)} problem(s): {'; '.join(problems)}")
+
+
+#: Bytes per frame the size estimate of the frame log assumes (below what the .blf and .asc writers use).
+LOG_BYTES_PER_FRAME = {".blf": 8, ".asc": 30}
+#: Smallest report written (a report of a short run is about 6 KB).
+REPORT_MIN_BYTES = 4096
+
+
+def check_output_space(prep: Any, log: str | None, report: str | None) -> None:
+    """Refuse a frame log or report whose folder evidently lacks the room, before the bus opens (exit 2).
+
+    The frame log holds about (1 SYNC + 2 PDOs per axis) per cycle of the table; the estimate is a lower bound.
+    """
+    import os
+
+    from .._io import check_free_space
+
+    rows = len(prep.table)
+    if log:
+        per = LOG_BYTES_PER_FRAME.get(os.path.splitext(log)[1].lower(), 8)
+        check_free_space(log, "--log", rows * (1 + 2 * prep.plan.n_joints) * per)
+    if report:
+        check_free_space(report, "--report", REPORT_MIN_BYTES)
 
 
 def check_eds(opts) -> None:

@@ -17,6 +17,7 @@ def run(ns: argparse.Namespace) -> int:
     import dataclasses
 
     from ..errors import TaskError
+    from ..planchecks import path_problems
     from ..task import load_task
     from ..trajectory import Plan
     from .plan import peaks_table
@@ -38,12 +39,8 @@ def run(ns: argparse.Namespace) -> int:
     )
     print(peaks_table(rep))
     print(f"waypoint error {rep.waypoint_error:.3g}, continuity defect (q, v, a) {rep.continuity_defect:.3g}")
-    ok = rep.feasible and rep.waypoint_error <= 1e-6 and rep.continuity_defect <= 1e-6
-    problems = list(rep.violations)
-    if rep.waypoint_error > 1e-6:
-        problems.append(f"path points missed by {rep.waypoint_error:.3g}")
-    if rep.continuity_defect > 1e-6:
-        problems.append(f"discontinuous by {rep.continuity_defect:.3g}")
+    problems = path_problems(rep)
+    ok = not problems
     for v in problems:
         print(f"violation: {v}")
     if problems:
