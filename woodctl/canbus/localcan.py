@@ -12,6 +12,17 @@ timeout raises ``can.CanOperationError`` (like ENOBUFS on SocketCAN); a peer
 that died is dropped silently.  ``fileno()`` is an epoll descriptor over all
 connections, for python-can's Notifier on an event loop.  No broker process,
 nothing on a network interface.  Design and measurements: ``docs/localcan.md``.
+
+Paths (issue 20): every folder above the channel directory is checked as ssh
+checks the folders of a key file (resolved, then each component owned by root
+or this user and not writable by group/other unless sticky, like ``/tmp``), so
+a path another user can change is refused; the base and channel directories
+are then created and opened one by one relative to the parent's descriptor
+with ``O_NOFOLLOW | O_DIRECTORY`` and checked by ``fstat`` (ours, mode 0700).
+The bus holds the channel directory's descriptor and reaches its socket files
+through ``/proc/self/fd/N/`` (bind, connect) or ``dir_fd`` (lock, listing,
+unlink): a directory swapped for a symlink afterwards is never followed.
+Every failure is one ``CanInitializationError`` line.
 """
 
 from __future__ import annotations
@@ -34,7 +45,7 @@ from typing import Any
 import can
 from can import CanInitializationError, CanOperationError, Message
 
-__all__ = ["LocalCanBus", "channel_directory", "base_directory", "INTERFACE"]
+__all__ = ["LocalCanBus", "channel_directory", "open_channel_directory", "base_directory", "INTERFACE"]
 
 #: the interface name python-can knows it by (entry point ``can.interface``)
 INTERFACE = "localcan"
@@ -64,32 +75,93 @@ def base_directory() -> str:
     return f"/tmp/woodctl-localcan-{os.geteuid()}"
 
 
-def _private_dir(path: str, channel: str) -> None:
-    """Create ``path`` (mode 0700) if missing; refuse it unless it is our own directory, closed to group and other."""
-    for _ in range(100):  # a last participant may remove the directory between mkdir and lstat
-        with contextlib.suppress(FileExistsError):
-            os.mkdir(path, 0o700)
+def _check_ancestors(parent: str, channel: str) -> str:
+    """The resolved ``parent``, after checking each of its components (see the module docstring)."""
+    real = os.path.realpath(parent)
+    me = os.geteuid()
+    comp = "/"
+    for part in [""] + [p for p in real.split("/") if p]:
+        comp = os.path.join(comp, part) if part else "/"
         try:
-            st = os.lstat(path)
+            st = os.stat(comp)
+        except OSError as exc:
+            if exc.errno == errno.ENOENT:
+                return real  # created below, by us, through the descriptors
+            raise CanInitializationError(f"localcan channel {channel!r}: {comp}: {exc.strerror or exc}") from None
+        if st.st_uid not in (0, me):
+            raise CanInitializationError(
+                f"localcan channel {channel!r}: {comp} belongs to uid {st.st_uid}, not to root or this user "
+                f"(uid {me}): refused, another user could change the path"
+            )
+        if st.st_mode & 0o022 and not st.st_mode & stat.S_ISVTX:
+            raise CanInitializationError(
+                f"localcan channel {channel!r}: {comp} is writable by group or other (mode "
+                f"{st.st_mode & 0o7777:04o}) without the sticky bit: refused, another user could change the path"
+            )
+    return real
+
+
+def _open_private(parent_fd: int, name: str, shown: str, channel: str, create: bool) -> int:
+    """Create (mode 0700) and open ``name`` in ``parent_fd`` without following links; check it by ``fstat``."""
+    for _ in range(100):  # a last participant may remove the directory between mkdir and open
+        if create:
+            with contextlib.suppress(FileExistsError):
+                os.mkdir(name, 0o700, dir_fd=parent_fd)
+        try:
+            fd = os.open(name, os.O_RDONLY | os.O_DIRECTORY | os.O_NOFOLLOW | os.O_CLOEXEC, dir_fd=parent_fd)
             break
         except FileNotFoundError:
+            if not create:
+                raise CanInitializationError(f"localcan channel {channel!r}: {shown} does not exist") from None
             continue
         except OSError as exc:
-            raise CanInitializationError(f"localcan channel {channel!r}: {path}: {exc.strerror or exc}") from None
+            if exc.errno in (errno.ELOOP, errno.ENOTDIR):
+                raise CanInitializationError(
+                    f"localcan channel {channel!r}: {shown} is not a directory (a symlink or file)"
+                ) from None
+            raise CanInitializationError(f"localcan channel {channel!r}: {shown}: {exc.strerror or exc}") from None
     else:
-        raise CanInitializationError(f"localcan channel {channel!r}: {path} keeps disappearing")
-    if not stat.S_ISDIR(st.st_mode):
-        raise CanInitializationError(f"localcan channel {channel!r}: {path} is not a directory (a symlink or file)")
+        raise CanInitializationError(f"localcan channel {channel!r}: {shown} keeps disappearing")
+    st = os.fstat(fd)
+    problem = None
     if st.st_uid != os.geteuid():
-        raise CanInitializationError(
-            f"localcan channel {channel!r}: {path} belongs to uid {st.st_uid}, not to "
-            f"this user (uid {os.geteuid()}): refused, another user could inject frames"
+        problem = (
+            f"{shown} belongs to uid {st.st_uid}, not to this user (uid {os.geteuid()}): refused, another "
+            "user could inject frames"
         )
-    if st.st_mode & 0o077:
-        raise CanInitializationError(
-            f"localcan channel {channel!r}: {path} has mode {st.st_mode & 0o777:04o}; "
-            "it must be 0700 (no group/other access): refused"
-        )
+    elif st.st_mode & 0o077:
+        problem = f"{shown} has mode {st.st_mode & 0o777:04o}; it must be 0700 (no group/other access): refused"
+    if problem is not None:
+        os.close(fd)
+        raise CanInitializationError(f"localcan channel {channel!r}: {problem}")
+    return fd
+
+
+def open_channel_directory(channel: str, create: bool = True) -> tuple[str, int]:
+    """``(path, descriptor)`` of the channel's private directory, opened safely (see the module docstring).
+
+    Raises
+    ------
+    can.CanInitializationError
+        One line: a bad name, a folder on the way another user can change, a base or channel directory
+        that is a symlink, not ours, or open to group/other.
+    """
+    path = channel_directory(channel, create=False)
+    private = [path] if os.path.isabs(channel) else [os.path.dirname(path), path]
+    top = _check_ancestors(os.path.dirname(private[0]), channel)
+    try:
+        fd = os.open(top, os.O_RDONLY | os.O_DIRECTORY | os.O_CLOEXEC)
+    except OSError as exc:
+        raise CanInitializationError(f"localcan channel {channel!r}: {top}: {exc.strerror or exc}") from None
+    try:
+        for d in private:
+            nxt = _open_private(fd, os.path.basename(d), d, channel, create)
+            os.close(fd)
+            fd = nxt
+    except BaseException:
+        os.close(fd)
+        raise
+    return path, fd
 
 
 def channel_directory(channel: str, create: bool = True) -> str:
@@ -113,8 +185,7 @@ def channel_directory(channel: str, create: bool = True) -> str:
             "(or give an absolute directory path)"
         )
     if create:
-        for d in [*parents, path]:
-            _private_dir(d, channel)
+        os.close(open_channel_directory(channel)[1])
     return path
 
 
@@ -146,7 +217,8 @@ class LocalCanBus(can.BusABC):
 
     def __init__(self, channel: Any = "default", receive_own_messages: bool = False, **kwargs: Any) -> None:
         self.channel = str(channel)
-        self.directory = channel_directory(self.channel)
+        self.directory, self._dfd = open_channel_directory(self.channel)
+        self._via = f"/proc/self/fd/{self._dfd}" if os.path.isdir(f"/proc/self/fd/{self._dfd}") else self.directory
         self.channel_info = f"localcan channel {self.channel} ({self.directory})"
         self.receive_own_messages = bool(receive_own_messages)
         self._conns: dict[int, socket.socket] = {}
@@ -157,8 +229,9 @@ class LocalCanBus(can.BusABC):
         self._next_accept = 0.0
         self.name = f"{os.getpid()}-{next(_counter)}-{secrets.token_hex(3)}"
         self.path = os.path.join(self.directory, self.name + ".sock")
-        if len(os.fsencode(self.path)) > _SUN_PATH_MAX:
+        if len(os.fsencode(os.path.join(self._via, self.name + ".sock"))) > _SUN_PATH_MAX:
             self._ep.close()
+            os.close(self._dfd)
             raise CanInitializationError(
                 f"localcan channel {self.channel!r}: socket path {self.path} is longer "
                 f"than {_SUN_PATH_MAX} bytes; use a shorter directory"
@@ -169,6 +242,9 @@ class LocalCanBus(can.BusABC):
                 self._own = socket.socketpair(socket.AF_UNIX, socket.SOCK_SEQPACKET)
                 self._add(self._own[1], "self")
             self._listener = self._join()
+        except OSError as exc:  # never a bare FileNotFoundError out of a join (issue 20)
+            self._close_all()
+            raise CanInitializationError(f"{self.channel_info}: cannot join ({exc.strerror or exc})") from None
         except BaseException:
             self._close_all()
             raise
@@ -181,13 +257,19 @@ class LocalCanBus(can.BusABC):
 
         A directory its last participant removed while we waited is created again (``create``).
         """
-        lock_path = os.path.join(self.directory, ".join.lock")
         deadline = time.monotonic() + timeout_s
         while True:
-            if create:
-                channel_directory(self.channel)
+            if create and os.fstat(self._dfd).st_nlink == 0:  # removed by its last participant: again
+                _, new = open_channel_directory(self.channel)
+                os.dup2(new, self._dfd)  # the same number: /proc/self/fd/N stays valid
+                os.close(new)
             try:
-                fd = os.open(lock_path, os.O_RDWR | (os.O_CREAT if create else 0), 0o600)
+                fd = os.open(
+                    ".join.lock",
+                    os.O_RDWR | os.O_NOFOLLOW | os.O_CLOEXEC | (os.O_CREAT if create else 0),
+                    0o600,
+                    dir_fd=self._dfd,
+                )
             except FileNotFoundError:
                 if create:
                     continue
@@ -204,7 +286,7 @@ class LocalCanBus(can.BusABC):
                         ) from None
                     time.sleep(0.001)
             try:
-                if os.path.samestat(os.fstat(fd), os.stat(lock_path)):
+                if os.path.samestat(os.fstat(fd), os.stat(".join.lock", dir_fd=self._dfd, follow_symlinks=False)):
                     return fd
             except FileNotFoundError:
                 pass
@@ -218,14 +300,14 @@ class LocalCanBus(can.BusABC):
         assert lock_fd is not None
         try:
             listener = socket.socket(socket.AF_UNIX, socket.SOCK_SEQPACKET)
-            listener.bind(self.path)
-            os.chmod(self.path, 0o600)
+            listener.bind(os.path.join(self._via, self.name + ".sock"))
+            os.chmod(self.name + ".sock", 0o600, dir_fd=self._dfd, follow_symlinks=False)
             listener.listen(128)
             listener.setblocking(False)
             self._ep.register(listener.fileno(), select.EPOLLIN)
-            for entry in sorted(os.listdir(self.directory)):
+            for entry in sorted(os.listdir(self._dfd)):
                 if entry.endswith(".sock") and entry != self.name + ".sock":
-                    self._connect(os.path.join(self.directory, entry), entry[:-5])
+                    self._connect(os.path.join(self._via, entry), entry[:-5])
             return listener
         finally:
             os.close(lock_fd)  # releases the flock
@@ -239,8 +321,10 @@ class LocalCanBus(can.BusABC):
             if fd is None:
                 return
             try:
-                if not any(e.endswith(".sock") for e in os.listdir(self.directory)):
-                    os.unlink(os.path.join(self.directory, ".join.lock"))
+                if not any(e.endswith(".sock") for e in os.listdir(self._dfd)) and os.path.samestat(
+                    os.lstat(self.directory), os.fstat(self._dfd)
+                ):
+                    os.unlink(".join.lock", dir_fd=self._dfd)
                     os.rmdir(self.directory)
             finally:
                 os.close(fd)
@@ -252,7 +336,7 @@ class LocalCanBus(can.BusABC):
         except ConnectionRefusedError:  # nobody listens: a participant that died; its file is stale
             sock.close()
             with contextlib.suppress(OSError):
-                os.unlink(path)
+                os.unlink(os.path.basename(path), dir_fd=self._dfd)
             return
         except OSError:
             sock.close()
@@ -416,12 +500,16 @@ class LocalCanBus(can.BusABC):
         if listener is not None:
             listener.close()
             with contextlib.suppress(OSError):
-                os.unlink(self.path)
+                os.unlink(self.name + ".sock", dir_fd=self._dfd)
             self._leave_directory()
         if self._own is not None:
             for s in self._own:
                 s.close()
         self._ep.close()
+        dfd, self._dfd = getattr(self, "_dfd", -1), -1
+        if dfd >= 0:
+            with contextlib.suppress(OSError):
+                os.close(dfd)
 
     @staticmethod
     def _detect_available_configs() -> list[can.typechecking.AutoDetectedConfig]:
