@@ -86,8 +86,8 @@ case("int-big-coefficient", "plan", _set(("coefficients", 0, 0, 0), 10**200), ["
 # -- 3. task numbers that overflow later
 case("following-error-huge", "task-edit", ("following_error = [0.01,", "following_error = [1e30,"),
      ["plan", "TASK", "--out", "OUT/p.json"], 2, "can.following_error[0]", "0x6065")
-case("cycle-below-floor", "task-edit", ("cycle_ms = 2.0", "cycle_ms = 0.01"), ["plan", "TASK", "--out", "OUT/p.json"], 2,
-     "can.cycle_ms", "at least 0.5 ms", "0.01")
+case("cycle-below-floor", "task-edit", ("cycle_ms = 2.0", "cycle_ms = 0.01"), ["plan", "TASK", "--out", "OUT/p.json"],
+     2, "can.cycle_ms", "at least 0.5 ms", "0.01")
 
 # -- 3. flags: one parser, caps, empty items
 for k, (flags, needles) in enumerate([
@@ -112,7 +112,8 @@ for k, v in enumerate(["0.01", "1e308", "0.4999", "1001", "nan", "9" * 400]):
 # -- 10. a demo must end; stream compares path points with --task like verify --task
 case("demo-override-0", "none", None, ["demo", "--override", "0"], 2, "--override", "stays at 0")
 case("demo-hold-no-resume", "none", None, ["demo", "--inject", "hold:at=1"], 2, "hold:at=1", "no resume")
-case("demo-override-inject-0", "none", None, ["demo", "--inject", "override:at=1:r=0"], 2, "override:at=1", "stays at 0")
+case("demo-override-inject-0", "none", None, ["demo", "--inject", "override:at=1:r=0"], 2, "override:at=1",
+     "stays at 0")
 case("demo-resume-before-hold", "none", None, ["demo", "--inject", "resume:at=1", "--inject", "hold:at=2"], 2,
      "hold:at=2")
 SIX = ["verify", "PLAN", "--task", PAPER]
@@ -136,12 +137,13 @@ case("moved-point-verify-task", "plan", _moved, SIX, 1, "path points missed by 0
 case("moved-point-stream", "plan", _moved, STREAM, 1, "joint 1 (X)")  # the 1 cm jump: the setpoint table
 
 # -- 9. exit 3 in one line, without nan, naming the limit that cannot be met at the bound
+TINY = ("segment_time_bounds = [1.0, 5.0]", "segment_time_bounds = [1e-300, 2e-300]")
 for m in ("goldspso", "pso", "ipopt"):
-    case(f"tiny-bounds-{m}", "task-edit", ("segment_time_bounds = [1.0, 5.0]", "segment_time_bounds = [1e-300, 2e-300]"),
-         ["plan", "TASK", "--method", m, "--iterations" if m != "ipopt" else "--mode", "20" if m != "ipopt" else "sync"],
-         3, "2e-300", "velocity peak", "exceeds limit")
+    extra = ["--iterations", "20"] if m != "ipopt" else []
+    case(f"tiny-bounds-{m}", "task-edit", TINY, ["plan", "TASK", "--method", m, *extra], 3, "2e-300", "velocity peak",
+         "exceeds limit")
     case(f"subnormal-a-max-{m}", "task-edit", ("a_max = 0.8", "a_max = 1e-310"),
-         ["plan", "TASK", "--method", m, "--iterations" if m != "ipopt" else "--mode", "20" if m != "ipopt" else "sync"],
+         ["plan", "TASK", "--method", m, *extra],
          3, "joint 1 (X) acceleration peak", "exceeds limit 1e-310")
 
 # -- 2. outputs never touch an input or another output
@@ -284,7 +286,7 @@ def test_evidently_too_little_space_is_refused(tmp_path):
     vfs = os.statvfs(tmp_path)
     free = vfs.f_bavail * vfs.f_frsize
     check_free_space(tmp_path / "r.json", "--report", 1)            # room for one byte
-    with pytest.raises(UsageError, match="--report: .* bytes free"):
+    with pytest.raises(UsageError, match=r"--report: .* bytes free"):
         check_free_space(tmp_path / "r.json", "--report", free + (1 << 40))
 
 

@@ -21,7 +21,7 @@ from ..errors import Interrupted
 
 __all__ = ["SignalCatcher"]
 
-_KINDS = {signal.SIGINT: "sigint", signal.SIGTERM: "sigterm"}
+_KINDS: dict[int, str] = {signal.SIGINT: "sigint", signal.SIGTERM: "sigterm"}
 if hasattr(signal, "SIGHUP"):  # a closed terminal or ssh session: the same controlled stop as SIGTERM
     _KINDS[signal.SIGHUP] = "sighup"
 

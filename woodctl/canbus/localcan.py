@@ -11,18 +11,9 @@ does not read instead of dropping).  A send that cannot complete within its
 timeout raises ``can.CanOperationError`` (like ENOBUFS on SocketCAN); a peer
 that died is dropped silently.  ``fileno()`` is an epoll descriptor over all
 connections, for python-can's Notifier on an event loop.  No broker process,
-nothing on a network interface.  Design and measurements: ``docs/localcan.md``.
-
-Paths (issue 20): every folder above the channel directory is checked as ssh
-checks the folders of a key file (resolved, then each component owned by root
-or this user and not writable by group/other unless sticky, like ``/tmp``), so
-a path another user can change is refused; the base and channel directories
-are then created and opened one by one relative to the parent's descriptor
-with ``O_NOFOLLOW | O_DIRECTORY`` and checked by ``fstat`` (ours, mode 0700).
-The bus holds the channel directory's descriptor and reaches its socket files
-through ``/proc/self/fd/N/`` (bind, connect) or ``dir_fd`` (lock, listing,
-unlink): a directory swapped for a symlink afterwards is never followed.
-Every failure is one ``CanInitializationError`` line.
+nothing on a network interface.  Paths are opened without following links
+through held directory descriptors (:func:`open_channel_directory`).  Design,
+path checks and measurements: ``docs/localcan.md``.
 """
 
 from __future__ import annotations
@@ -138,7 +129,14 @@ def _open_private(parent_fd: int, name: str, shown: str, channel: str, create: b
 
 
 def open_channel_directory(channel: str, create: bool = True) -> tuple[str, int]:
-    """``(path, descriptor)`` of the channel's private directory, opened safely (see the module docstring).
+    """``(path, descriptor)`` of the channel's private directory, opened without following links.
+
+    Every folder above it is checked as ssh checks a key file's folders (resolved, then each component
+    owned by root or this user and not writable by group/other unless sticky, like ``/tmp``); the base
+    and channel directories are created and opened one by one relative to the parent's descriptor with
+    ``O_NOFOLLOW | O_DIRECTORY`` and checked by ``fstat`` (ours, mode 0700).  The bus keeps the
+    descriptor and reaches its socket files through ``/proc/self/fd/N/`` (bind, connect) or ``dir_fd``
+    (lock, listing, unlink), so a directory swapped for a symlink later is never followed.
 
     Raises
     ------
