@@ -19,7 +19,6 @@ import signal
 import stat
 import subprocess
 import sys
-import time
 import warnings
 
 import pytest
@@ -303,14 +302,16 @@ def test_signal_during_start_up_is_one_line_and_130(sig):
 
 def test_sighup_during_ipopt_plan_is_like_sigterm(tmp_path):
     out = tmp_path / "p.json"
+    env = dict(os.environ, WOODCTL_PROGRESS_AFTER="0")   # a progress line at the first IPOPT iteration
     proc = subprocess.Popen([PY, "-m", "woodctl.cli", "plan", PAPER, "--method", "ipopt", "--out", str(out)],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT)
-    time.sleep(3.0)                                       # imports done, IPOPT solving (about 5-20 s here)
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT, env=env)
+    assert proc.stderr is not None
+    first = proc.stderr.readline()                        # IPOPT is solving: inside the guarded region
+    assert "IPOPT" in first and "iteration" in first, first
     proc.send_signal(signal.SIGHUP)
     _, err = proc.communicate(timeout=120)
-    if proc.returncode == 0:
-        pytest.skip("IPOPT finished before the signal")
-    assert proc.returncode == 130, err
-    lines = [ln for ln in err.splitlines() if ln.strip() and not ln.startswith(("[", "\r"))]
-    assert lines and "SIGHUP" in lines[-1] and "Traceback" not in err, err
+    assert proc.returncode == 130, (first, err)
+    lines = [ln for ln in err.splitlines() if ln.startswith("woodctl: error:")]   # besides the progress lines
+    assert len(lines) == 1 and "interrupted by SIGHUP" in lines[0] and "nothing written" in lines[0], err
+    assert "Traceback" not in err
     assert not out.exists() and not list(tmp_path.glob(".p.json.*"))

@@ -74,7 +74,9 @@ LOWER = {
     "woodctl.spline": {"woodctl.errors", "woodctl.tolerance"},
     "woodctl.swarm": {"woodctl.errors", "woodctl.methods"},
     "woodctl.timing": {"woodctl.errors", "woodctl.methods", "woodctl.tolerance"},
-    "woodctl.trajectory": {"woodctl.errors", "woodctl.methods", "woodctl.tolerance", "woodctl._io", "woodctl._input"},
+    "woodctl.trajectory": {"woodctl.errors", "woodctl.methods", "woodctl.tolerance", "woodctl._io", "woodctl._input",
+                           "woodctl.planchecks"},
+    "woodctl.planchecks": {"woodctl.errors"},
 }
 
 
