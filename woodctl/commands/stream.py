@@ -1,10 +1,12 @@
 """``woodctl stream PLAN --task TASK --interface I --channel C ...``: stream a plan to CiA 402 drives.
 
-Order of checks: every output path (2), the plan file and the task (2), the
-drives' EDS (2), the cycle against the heartbeats (2), the table's size (2),
-the exact verification against the task's limits and ranges (1, nothing is
+Order of checks: every output path, none an input or another output (2),
+the plan file and the task (2), the drives' EDS (2), the cycle against the
+heartbeats (2), the table's size (2), the exact verification against the
+task's limits and ranges, at rest on breaks [0, total_time] (1, nothing is
 sent), the setpoint table's steps (1), the bus load (2 when over 70 %;
-``--bitrate 0``: a bus without a bit rate, no check).  ``--dry-run`` stops
+``--bitrate 0``: no check), the path points as ``verify --task`` judges them
+(1), room for ``--log`` / ``--report`` (2).  ``--dry-run`` stops
 there and prints the time limits, the bring-up sequence, the bus load and the
 setpoint count.  Otherwise the plan is streamed: a plan whose first point is
 too far from an axis exits 2 before anything is enabled, a fault exits 4 and
