@@ -104,15 +104,17 @@ class BusSession:
         receiver = getattr(self, "receiver", None)
         if receiver is not None:
             receiver.stop()
-        log = getattr(self, "log", None)
-        if log is not None:
-            log.close()
+        # leave the bus before writing the log: on localcan a participant that stops reading blocks the
+        # others' sends once its queue (net.unix.max_dgram_qlen, 10 frames here) is full
         bus = getattr(self, "bus", None)
         if bus is not None:
             try:
                 bus.shutdown()
             except Exception:  # closing on the way out
                 pass
+        log = getattr(self, "log", None)
+        if log is not None:
+            log.close()
         for p in self.probes:
             p.close()
         self.probes = []
