@@ -83,11 +83,17 @@ class BusSession:
         import canopen  # here, not at module level: ``--dry-run`` and ``--help`` never need it
 
         interface, channel, bitrate, kw = self.args
-        self.bus = open_bus(interface, channel, bitrate, **kw)
+        # everything that needs no bus first: on localcan a participant that has joined but does not read
+        # yet blocks the others' sends once its queue (net.unix.max_dgram_qlen frames) is full
+        self.log = FrameLog(self.log_path, self.log_flag)
         try:
-            self.log = FrameLog(self.log_path, self.log_flag)
             self.feedback = Feedback(self.nodes, self.log)
             self.network = canopen.Network()
+            try:
+                self.bus = open_bus(interface, channel, bitrate, **kw)
+            except BaseException:
+                self.log._discard()  # no bus, no log file (as before the order changed)
+                raise
             self.network.bus = CountingBus(self.bus, self.log)
             self.receiver = Receiver(self.bus, self.feedback, self.log, self.network).start()
             if self.want_probes:
