@@ -46,6 +46,7 @@ from .cyclic import CyclicLoop
 from .drivecheck import restore_consumers
 from .faultlog import Fault, FaultKind
 from .hostwatch import HostWatch
+from .listen import listen_window_s, refuse_other_master
 from .pathclock import MAX_OVERRIDE, PathClock, PathSampler
 from .pathsource import PathSetpoints
 from .phases import LoopLogic, LoopResult
@@ -371,6 +372,14 @@ def _release_drives(s: BusSession) -> dict[int, str]:
     return restore_consumers(nodes, {n: v.get("consumer_1016") for n, v in notes.items()})
 
 
+def listen_first(s: BusSession, o: StreamOptions, sig: SignalCatcher) -> float:
+    """Listen for another master before sending anything (woodctl.bus.listen), then watch for one."""
+    window = listen_window_s(o.heartbeat_ms, o.cycle_s)
+    t = refuse_other_master(s.feedback.watch, window, f"--interface {o.interface} --channel {o.channel}", sig.check)
+    s.feedback.watch.arm()
+    return t
+
+
 def setpoint_source(prep: Prepared) -> TableSetpoints:
     """The STREAM phase's setpoints: the Prepared's own source, through the path clock, or the plain table."""
     if prep.source is not None:
@@ -488,6 +497,7 @@ def execute(
             try:
                 if on_ready is not None:
                     on_ready()
+                info["listened_s"] = listen_first(s, o, sig)  # exit 2 when another master is heard
                 rpdo_fmt = _bring_up(s, prep, sig)
                 prep = _before_loop(s, prep, sig, rpdo_fmt, info)
                 loop = build_loop(s, prep, sig, rpdo_fmt, controls)

@@ -36,12 +36,14 @@ class FaultKind(enum.StrEnum):
     INTERNAL_LIMIT = "internal-limit"  # statusword bit 11: the drive clamped its target (0x607D)
     SIGINT = "sigint"
     SIGTERM = "sigterm"
+    OTHER_MASTER = "other-master"  # a SYNC or NMT command another master sent while we stream
+    SIGHUP = "sighup"  # the terminal or ssh session closed: stopped like SIGTERM
     OPERATOR_STOP = "operator-stop"  # OperatorControls.stop() (the q key): a path stop, then exit 130
     NOT_FOLLOWING = "not-following"  # CSP statusword bit 12 clear while OPERATION_ENABLED (drive ignores targets)
 
 
 #: kinds that end the run as "interrupted" (exit 130) instead of "fault" (exit 4)
-SIGNAL_KINDS = frozenset({FaultKind.SIGINT, FaultKind.SIGTERM, FaultKind.OPERATOR_STOP})
+SIGNAL_KINDS = frozenset({FaultKind.SIGINT, FaultKind.SIGTERM, FaultKind.SIGHUP, FaultKind.OPERATOR_STOP})
 
 
 @dataclass

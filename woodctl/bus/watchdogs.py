@@ -43,6 +43,10 @@ def check(L: Any, k: int, now: int) -> None:
     fb = L.fb
     while fb.emcy:
         emcy.take(L, k, *fb.emcy.popleft())
+    watch = getattr(L.fb, "watch", None)
+    other = watch.new_fault() if watch is not None else None
+    if other is not None:
+        L.fault(FaultKind.OTHER_MASTER, None, other, now, k)
     flag = L.signal_flag()
     if flag is not None:
         kind, ns = flag

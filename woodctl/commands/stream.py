@@ -1,10 +1,12 @@
 """``woodctl stream PLAN --task TASK --interface I --channel C ...``: stream a plan to CiA 402 drives.
 
-Order of checks: every output path (2), the plan file and the task (2), the
-drives' EDS (2), the cycle against the heartbeats (2), the table's size (2),
-the exact verification against the task's limits and ranges (1, nothing is
+Order of checks: every output path, none an input or another output (2),
+the plan file and the task (2), the drives' EDS (2), the cycle against the
+heartbeats (2), the table's size (2), the exact verification against the
+task's limits and ranges, at rest on breaks [0, total_time] (1, nothing is
 sent), the setpoint table's steps (1), the bus load (2 when over 70 %;
-``--bitrate 0``: a bus without a bit rate, no check).  ``--dry-run`` stops
+``--bitrate 0``: no check), the path points as ``verify --task`` judges them
+(1), room for ``--log`` / ``--report`` (2).  ``--dry-run`` stops
 there and prints the time limits, the bring-up sequence, the bus load and the
 setpoint count.  Otherwise the plan is streamed: a plan whose first point is
 too far from an axis exits 2 before anything is enabled, a fault exits 4 and
@@ -23,13 +25,10 @@ from typing import Any
 
 
 def _cycle_ms(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"--cycle-ms must be a number of milliseconds, got {text!r}") from None
-    if not math.isfinite(v) or v <= 0:
-        raise argparse.ArgumentTypeError(f"--cycle-ms must be > 0, got {text!r}")
-    return v
+    """``--cycle-ms``: in [MIN_CYCLE_MS, MAX_CYCLE_MS] (woodctl.numbers; the floor is what the loop can serve)."""
+    from ..numbers import MAX_CYCLE_MS, MIN_CYCLE_MS, number_type
+
+    return number_type("--cycle-ms", MIN_CYCLE_MS, MAX_CYCLE_MS, unit="ms")(text)
 
 
 def _ride_ms(text: str) -> float:
@@ -182,12 +181,19 @@ def load_inputs(ns: argparse.Namespace) -> tuple[Any, Any]:
     """
     import dataclasses
 
+    from ..errors import TaskError
     from ..task import load_task
     from ..trajectory import Plan
 
     task = load_task(ns.task)
     plan = Plan.from_json(ns.plan)
-    return dataclasses.replace(plan, joints=plan.limits_for(task)), task
+    joints = plan.limits_for(task)
+    if task.waypoints.shape != plan.waypoints.shape:  # as verify --task
+        raise TaskError(
+            f"{ns.task}: task.waypoints: {task.waypoints.shape[0]} path points, "
+            f"plan {ns.plan} has {plan.waypoints.shape[0]}"
+        )
+    return dataclasses.replace(plan, joints=joints, waypoints=task.waypoints), task
 
 
 def summary_lines(prep, heading: str = "") -> list[str]:
@@ -228,19 +234,24 @@ def summary_lines(prep, heading: str = "") -> list[str]:
 
 def check_outputs(ns: argparse.Namespace) -> None:
     """Every output path checked before any reading, planning or bus traffic (exit 2)."""
-    from .._io import check_writable
+    from .._io import check_distinct, check_writable
     from ..bus.log import check_log_path
 
     if getattr(ns, "log", None):
         check_log_path(ns.log, "--log")
     if getattr(ns, "report", None):
         check_writable(ns.report, "--report")
+    check_distinct(
+        {"--log": getattr(ns, "log", None), "--report": getattr(ns, "report", None)},
+        {"PLAN": getattr(ns, "plan", None), "--task": getattr(ns, "task", None)},
+    )
 
 
 def run(ns: argparse.Namespace) -> int:
     """Entry point of ``woodctl stream``."""
     ignore_usr1_until_streaming()
     check_outputs(ns)
+    from .._io import check_distinct
     from ..bus.config import ride_through_heartbeat_ms
     from ..bus.executor import options_from_task, prepare
     from . import _homing as home_cmd
@@ -269,7 +280,10 @@ def run(ns: argparse.Namespace) -> int:
         override=ns.override,
     )
     check_eds(opts)
+    check_distinct({"--log": ns.log, "--report": ns.report}, {"can.eds": opts.eds})
     prep = prepare(plan, opts, task_bitrate=task.can.bitrate)
+    check_plan_path(prep.plan, ns.plan)
+    check_output_space(prep, ns.log, ns.report)
     out = sys.stdout
     if ns.dry_run:
         for line in summary_lines(
@@ -293,6 +307,39 @@ def run(ns: argparse.Namespace) -> int:
         replan = move_replan(task, opts, plan.pp(0.0), ns.move_speed, job=prep.plan, task_bitrate=task.can.bitrate)
     result = run_with_controls(prep, replan=replan)
     return finish(result, "woodctl stream", out)
+
+
+def check_plan_path(plan: Any, name: str) -> None:
+    """The plan's path points and continuity, as ``verify --task`` judges them (exit 1, nothing sent)."""
+    from ..errors import VerificationError
+    from ..planchecks import path_problems
+
+    problems = path_problems(plan.verify())
+    if problems:
+        raise VerificationError(f"{name}: {len(problems)} problem(s): {'; '.join(problems)}")
+
+
+#: Bytes per frame the size estimate of the frame log assumes (below what the .blf and .asc writers use).
+LOG_BYTES_PER_FRAME = {".blf": 8, ".asc": 30}
+#: Smallest report written (a report of a short run is about 6 KB).
+REPORT_MIN_BYTES = 4096
+
+
+def check_output_space(prep: Any, log: str | None, report: str | None) -> None:
+    """Refuse a frame log or report whose folder evidently lacks the room, before the bus opens (exit 2).
+
+    The frame log holds about (1 SYNC + 2 PDOs per axis) per cycle of the table; the estimate is a lower bound.
+    """
+    import os
+
+    from .._io import check_free_space
+
+    rows = len(prep.table)
+    if log:
+        per = LOG_BYTES_PER_FRAME.get(os.path.splitext(log)[1].lower(), 8)
+        check_free_space(log, "--log", rows * (1 + 2 * prep.plan.n_joints) * per)
+    if report:
+        check_free_space(report, "--report", REPORT_MIN_BYTES)
 
 
 def check_eds(opts) -> None:
