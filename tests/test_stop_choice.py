@@ -57,6 +57,8 @@ RESTATED = {
     "path-stop-overrun": QUICK,  # the path stop itself failed
     "internal-limit": QUICK,  # statusword bit 11: the drive clamped its target at its own limit
     "not-following": QUICK,  # CSP bit 12 clear: the drive ignores the setpoints, a path cannot be followed
+    "sighup": PATH,  # the terminal closed: the operator's signal, as SIGTERM
+    "other-master": QUICK,  # another master's SYNC/NMT: the drives may obey it, not our path
 }
 
 
@@ -226,12 +228,35 @@ def test_a_drive_side_fault_gets_the_quick_stop_in_the_next_cycle(srig, kind, ma
     assert res.exit_reason == "fault"
 
 
+def test_another_masters_sync_gets_the_quick_stop_in_the_next_cycle(srig):
+    """A foreign SYNC while streaming: no drive is at fault, yet none can be trusted to follow our path."""
+    r = srig()
+    k0 = r.stream_until(600)
+    r.fb.watch.arm()  # as execute does after listening (woodctl.bus.listen)
+    sent = []
+
+    def tamper(k, m):
+        if k >= k0 and not sent:
+            sent.append(k)
+            r.fb.on_message_received(can.Message(arbitration_id=0x080, data=b"", is_extended_id=False))
+        return m
+
+    r.tamper = tamper
+    res = r.run(max_cycles=20000)
+    f = res.faults[0]
+    assert f.kind == "other-master" and f.node is None and "SYNC" in f.detail, [x.line() for x in res.faults]
+    k = res.first_fault_cycle
+    assert res.stop_kind == QUICK and Phase.PATH_STOP not in r.phases
+    for node in NODES:
+        assert [cw for kk, _t, cw, _ in r.rpdos(node) if kk == k + 1] == [QS], node
+
+
 # --------------------------------------------------------------------------- master-side scenarios
 
 
 def test_master_side_kinds_have_scenarios():
     covered = {"sigint", "operator-stop", "missed-cycles", "tpdo-stale", "send-error"}
-    assert covered == {k for k, v in RESTATED.items() if v == PATH} - {"sigterm"}  # SIGTERM: as SIGINT
+    assert covered == {k for k, v in RESTATED.items() if v == PATH} - {"sigterm", "sighup"}  # as SIGINT
 
 
 def test_signal_gets_the_path_stop(srig):

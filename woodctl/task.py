@@ -24,6 +24,7 @@ from .errors import TaskError, one_line
 from .robot import MDHJoint, ik_woodworking
 from .task_drive import parse_drive_keys
 from .task_homing import HomingConfig, parse_homing
+from .task_motion import check_can_numbers, parse_can_motion
 
 __all__ = [
     "Joint",
@@ -418,44 +419,12 @@ def _parse_can(ctx: _Ctx, tbl: Any, joints: Sequence[Joint], base_dir: Path | No
         following_error=ctx.per_joint(tbl, "following_error", where, n, default_fe),
         start_tolerance=ctx.per_joint(tbl, "start_tolerance", where, n, default_tol),
         eds=eds,
-        **_parse_can_motion(ctx, tbl, joints),
+        **parse_can_motion(ctx, tbl, joints),
         homing=parse_homing(ctx, tbl.get("homing"), [j.name for j in joints]),
         **drive,
     )
-    _check_can_numbers(ctx, cfg)
+    check_can_numbers(ctx, cfg)
     return cfg
-
-
-def _check_can_numbers(ctx: _Ctx, cfg: CanConfig) -> None:
-    """The cycle floor and the counts bring-up writes (0x6065 following error: UNSIGNED32), exit 2."""
-    from .numbers import MIN_CYCLE_MS
-
-    if cfg.cycle_ms < MIN_CYCLE_MS:
-        raise ctx.fail(
-            "can.cycle_ms", f"must be at least {MIN_CYCLE_MS:g} ms (what the loop can serve), got {cfg.cycle_ms:.6g}"
-        )
-    for i, (f, c) in enumerate(zip(cfg.following_error, cfg.counts_per_unit, strict=False)):
-        if not f * c < 2**32 - 1:
-            raise ctx.fail(
-                f"can.following_error[{i}]",
-                f"{f:.6g} x counts_per_unit {c:.6g} does not fit the drive's 0x6065 (at most {2**32 - 1} counts)",
-            )
-
-
-def _parse_can_motion(ctx: _Ctx, tbl: Any, joints: Sequence[Joint]) -> dict[str, Any]:
-    """``can.brake_delay_ms`` (0..10000, default 100) and ``can.park`` (one position per joint, in range)."""
-    out: dict[str, Any] = {"brake_delay_ms": ctx.integer(tbl, "brake_delay_ms", "can", 100, lo=0, hi=10_000)}
-    if "park" in tbl:
-        n = len(joints)
-        v = tbl["park"]
-        ok = isinstance(v, list) and len(v) == n
-        if not ok or any(isinstance(x, bool) or not isinstance(x, (int, float)) or not math.isfinite(x) for x in v):
-            raise ctx.fail("can.park", f"must be a list of {n} numbers (one position per joint), got {_short(v)}")
-        for i, (x, j) in enumerate(zip(v, joints, strict=True)):
-            if not j.range[0] <= x <= j.range[1]:
-                raise ctx.fail(f"can.park[{i}]", f"{x!r} is outside joint {j.name}'s range {list(j.range)}")
-        out["park"] = tuple(float(x) for x in v)
-    return out
 
 
 def _parse_waypoints(
