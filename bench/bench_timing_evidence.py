@@ -62,10 +62,13 @@ def main() -> int:
         rnd_hit = sum(1 for (d, w), x in zip(ev, starts, strict=True) if ctl.overlap_ms(cpu, x, x + w - d) > 0.0)
         causes = Counter(s.cause for s in out.loop.stalls)
         figures = judge(out.loop, ctl, cpu, r["lateness_us"]["p99"], T.LATENESS_P99_US)[2]
-        print(f"{time.strftime('%H:%M:%S')} {a.cycle_ms:g} ms run {k + 1}: {verdict}; missed {r['missed_cycles']}, "
-              f"events {len(ev)}, overlapping a control-probe record {hit}/{len(ev)} (moved at random "
-              f"{rnd_hit}/{len(ev)}); executor host/cpu/own {causes['host']}/{causes['cpu']}/{causes['own']}; p99 "
-              f"{r['lateness_us']['p99']:.1f} us, max {r['lateness_us']['max']:.1f} us | {figures}", flush=True)
+        print(
+            f"{time.strftime('%H:%M:%S')} {a.cycle_ms:g} ms run {k + 1}: {verdict}; missed {r['missed_cycles']}, "
+            f"events {len(ev)}, overlapping a control-probe record {hit}/{len(ev)} (moved at random "
+            f"{rnd_hit}/{len(ev)}); executor host/cpu/own {causes['host']}/{causes['cpu']}/{causes['own']}; p99 "
+            f"{r['lateness_us']['p99']:.1f} us, max {r['lateness_us']['max']:.1f} us | {figures}",
+            flush=True,
+        )
     print(dict(decisions))
     return 0
 

@@ -192,7 +192,10 @@ def _beside_a_hog(short_plan, short_task, tmp_path, cyc: float):
     return out, ctl, cpu, line
 
 
-@pytest.mark.parametrize("ms", [1.0, 2.0])
+_MS = [pytest.param(1.0, marks=pytest.mark.rt1ms), 2.0]  # 1 ms: `make timing` (docs/results.md, issue 22)
+
+
+@pytest.mark.parametrize("ms", _MS)
 def test_timing_beside_a_hog(short_plan, short_task, tmp_path, ms):
     """The rule on the real loop: the hog's stalls are excused deadline by deadline (pass or expected failure)."""
     out, ctl, cpu, line = _beside_a_hog(short_plan, short_task, tmp_path, ms * 1e-3)
@@ -200,7 +203,7 @@ def test_timing_beside_a_hog(short_plan, short_task, tmp_path, ms):
     assert_timing(out.loop, ctl, cpu, out.report["lateness_us"]["p99"], 100.0, line)
 
 
-@pytest.mark.parametrize("ms", [1.0, 2.0])
+@pytest.mark.parametrize("ms", _MS)
 def test_the_rule_fails_a_loop_that_stalls_itself(short_plan, short_task, tmp_path, monkeypatch, ms):
     """The loop sleeping 3 ms every 100 cycles (test-only hook) beside the hog: the rule must fail the run,
     naming deadlines that overlap no probe record, although the host stalled the CPUs all through the window."""

@@ -89,6 +89,7 @@ def test_full_plan_streamed_and_tracked(rig, full_plan, paper_task, capsys):
             _assert_timing(out, ctl)
 
 
+@pytest.mark.rt1ms  # `make timing`: the 1 ms requirement under the per-deadline rule (docs/results.md, issue 22)
 def test_full_plan_at_1ms(full_plan, paper_task, tmp_path, capsys):
     """The default plan at 1 ms on localcan (no bit rate: no load check)."""
     from _hil import Rig

@@ -12,8 +12,9 @@ A drive clamps a CSP target beyond 0x607D and sets statusword bit 11
 (internal limit active); the executor treats bit 11 in a motion phase as a
 fault (:func:`check`, kind ``internal-limit``): quick stop, exit 4.  The PC-side
 range check stays the first line (exact verification); the environment
-variable :data:`BYPASS_ENV` = ``1`` drops only its range violations, so that a
-test can push a plan past the range into the drive's limit.  Production paths
+variable :data:`BYPASS_ENV` = ``1`` drops only its range violations (and, in
+``stream``'s comparison with the task, the path-point miss such a plan has), so
+that a test can push a plan past the range into the drive's limit.  Production paths
 never set it.  docs/executor.md ("Limits inside the drives").
 """
 
@@ -29,7 +30,16 @@ from . import cia402
 from .config import AxisConfig
 from .faultlog import FaultKind
 
-__all__ = ["limit_steps", "read_back", "check", "blocking_violations", "BYPASS_ENV", "INTERNAL_LIMIT", "OPTIONAL"]
+__all__ = [
+    "limit_steps",
+    "read_back",
+    "check",
+    "blocking_violations",
+    "blocking_path_problems",
+    "BYPASS_ENV",
+    "INTERNAL_LIMIT",
+    "OPTIONAL",
+]
 
 #: fault kind of a drive that reports statusword bit 11 in a motion phase
 INTERNAL_LIMIT = FaultKind.INTERNAL_LIMIT
@@ -98,6 +108,16 @@ def check(L: Any, k: int, now_ns: int) -> None:
                 now_ns,
                 k,
             )
+
+
+def blocking_path_problems(report: Any, problems: list[str]) -> list[str]:
+    """``stream``'s path problems (woodctl.planchecks.path_problems) without the range violations and the
+    path-point miss when :data:`BYPASS_ENV` is ``1`` (tests only: a plan past the range differs from the
+    task's path points, which lie inside the range); discontinuities and the other limits stay."""
+    if os.environ.get(BYPASS_ENV) != "1":
+        return problems
+    keep = set(blocking_violations(report))
+    return [p for p in problems if p in keep or p.startswith("discontinuous")]
 
 
 def blocking_violations(report: Any) -> list[str]:

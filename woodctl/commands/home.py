@@ -38,38 +38,16 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def run(ns: argparse.Namespace) -> int:
     """Entry point of ``woodctl home``."""
-    from ..bus.config import ride_through_heartbeat_ms
-    from ..bus.executor import options_from_task
     from ..bus.homing_run import home, prepare_homing
     from ..bus.report import write_report
     from ..task import load_task
     from ._homing import _config, dry_run_lines
-    from .stream import check_eds, check_outputs
+    from .stream import check_eds, check_outputs, options_from_flags
 
     check_outputs(ns)
     task = load_task(ns.task)
     cfg = _config(task, ns.task)
-    cycle_s = task.can.cycle_ms * 1e-3 if ns.cycle_ms is None else ns.cycle_ms * 1e-3
-    ride = None if ns.ride_through_ms is None else ns.ride_through_ms * 1e-3
-    hbt = (
-        None
-        if ride is None
-        else max(task.can.heartbeat_timeout_ms, ride_through_heartbeat_ms(task.can.heartbeat_ms, cycle_s, ride))
-    )
-    opts = options_from_task(
-        task,
-        nodes=ns.nodes,
-        interface=ns.interface,
-        channel=ns.channel,
-        bitrate=ns.bitrate,
-        cycle_s=cycle_s,
-        cycle_flag="--cycle-ms" if ns.cycle_ms is not None else None,
-        log_path=ns.log,
-        report_path=ns.report,
-        realtime=not ns.no_realtime,
-        ride_through_s=ride,
-        heartbeat_timeout_ms=hbt,
-    )
+    opts = options_from_flags(task, ns)
     check_eds(opts)
     prep = prepare_homing(opts)
     out = sys.stdout

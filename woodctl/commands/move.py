@@ -107,32 +107,8 @@ def goal_of(ns: argparse.Namespace, task: Any) -> np.ndarray:
 
 
 def options(ns: argparse.Namespace, task: Any) -> Any:
-    """StreamOptions from the flags (as ``woodctl stream``)."""
-    from ..bus.config import ride_through_heartbeat_ms
-    from ..bus.executor import options_from_task
-
-    cycle_s = task.can.cycle_ms * 1e-3 if ns.cycle_ms is None else ns.cycle_ms * 1e-3
-    ride = None if ns.ride_through_ms is None else ns.ride_through_ms * 1e-3
-    hbt = (
-        None
-        if ride is None
-        else max(task.can.heartbeat_timeout_ms, ride_through_heartbeat_ms(task.can.heartbeat_ms, cycle_s, ride))
-    )
-    return options_from_task(
-        task,
-        nodes=ns.nodes,
-        interface=ns.interface,
-        channel=ns.channel,
-        bitrate=ns.bitrate,
-        cycle_s=cycle_s,
-        cycle_flag="--cycle-ms" if ns.cycle_ms is not None else None,
-        log_path=ns.log,
-        report_path=ns.report,
-        realtime=not ns.no_realtime,
-        ride_through_s=ride,
-        heartbeat_timeout_ms=hbt,
-        override=ns.override,
-    )
+    """StreamOptions from the flags (as ``woodctl stream``: :func:`.stream.options_from_flags`)."""
+    return _stream.options_from_flags(task, ns)
 
 
 def run(ns: argparse.Namespace) -> int:

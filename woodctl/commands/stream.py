@@ -252,33 +252,11 @@ def run(ns: argparse.Namespace) -> int:
     ignore_usr1_until_streaming()
     check_outputs(ns)
     from .._io import check_distinct
-    from ..bus.config import ride_through_heartbeat_ms
-    from ..bus.executor import options_from_task, prepare
+    from ..bus.executor import prepare
     from . import _homing as home_cmd
 
     plan, task = load_inputs(ns)
-    cycle_s = task.can.cycle_ms * 1e-3 if ns.cycle_ms is None else ns.cycle_ms * 1e-3
-    ride = None if ns.ride_through_ms is None else ns.ride_through_ms * 1e-3
-    hbt = (
-        None
-        if ride is None
-        else max(task.can.heartbeat_timeout_ms, ride_through_heartbeat_ms(task.can.heartbeat_ms, cycle_s, ride))
-    )
-    opts = options_from_task(
-        task,
-        nodes=ns.nodes,
-        interface=ns.interface,
-        channel=ns.channel,
-        bitrate=ns.bitrate,
-        cycle_s=cycle_s,
-        cycle_flag="--cycle-ms" if ns.cycle_ms is not None else None,
-        log_path=ns.log,
-        report_path=ns.report,
-        realtime=not ns.no_realtime,
-        ride_through_s=ride,
-        heartbeat_timeout_ms=hbt,
-        override=ns.override,
-    )
+    opts = options_from_flags(task, ns)
     check_eds(opts)
     check_distinct({"--log": ns.log, "--report": ns.report}, {"can.eds": opts.eds})
     prep = prepare(plan, opts, task_bitrate=task.can.bitrate)
@@ -309,12 +287,46 @@ def run(ns: argparse.Namespace) -> int:
     return finish(result, "woodctl stream", out)
 
 
+def options_from_flags(task: Any, ns: argparse.Namespace) -> Any:
+    """StreamOptions from a task and the bus flags every bus command has (``--nodes``, ``--interface``,
+    ``--channel``, ``--bitrate``, ``--cycle-ms``, ``--log``, ``--report``, ``--no-realtime``,
+    ``--ride-through-ms``, and ``--override`` where the command has it): ``stream``, ``move``, ``jog``,
+    ``home``.  ``--ride-through-ms`` raises the heartbeat consumer timeout written to the drives."""
+    from ..bus.config import ride_through_heartbeat_ms
+    from ..bus.executor import options_from_task
+
+    cycle_s = task.can.cycle_ms * 1e-3 if ns.cycle_ms is None else ns.cycle_ms * 1e-3
+    ride = None if ns.ride_through_ms is None else ns.ride_through_ms * 1e-3
+    hbt = (
+        None
+        if ride is None
+        else max(task.can.heartbeat_timeout_ms, ride_through_heartbeat_ms(task.can.heartbeat_ms, cycle_s, ride))
+    )
+    return options_from_task(
+        task,
+        nodes=ns.nodes,
+        interface=ns.interface,
+        channel=ns.channel,
+        bitrate=ns.bitrate,
+        cycle_s=cycle_s,
+        cycle_flag="--cycle-ms" if ns.cycle_ms is not None else None,
+        log_path=ns.log,
+        report_path=ns.report,
+        realtime=not ns.no_realtime,
+        ride_through_s=ride,
+        heartbeat_timeout_ms=hbt,
+        override=getattr(ns, "override", None),
+    )
+
+
 def check_plan_path(plan: Any, name: str) -> None:
     """The plan's path points and continuity, as ``verify --task`` judges them (exit 1, nothing sent)."""
+    from ..bus.drivelimits import blocking_path_problems
     from ..errors import VerificationError
     from ..planchecks import path_problems
 
-    problems = path_problems(plan.verify())
+    rep = plan.verify()
+    problems = blocking_path_problems(rep, path_problems(rep))
     if problems:
         raise VerificationError(f"{name}: {len(problems)} problem(s): {'; '.join(problems)}")
 
