@@ -44,11 +44,14 @@ def test_task_keys_bad_input(tmp_path, capsys, extra, needle):
 @pytest.mark.parametrize("args,needle", [
     (["--to", "0.5,0.5"], "--to: the task has 4 joints, got 2"),
     (["--to", "0.5,2.0,0,0"], "--to: joint Z = 2 is outside its range"),
-    (["--to", "a,b"], "--to must be comma-separated numbers"),
+    (["--to", "a,b"], "--to: expected comma-separated finite numbers, got 'a,b'"),
+    (["--to", "0.5,,0,0"], "--to: empty item in '0.5,,0,0'"),
+    (["--to", "0.5,1e999,0,0"], "--to: expected comma-separated finite numbers"),
     (["--park"], "--park: "),
     (["--pose", "1,0,0"], "--pose: needs 16 numbers"),
-    (["--to", "0.5,0.5,0,0", "--speed", "0"], "--speed must be a number in (0, 1]"),
-    (["--to", "0.5,0.5,0,0", "--speed", "nan"], "--speed must be a number in (0, 1]"),
+    (["--to", "0.5,0.5,0,0", "--speed", "0"], "--speed: must be in (0, 1], got 0"),
+    (["--to", "0.5,0.5,0,0", "--speed", "nan"], "--speed: must be a finite number in (0, 1], got 'nan'"),
+    (["--to", "0.5,0.5,0,0", "--speed", "1" * 50], "--speed: must be a number in (0, 1], got"),
 ])
 def test_move_flags_bad_input(capsys, args, needle):
     code = _main(["move", str(SHORT), *args, "--interface", "virtual", "--channel", "x"])
@@ -80,7 +83,14 @@ def test_stream_move_speed_bad_input(capsys, tmp_path):
     code = _main(["stream", "p.json", "--task", str(SHORT), "--interface", "virtual", "--channel", "x",
                  "--move-to-start", "--move-speed", "2"])
     err = capsys.readouterr().err
-    assert code == 2 and "--move-speed must be a number in (0, 1]" in err and err.count("\n") == 1, err
+    assert code == 2 and "--move-speed: must be in (0, 1], got 2" in err and err.count("\n") == 1, err
+
+
+@pytest.mark.parametrize("value", ["nan", "0", "5", "1e999", ""])
+def test_jog_deadman_bad_input(capsys, value):
+    code = _main(["jog", str(SHORT), "--interface", "virtual", "--channel", "x", "--deadman-ms", value])
+    err = capsys.readouterr().err
+    assert code == 2 and "--deadman-ms: must be" in err and err.count("\n") == 1, err
 
 
 def test_concat_is_the_move_then_the_job():

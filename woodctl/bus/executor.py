@@ -56,7 +56,19 @@ from .session import BusSession
 from .setpoints import SetpointTable, TableSetpoints, build_table, check_table_size
 from .signals import SignalCatcher
 
-__all__ = ["StreamOptions", "Prepared", "options_from_task", "prepare", "execute", "RunOutcome", "write_report"]
+__all__ = [
+    "StreamOptions",
+    "Prepared",
+    "options_from_task",
+    "prepare",
+    "execute",
+    "RunOutcome",
+    "write_report",
+    "bring_up",
+    "release_drives",
+    "listen_first",
+    "open_session",
+]
 
 
 @dataclass(frozen=True)
@@ -326,7 +338,22 @@ def _info(prep: Prepared) -> dict[str, Any]:
     }
 
 
-def _bring_up(s: BusSession, prep: Prepared, sig: SignalCatcher) -> str:
+def open_session(o: StreamOptions) -> BusSession:
+    """The bus session of these options (not yet entered: ``with open_session(o) as s``)."""
+    return BusSession(
+        o.interface,
+        o.channel,
+        o.bitrate,
+        o.nodes,
+        o.log_path,
+        probes=o.realtime,
+        bus_kwargs=o.bus_kwargs,
+        log_flag=o.log_flag,
+        cycle_ns=round(o.cycle_s * 1e9),
+    )
+
+
+def bring_up(s: BusSession, prep: Prepared, sig: SignalCatcher) -> str:
     """NMT reset, boot-up of every drive, SDO configuration; returns the RPDO struct format."""
     import canopen
 
@@ -364,7 +391,7 @@ def _bring_up(s: BusSession, prep: Prepared, sig: SignalCatcher) -> str:
     return rpdo_fmt
 
 
-def _release_drives(s: BusSession) -> dict[int, str]:
+def release_drives(s: BusSession) -> dict[int, str]:
     """0x1016:1 back to the value bring-up read (0 where it could not): the drives stop watching the
     executor's heartbeat (best effort; drives without 0x1016 are left alone)."""
     notes = getattr(s, "drive_notes", {})
@@ -482,23 +509,12 @@ def execute(
     error: BaseException | None = None
     controls = controls if controls is not None else OperatorControls()
     with SignalCatcher(on_usr1=controls.toggle) as sig:
-        session = BusSession(
-            o.interface,
-            o.channel,
-            o.bitrate,
-            o.nodes,
-            o.log_path,
-            probes=o.realtime,
-            bus_kwargs=o.bus_kwargs,
-            log_flag=o.log_flag,
-            cycle_ns=round(o.cycle_s * 1e9),
-        )
-        with session as s:
+        with open_session(o) as s:
             try:
                 if on_ready is not None:
                     on_ready()
                 info["listened_s"] = listen_first(s, o, sig)  # exit 2 when another master is heard
-                rpdo_fmt = _bring_up(s, prep, sig)
+                rpdo_fmt = bring_up(s, prep, sig)
                 prep = _before_loop(s, prep, sig, rpdo_fmt, info)
                 loop = build_loop(s, prep, sig, rpdo_fmt, controls)
                 res = loop.run(
@@ -510,7 +526,7 @@ def execute(
                     )
                 )
                 faults, exit_reason = res.faults, res.exit_reason
-                info["restored"] = _release_drives(s)
+                info["restored"] = release_drives(s)
             except (BusError, can.CanError, OSError) as exc:
                 if not isinstance(exc, BusError):
                     exc = BusError(f"{o.interface} {o.channel}: bus error during bring-up: {exc}")

@@ -153,34 +153,23 @@ def home(prep: Any, cfg: HomingConfig) -> tuple[HomingResult | None, dict[str, A
     ``error``: what ended the run before homing could (bring-up: BusError, exit 4; Interrupted: 130); the
     report then has it as ``error``.
     """
-    from .executor import _bring_up, _release_drives
+    from .executor import bring_up, listen_first, open_session, release_drives
 
     o = prep.options
     t_wall = time.time()
     result: HomingResult | None = None
     error: BaseException | None = None
-    with SignalCatcher() as sig:
-        session = BusSession(
-            o.interface,
-            o.channel,
-            o.bitrate,
-            o.nodes,
-            o.log_path,
-            probes=o.realtime,
-            bus_kwargs=o.bus_kwargs,
-            log_flag=o.log_flag,
-            cycle_ns=round(o.cycle_s * 1e9),
-        )
-        with session as s:
-            try:
-                rpdo_fmt = _bring_up(s, prep, sig)
-                result = run_homing(s, o, prep.timeouts, cfg, sig, rpdo_fmt)
-                _release_drives(s)
-            except (BusError, can.CanError, OSError) as exc:
-                error = exc if isinstance(exc, BusError) else BusError(f"{o.interface} {o.channel}: {exc}")
-            except Interrupted as exc:
-                error = exc
-            threads = {str(t.native_id): t.name for t in threading.enumerate()}
+    with SignalCatcher() as sig, open_session(o) as s:
+        try:
+            listen_first(s, o, sig)  # another master on the bus: exit 2, nothing sent (woodctl.bus.listen)
+            rpdo_fmt = bring_up(s, prep, sig)
+            result = run_homing(s, o, prep.timeouts, cfg, sig, rpdo_fmt)
+            release_drives(s)
+        except (BusError, can.CanError, OSError) as exc:
+            error = exc if isinstance(exc, BusError) else BusError(f"{o.interface} {o.channel}: {exc}")
+        except Interrupted as exc:
+            error = exc
+        threads = {str(t.native_id): t.name for t in threading.enumerate()}
     objects = objects_for(o.axes, cfg)
     report: dict[str, Any] = {
         "format": "woodctl.home/1",

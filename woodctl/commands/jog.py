@@ -17,9 +17,9 @@ import sys
 import threading
 import time
 from dataclasses import replace
-from pathlib import Path
 from typing import Any
 
+from ..numbers import number_type
 from . import move as _move
 from . import stream as _stream
 
@@ -35,7 +35,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--speed", type=_move._speed, default=0.25, metavar="S", help="jog speed and acceleration: S x v_max, a_max"
     )
-    p.add_argument("--deadman-ms", type=float, default=150.0, metavar="MS", help="deadman time, ms (default 150)")
+    p.add_argument(
+        "--deadman-ms",
+        type=number_type("--deadman-ms", 10.0, 2000.0, unit="ms"),
+        default=150.0,
+        metavar="MS",
+        help="deadman time, ms in [10, 2000] (default 150)",
+    )
     p.add_argument("--script", default=None, metavar="FILE", help="commands from FILE ('-': stdin) instead of keys")
     p.add_argument("--bitrate", type=_stream._bitrate, default=None, help="bus bit rate for the load check (0: none)")
     p.add_argument("--nodes", type=_stream._nodes, default=None, help="node id per joint (default: the task's)")
@@ -136,6 +142,7 @@ def _feeder(holder: dict, commands: list[tuple[str, float, float]] | None, stop:
 
 def run(ns: argparse.Namespace) -> int:
     """Entry point of ``woodctl jog``."""
+    from .._input import read_capped
     from ..bus.executor import execute
     from ..errors import UsageError
     from ..task import load_task
@@ -148,7 +155,10 @@ def run(ns: argparse.Namespace) -> int:
     if ns.script is not None or not sys.stdin.isatty():
         name = ns.script if ns.script not in (None, "-") else "<stdin>"
         try:
-            text = sys.stdin.read() if name == "<stdin>" else Path(ns.script).read_text(encoding="utf-8")
+            if name == "<stdin>":
+                text = sys.stdin.read()
+            else:  # a regular file, capped (a FIFO or device is refused before it is opened: no hang)
+                text = read_capped(ns.script, 1 << 20, "jog script (--script)").decode("utf-8", errors="replace")
         except OSError as exc:
             raise UsageError(f"--script: cannot read {ns.script}: {exc.strerror}") from None
         commands = parse_script(text, task.n_joints, name)

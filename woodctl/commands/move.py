@@ -14,7 +14,6 @@ enabled).
 from __future__ import annotations
 
 import argparse
-import math
 import sys
 from typing import Any
 
@@ -28,23 +27,21 @@ DEFAULT_SPEED = 0.25
 
 
 def _speed(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"--speed must be a number in (0, 1], got {text!r}") from None
-    if not math.isfinite(v) or not 0.0 < v <= 1.0:
-        raise argparse.ArgumentTypeError(f"--speed must be a number in (0, 1], got {text!r}")
-    return v
+    """``--speed``: a share of the limits in (0, 1] (woodctl.numbers)."""
+    from ..numbers import number_type
+
+    return number_type("--speed", 0.0, 1.0, lo_open=True)(text)
 
 
 def _numbers(text: str, flag: str) -> list[float]:
+    """Comma-separated finite numbers (woodctl.numbers: an empty item is bad input)."""
+    from ..errors import UsageError
+    from ..numbers import parse_numbers
+
     try:
-        vals = [float(x) for x in text.split(",")]
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{flag} must be comma-separated numbers, got {text!r}") from None
-    if not vals or not all(math.isfinite(v) for v in vals):
-        raise argparse.ArgumentTypeError(f"{flag} must be finite numbers, got {text!r}")
-    return vals
+        return parse_numbers(text, flag)
+    except UsageError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:

@@ -32,13 +32,10 @@ def _cycle_ms(text: str) -> float:
 
 
 def _ride_ms(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"--ride-through-ms must be a number of milliseconds, got {text!r}") from None
-    if not math.isfinite(v) or not 0 < v <= 10_000:
-        raise argparse.ArgumentTypeError(f"--ride-through-ms must be in (0, 10000] ms, got {text!r}")
-    return v
+    """``--ride-through-ms``: in (0, 10000] ms (woodctl.numbers)."""
+    from ..numbers import number_type
+
+    return number_type("--ride-through-ms", 0.0, 10_000.0, lo_open=True, unit="ms")(text)
 
 
 def _override(text: str) -> float:
@@ -91,14 +88,10 @@ def run_with_controls(prep: Any, replan: Any = None) -> Any:
 
 
 def _move_speed(text: str) -> float:
-    """``--move-speed``: a share of the limits in (0, 1]."""
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"--move-speed must be a number in (0, 1], got {text!r}") from None
-    if not math.isfinite(v) or not 0.0 < v <= 1.0:
-        raise argparse.ArgumentTypeError(f"--move-speed must be a number in (0, 1], got {text!r}")
-    return v
+    """``--move-speed``: a share of the limits in (0, 1] (woodctl.numbers)."""
+    from ..numbers import number_type
+
+    return number_type("--move-speed", 0.0, 1.0, lo_open=True)(text)
 
 
 def _bitrate(text: str) -> int:
