@@ -25,7 +25,7 @@ import pytest
 
 from _rig import (FREEZE_S, HAS_VCAN, HIL_DATA, PAPER_TASK, PY, ROOT, SHORT_TASK, SHORT_TIMES,  # noqa: F401
                   SIM_READY_TIMEOUT_S, VM, VM_CYCLE_MS, Rig, assert_controlled_stop, assert_log_complete, cycle_s,
-                  drives_silence, fifo_permitted, full_plan, localcan_param, not_realtime_threads, paper_task,
+                  drives_silence, vm_silence_excuse, fifo_permitted, full_plan, localcan_param, not_realtime_threads, paper_task,
                   read_log, realtime_thread, rig, rig_heartbeat_timeout_ms, rig_timeouts, short_plan, short_task,
                   sim_factor, socketcan_param, start_drives_process, steal_ms, wait_until_cycling)
 from woodctl.bus.hostwatch import DEADLINE_PHASE_NS

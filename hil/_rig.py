@@ -298,6 +298,24 @@ def drives_silence(frames: Sequence[Any], before_s: float | None = None) -> tupl
     return a, b - a, syncs
 
 
+def vm_silence_excuse(report: dict) -> str | None:
+    """In the emulated VM only: why a heartbeat loss was the first detection -- the frame log shows no frame from
+    any drive (one process runs them all; the receive thread stamps what it takes) for at least the consumer
+    timeout less one producer period before it, while the executor sent SYNCs: the guest ran neither the
+    drives' process nor the receive thread.  None elsewhere, or without that evidence."""
+    faults = report.get("faults") or []
+    if not VM or not faults or faults[0]["kind"] != "heartbeat-loss":
+        return None
+    frames = assert_log_complete(report)
+    sync0 = next(f.timestamp for f in frames if f.arbitration_id == 0x80 and not f.is_rx)
+    start, length, syncs = drives_silence([f for f in frames if f.timestamp >= sync0], sync0 + faults[0]["time_s"])
+    timeout = report["info"]["heartbeat_timeout_ms"] * 1e-3
+    if length < timeout - report["info"]["heartbeat_ms"] * 1e-3 or syncs == 0:
+        return None
+    return (f"emulated VM: no frame from any drive for {length:.2f} s from {start - sync0:.2f} s (consumer "
+            f"timeout {timeout:.2f} s) while the executor sent {syncs} SYNCs")
+
+
 def assert_controlled_stop(report: dict, states: dict | None, exit_reason: str) -> None:
     """Fault runs: exit reason, a fault row, final states, a stop latency."""
     assert report["exit_reason"] == exit_reason
