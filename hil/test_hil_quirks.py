@@ -23,7 +23,7 @@ import can
 import numpy as np
 import pytest
 
-from _hil import Rig, SIM_READY_TIMEOUT_S, VM, cycle_s, sim_factor, socketcan_param
+from _hil import Rig, SIM_READY_TIMEOUT_S, VM, cycle_s, sim_factor, socketcan_param, vm_silence_excuse
 
 from woodctl.bus.logorder import order_problems
 from woodctl.errors import BusError, TaskError
@@ -78,6 +78,8 @@ def _host_excuse(r) -> None:
     probes (its attribution in the fault detail, at least half the fault's window): an expected failure
     naming the figures (docs/design.md: an expected failure carries evidence), never a pass."""
     faults = r["faults"]
+    if why := vm_silence_excuse(r):  # the emulated VM only: the log shows every drive silent (_rig)
+        pytest.xfail(f"first detection {faults[0]['kind']}: {why}")
     seen = any("host freeze" in f["detail"] for f in faults)  # attributed by the executor's freeze probes
     if faults and seen and {f["kind"] for f in faults} <= _HOST_KINDS:
         pytest.xfail(f"host froze: {faults[0]['detail']}; host_freezes {r['host_freezes'][:3]}; "
