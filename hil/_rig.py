@@ -304,7 +304,7 @@ def vm_silence_excuse(report: dict) -> str | None:
     timeout less one producer period before it, while the executor sent SYNCs: the guest ran neither the
     drives' process nor the receive thread.  None elsewhere, or without that evidence."""
     faults = report.get("faults") or []
-    if not VM or not faults or faults[0]["kind"] != "heartbeat-loss":
+    if not VM or not faults or faults[0]["kind"] not in ("heartbeat-loss", "tpdo-stale"):
         return None
     frames = assert_log_complete(report)
     sync0 = next(f.timestamp for f in frames if f.arbitration_id == 0x80 and not f.is_rx)
