@@ -49,17 +49,19 @@ def main() -> int:
             verdict = "pass"
         except pytest.xfail.Exception as e:
             verdict = "xfail (" + str(e).split(":")[0] + ")"
-        except AssertionError:
+        except AssertionError as e:
             verdict = "FAIL"
+            print(f"  FAIL: {str(e).splitlines()[0][:600]}", flush=True)
         decisions[verdict] += 1
         r = out.report
         cpu = r["info"]["realtime"]["affinity"][0]
         t0 = out.loop.t0_ns
         t1 = t0 + round((r["cycles"] + r["missed_cycles"]) * cyc * 1e9)
         ev = events(out.loop, 0.5 * cyc * 1e9)
-        hit = sum(1 for d, w in ev if ctl.overlap_ms(cpu, d, w) > 0.0)
+        cyc_ns = round(cyc * 1e9)
+        hit = sum(1 for d, w in ev if ctl.evidence(cpu, d, w, cyc_ns))
         starts = (rng.randint(t0, t1) for _ in ev)
-        rnd_hit = sum(1 for (d, w), x in zip(ev, starts, strict=True) if ctl.overlap_ms(cpu, x, x + w - d) > 0.0)
+        rnd_hit = sum(1 for (d, w), x in zip(ev, starts, strict=True) if ctl.evidence(cpu, x, x + w - d, cyc_ns))
         causes = Counter(s.cause for s in out.loop.stalls)
         figures = judge(out.loop, ctl, cpu, r["lateness_us"]["p99"], T.LATENESS_P99_US)[2]
         print(

@@ -73,14 +73,25 @@ class ControlLoop:
         """Largest record (ms) of the probe on ``cpu`` whose [deadline, wake-up] overlaps [a_ns, b_ns]; 0: none."""
         return max((p.late_ms(a_ns, b_ns) for p in self.probes if p.cpu == cpu), default=0.0)
 
+    def slowed(self, cpu: int | None, a_ns: int, b_ns: int) -> float:
+        """Largest slowing (x its fastest) of a work sample of the probe on ``cpu`` within [a_ns, b_ns]; 0: none."""
+        return max((p.slow_factor(a_ns, b_ns) for p in self.probes if p.cpu == cpu), default=0.0)
+
+    def evidence(self, cpu: int | None, deadline_ns: int, wake_ns: int, cycle_ns: int) -> bool:
+        """The rule's evidence for the event [deadline, wake-up] (see the module docstring)."""
+        return (self.overlap_ms(cpu, deadline_ns, wake_ns) > 0.0
+                or self.slowed(cpu, deadline_ns - cycle_ns, wake_ns) > 0.0)
+
     def on(self, cpu: int | None) -> bool:
         return any(p.cpu == cpu for p in self.probes)
 
     def describe(self, cpu: int | None = None) -> str:
         recs = [late for p in self.probes if cpu is None or p.cpu == cpu for _t, late in p.stalls]
+        slow = [work / base for p in self.probes if cpu is None or p.cpu == cpu for _w, work, base in p.slowed]
         where = "all CPUs" if cpu is None else f"CPU {cpu}"
         return (f"control probe (SCHED_FIFO 99, {where}): {len(recs)} wake-ups >= {WITHHELD_MS:g} ms late, "
-                f"largest {max(recs, default=0) / 1e6:.2f} ms")
+                f"largest {max(recs, default=0) / 1e6:.2f} ms; {len(slow)} work samples slowed, "
+                f"largest {max(slow, default=0):.0f} x")
 
 
 def cycle_deadlines(loop: Any) -> tuple[Any, Any]:
@@ -111,7 +122,7 @@ def _attribution(loop: Any, ctl: ControlLoop, cpu: int | None) -> str:
     for st in loop.stalls:
         wake = loop.t0_ns + round(st.time_s * 1e9)
         n = max(1, round(st.ms * 1e6) // cyc)
-        seen = ctl.overlap_ms(cpu, wake - round(st.ms * 1e6), wake) > 0.0
+        seen = ctl.evidence(cpu, wake - round(st.ms * 1e6), wake, cyc)
         host += n if st.cause == "host" else 0
         own += 0 if st.cause == "host" else n
         agree += n if seen == (st.cause == "host") else 0
@@ -122,21 +133,32 @@ def _attribution(loop: Any, ctl: ControlLoop, cpu: int | None) -> str:
             f"probe agrees on {agree}")
 
 
+def _cpu_before(loop: Any, deadline_ns: int) -> str:
+    """The loop's CPU time in the last cycle woken before ``deadline_ns`` (an overrun shows there)."""
+    import numpy as np
+    if loop.cpu_ns is None or not len(loop.cpu_ns):
+        return ""
+    _dl, wake = cycle_deadlines(loop)
+    k = int(np.searchsorted(wake, deadline_ns)) - 1
+    return f", the cycle before {loop.cpu_ns[k] / 1e6:.2f} ms CPU" if 0 <= k < len(loop.cpu_ns) else ""
+
+
 def judge(loop: Any, ctl: ControlLoop, cpu: int | None, p99_us: float, p99_limit_us: float) -> tuple[list, list, str]:
     """The one rule: (unmet requirements without evidence, unmet with evidence, the figures)."""
     cyc = round(loop.cycle_s * 1e9)
     bound = LATE_BOUND * cyc
     ev = events(loop, bound)
-    bare = [(d, w) for d, w in ev if ctl.overlap_ms(cpu, d, w) <= 0.0]
+    bare = [(d, w) for d, w in ev if not ctl.evidence(cpu, d, w, cyc)]
     unexcused, excused = [], []
     if ev:
-        t = ", ".join(f"{(d - loop.t0_ns) / 1e9:.4f} s (+{(w - d) / 1e6:.2f} ms)" for d, w in bare[:4])
+        t = ", ".join(f"{(d - loop.t0_ns) / 1e9:.4f} s (+{(w - d) / 1e6:.2f} ms{_cpu_before(loop, d)})"
+                      for d, w in bare[:4])
         what = (f"{len(loop.skipped)} missed deadlines / cycles > {LATE_BOUND:g} cycle late: {len(ev)} events, "
-                f"{len(ev) - len(bare)} overlap a control-probe record on CPU {cpu}")
+                f"{len(ev) - len(bare)} with a control-probe record on CPU {cpu}")
         (unexcused if bare else excused).append(what + (f"; {len(bare)} do not, e.g. at {t}" if bare else ""))
     if p99_us > p99_limit_us:
         slow = events(loop, p99_limit_us * 1e3)
-        alone = sum(1 for d, w in slow if ctl.overlap_ms(cpu, d, w) <= 0.0)
+        alone = sum(1 for d, w in slow if not ctl.evidence(cpu, d, w, cyc))
         n = len(loop.lateness_ns)
         what = (f"p99 {p99_us:.1f} us > {p99_limit_us:g} us: {alone} of the {len(slow)} cycles over it overlap no "
                 f"control-probe record ({100 * alone / max(1, n):.2f} % of {n}; the p99 allows 1 %)")

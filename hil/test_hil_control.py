@@ -8,7 +8,7 @@ the probes recorded nothing.
 
 Self-test: the short plan at 1 ms and 2 ms beside a hog that takes the loop's CPU in bursts (1.3 ms every
 20 ms: host stalls all through the window; the loop runs on the last CPU of the affinity).  With the real
-loop the rule passes (or excuses with per-deadline evidence); with the test-only hook ``WOODCTL_TEST_LOOP_STALL=3:100`` (the loop sleeps 3 ms every 100 cycles)
+loop the rule passes (or excuses with per-deadline evidence); with the test-only hook ``WOODCTL_TEST_LOOP_STALL=3:97`` (the loop sleeps 3 ms every 97 cycles)
 it must fail.  ``test_timing_beside_a_hog`` is the rule as the timing tests apply it: run with that variable
 set, it fails.
 """
@@ -112,11 +112,15 @@ def test_a_cycle_later_than_half_a_cycle_is_an_event():
                                       (t0 + 6 * cyc, t0 + 6 * cyc + 600_000)]
 
 
-def _pipe_control(t0: int, cyc: int, at: list[int], cpu: int = 1) -> ControlLoop:
+def _pipe_control(t0: int, cyc: int, at: list[int], cpu: int = 1, slowed: tuple[int, ...] = ()) -> ControlLoop:
+    """Late wake-ups (0.3 ms) 50 us after the deadlines ``at``; slowed work samples (0.4 ms against a fastest
+    of 20 us) 0.5 cycle after the deadlines ``slowed``, woken on time."""
     r, w = os.pipe()
-    os.write(w, b"".join(struct.pack("<qq", t0 + k * cyc + 50_000, 300_000) for k in at))
+    recs = [struct.pack("<qqqq", t0 + k * cyc + 50_000, 300_000, 20_000, 20_000) for k in at]
+    recs += [struct.pack("<qqqq", t0 + k * cyc + cyc // 2, 10_000, 400_000, 20_000) for k in slowed]
+    os.write(w, b"".join(recs))
     os.close(w)
-    probe = FreezeProbe(cpu, None, r)     # records read from a pipe, as from a probe's process
+    probe = FreezeProbe(cpu, None, r, record_ns=250_000)     # records read from a pipe, as from a probe's process
     probe.poll()
     os.close(r)
     ctl = ControlLoop()
@@ -137,6 +141,20 @@ def test_p99_counts_the_late_cycles_no_probe_record_overlaps():
     assert not judge(res, _pipe_control(t0, cyc, [50]), 1, 200.0, 100.0)[0]
     assert judge(res, _pipe_control(t0, cyc, []), 1, 200.0, 100.0)[0]
     assert judge(res, _pipe_control(t0, cyc, [50, 100]), 0, 200.0, 100.0)[0]      # no probe on the loop's CPU
+
+
+def test_a_slowed_cpu_excuses_the_deadline_after_the_cycle_it_slowed():
+    """A deadline missed by 2.3 ms after a cycle whose CPU the host slowed (the probe's work 20 x its fastest,
+    woken on time, half a cycle before the deadline): excused.  The same sample two cycles earlier: not, nor a
+    sample on another CPU."""
+    t0, cyc = 5_000_000_000, 1_000_000
+    res = _run(t0, cyc, [0] * 200, [(t0 + 50 * cyc, 2_300_000)])
+    ctl = _pipe_control(t0, cyc, [], slowed=(49,))
+    unexcused, excused, figures = judge(res, ctl, 1, 5.0, 100.0)
+    assert not unexcused and "1 with a control-probe record" in excused[0], (unexcused, excused)
+    assert "1 work samples slowed, largest 20 x" in figures, figures
+    assert judge(res, _pipe_control(t0, cyc, [], slowed=(47,)), 1, 5.0, 100.0)[0]
+    assert judge(res, _pipe_control(t0, cyc, [], cpu=0, slowed=(49,)), 1, 5.0, 100.0)[0]
 
 
 def test_the_executors_attribution_is_set_beside_the_evidence():
@@ -205,12 +223,21 @@ def test_timing_beside_a_hog(short_plan, short_task, tmp_path, ms):
 
 @pytest.mark.parametrize("ms", _MS)
 def test_the_rule_fails_a_loop_that_stalls_itself(short_plan, short_task, tmp_path, monkeypatch, ms):
-    """The loop sleeping 3 ms every 100 cycles (test-only hook) beside the hog: the rule must fail the run,
-    naming deadlines that overlap no probe record, although the host stalled the CPUs all through the window."""
-    monkeypatch.setenv(TEST_STALL_ENV, "3:100")
+    """The loop sleeping 3 ms every 97 cycles (test-only hook) beside the hog: the rule must fail the run,
+    naming deadlines that overlap no probe record, although the host stalled the CPUs all through the window.
+
+    97 cycles, not 100: 100 cycles are 5 or 10 hog periods, so every self-stall met the hog at one phase, and
+    where that phase overlapped a burst the rule excused them all (seen in CI: 226 of 226 events excused)."""
+    every = 97
+    monkeypatch.setenv(TEST_STALL_ENV, f"3:{every}")
     out, ctl, cpu, line = _beside_a_hog(short_plan, short_task, tmp_path, ms * 1e-3)
     cyc_ns = round(ms * 1e6)
-    assert len(events(out.loop, 0.5 * cyc_ns)) >= out.report["cycles"] // 100 - 1, line  # the hook stalled the loop
-    with pytest.raises(AssertionError, match="no host stall at those deadlines") as e:
-        assert_timing(out.loop, ctl, cpu, out.report["lateness_us"]["p99"], 100.0, line)
-    print(f"\n  {line} | the rule: {str(e.value)[:300]}")
+    deadline, wake = cycle_deadlines(out.loop)
+    starts = [int(wake[k - 1]) for k in range(every, deadline.size, every)]
+    ev = [d for d, _ in events(out.loop, 0.5 * cyc_ns)]
+    hit = sum(any(s < d <= s + 3_500_000 for d in ev) for s in starts)
+    assert starts and hit >= 0.9 * len(starts), f"the hook stalled {hit} of {len(starts)} times | {line}"
+    unexcused, _, figures = judge(out.loop, ctl, cpu, out.report["lateness_us"]["p99"], 100.0)
+    assert unexcused, f"the rule excused a loop that stalls itself {len(starts)} times: {figures} | {line}"
+    assert "overlap no control-probe record" in unexcused[0] or "do not" in unexcused[0], unexcused
+    print(f"\n  {line} | the rule: {'; '.join(unexcused)[:300]}")

@@ -32,7 +32,8 @@ def test_probe_records_kept_and_filtered_by_lateness():
 
     code = (
         "import struct, sys\n"
-        "sys.stdout.buffer.write(b''.join(struct.pack('<qq', k * 1_000_000, k * 100_000) for k in range(1, 11)))\n"
+        "sys.stdout.buffer.write(b''.join(struct.pack('<qqqq', k * 1_000_000, k * 100_000, 9_000, 9_000)"
+        " for k in range(1, 11)))\n"
     )
     proc = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE)
     assert proc.stdout is not None
@@ -46,3 +47,47 @@ def test_probe_records_kept_and_filtered_by_lateness():
     assert probe.late_ms(7_000_000, 9_000_000) == 0.9
     assert probe.late_ms(7_000_000, 9_000_000, min_ns=950_000) == 0.0
     assert probe.late_ms(0, 20_000_000, min_ns=950_000) == 1.0
+
+
+def test_slowed_work_samples_are_kept_apart_from_late_wake_ups():
+    """Records of a probe with ``record_ns`` 0.25 ms: a late wake-up, a slowed sample woken on time, one both, a
+    late wake-up whose work took 1.5 x (not slowed).  ``slow_factor`` finds a sample by its [wake-up, + work]."""
+    import os
+    import struct
+
+    from woodctl.bus.hostwatch import FreezeProbe
+
+    r, w = os.pipe()
+    recs = [
+        (1_000_000, 300_000, 20_000, 20_000),  # late, work normal
+        (2_000_000, 10_000, 400_000, 20_000),  # on time, work 20 x
+        (3_000_000, 600_000, 200_000, 20_000),  # late and 10 x
+        (4_000_000, 260_000, 30_000, 20_000),  # late, 1.5 x
+    ]
+    os.write(w, b"".join(struct.pack("<qqqq", *x) for x in recs))
+    os.close(w)
+    probe = FreezeProbe(1, None, r, record_ns=250_000)
+    probe.poll()
+    os.close(r)
+    assert probe.stalls == [(1_000_000, 300_000), (3_000_000, 600_000), (4_000_000, 260_000)]
+    assert probe.slowed == [(2_010_000, 400_000, 20_000), (3_600_000, 200_000, 20_000)]
+    assert probe.slow_factor(2_300_000, 2_500_000) == 20.0
+    assert probe.slow_factor(2_300_000, 3_700_000) == 20.0  # [2.01, 2.41] and [3.6, 3.8] ms: the larger
+    assert probe.slow_factor(3_700_000, 3_900_000) == 10.0
+    assert probe.slow_factor(2_500_000, 3_500_000) == 0.0
+    assert probe.slow_factor(0, 1_900_000) == 0.0
+
+
+def test_is_slowed_needs_the_factor_and_the_margin():
+    from woodctl.bus.hostwatch import SLOW_FACTOR, SLOW_MIN_NS, is_slowed
+
+    assert is_slowed(400_000, 20_000)
+    assert not is_slowed(int(SLOW_FACTOR * 20_000) - 1, 20_000)  # under the factor
+    assert not is_slowed(int(SLOW_FACTOR * 5_000), 5_000)  # 5 x of 5 us: under the margin
+    assert is_slowed(5_000 + SLOW_MIN_NS, 5_000)
+    assert not is_slowed(400_000, 0)  # no fastest sample yet
+
+
+def test_a_stall_the_host_slowed_says_so():
+    text = Stall(2.0, 2.3, cause="host", slowed=18.4).describe()
+    assert text.startswith("host slowed its CPU: 2.3 ms late") and "18 x its fastest" in text

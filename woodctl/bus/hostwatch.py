@@ -6,12 +6,18 @@ fault of its own.  The executor starts one *freeze probe* per CPU: a
 separate process (no shared GIL) pinned to that CPU at the highest
 SCHED_FIFO priority, sleeping 1 ms at a time and reporting every wake-up at
 least 0.5 ms late through a pipe; only the host (or the kernel) can delay it.
+On every wake-up the probe also times a fixed piece of work (``PROBE_WORK_ITERS``
+iterations of a Python loop) and reports it when it took ``SLOW_FACTOR`` times
+the fastest so far: a host can also *slow* a virtual CPU for milliseconds
+while its timers fire on time (measured: docs/results.md, "A slowed CPU"),
+and only this sample shows it.
 A missed deadline of the loop is ``host`` when the probe on the loop's own
-CPU was late at the same time (that CPU did not run), ``cpu`` when the
+CPU was late at the same time (that CPU did not run) or its work was slowed
+during the cycle before the deadline, ``cpu`` when the
 loop's thread waited in the run queue (another task of its priority ran),
 ``own`` otherwise (:meth:`HostWatch.attribute`; docs/executor.md).  Without SCHED_FIFO no probe
 runs and only the steal time of /proc/stat attributes.
-``python -m woodctl.bus.hostwatch CPU [PERIOD_NS PHASE_NS RECORD_NS]`` is the probe (standard library only).
+``python -m woodctl.bus.hostwatch CPU [PERIOD_NS PHASE_NS RECORD_NS WORK_ITERS]`` is the probe (standard library only).
 """
 
 from __future__ import annotations
@@ -43,9 +49,16 @@ PROBE_PERIOD_NS = 1_000_000
 PROBE_RECORD_NS = 500_000
 #: attribute an event this long after it (the probes have reported by then), ns
 ATTRIBUTE_AFTER_NS = 5_000_000
-_REC = struct.Struct("<qq")  # deadline ns, lateness ns (CLOCK_MONOTONIC = perf_counter_ns)
-_READY = _REC.pack(0, 0)
-_FAILED = _REC.pack(-1, 0)
+#: iterations of the probe's fixed work per wake-up (about 10-20 us of CPU on this host: 1-2 % of a CPU at 1 kHz)
+PROBE_WORK_ITERS = 100
+#: a work sample this many times the fastest one is a slowed CPU ...
+SLOW_FACTOR = 3.0
+#: ... and at least this much longer than the fastest (ns): a few us of cache misses are not a host slowing it
+SLOW_MIN_NS = 30_000
+#: a record: deadline ns, lateness ns, work ns, fastest work so far ns (CLOCK_MONOTONIC = perf_counter_ns)
+_REC = struct.Struct("<qqqq")
+_READY = _REC.pack(0, 0, 0, 0)
+_FAILED = _REC.pack(-1, 0, 0, 0)
 
 
 #: The loop's deadlines sit this far after the grid k x cycle of CLOCK_MONOTONIC: the kernel's scheduler tick
@@ -69,9 +82,27 @@ def grid_time(now_ns: int, period_ns: int, phase_ns: int = 0) -> int:
     return ((now_ns - phase_ns) // period_ns + 1) * period_ns + phase_ns
 
 
-def probe_main(cpu: int, period_ns: int = PROBE_PERIOD_NS, phase_ns: int = 0, record_ns: int = PROBE_RECORD_NS) -> None:
+def _work(n: int) -> int:
+    s = 0
+    for i in range(n):
+        s += i
+    return s
+
+
+def is_slowed(work_ns: int, base_ns: int) -> bool:
+    """True when a work sample of ``work_ns`` shows a slowed CPU against the fastest, ``base_ns``."""
+    return base_ns > 0 and work_ns >= SLOW_FACTOR * base_ns and work_ns - base_ns >= SLOW_MIN_NS
+
+
+def probe_main(
+    cpu: int,
+    period_ns: int = PROBE_PERIOD_NS,
+    phase_ns: int = 0,
+    record_ns: int = PROBE_RECORD_NS,
+    work_iters: int = PROBE_WORK_ITERS,
+) -> None:
     """The probe process: wake on the grid ``k * period + phase`` on ``cpu``; report on stdout every wake-up
-    at least ``record_ns`` late.
+    at least ``record_ns`` late and every wake-up whose fixed work (``work_iters``) was slowed (:func:`is_slowed`).
 
     The executor's loop keeps its deadlines on the grid ``k * cycle``; its probes wake half a cycle later,
     when the loop sleeps, so that a probe never delays a deadline.
@@ -87,15 +118,19 @@ def probe_main(cpu: int, period_ns: int = PROBE_PERIOD_NS, phase_ns: int = 0, re
     os.write(out, _READY)
     perf, sleep, pack = time.perf_counter_ns, time.sleep, _REC.pack
     t = grid_time(perf(), period_ns, phase_ns)
+    base = 1 << 62
     while True:
         rem = t - perf()
         if rem > 0:
             sleep(rem * 1e-9)
         now = perf()
         late = now - t
-        if late >= record_ns:
+        _work(work_iters)
+        work = perf() - now
+        base = min(base, work)
+        if late >= record_ns or is_slowed(work, base):
             try:
-                os.write(out, pack(t, late))
+                os.write(out, pack(t, late, work, base))
             except BlockingIOError:
                 pass  # the executor stopped reading: drop
             except OSError:
@@ -104,15 +139,27 @@ def probe_main(cpu: int, period_ns: int = PROBE_PERIOD_NS, phase_ns: int = 0, re
 
 
 class FreezeProbe:
-    """One probe process on ``cpu``; :meth:`poll` collects its late wake-ups (deadline_ns, late_ns)."""
+    """One probe process on ``cpu``; :meth:`poll` collects its late wake-ups (``stalls``: deadline_ns, late_ns)
+    and its slowed work samples (``slowed``: wake-up ns, work ns, fastest work ns)."""
 
-    def __init__(self, cpu: int, proc: subprocess.Popen, fd: int, keep: int = 4096):
+    def __init__(
+        self,
+        cpu: int,
+        proc: subprocess.Popen,
+        fd: int,
+        keep: int = 4096,
+        period_ns: int = PROBE_PERIOD_NS,
+        record_ns: int = PROBE_RECORD_NS,
+    ):
         self.cpu = cpu
+        self.record_ns = record_ns
         self.keep = keep
+        self.period_ns = period_ns
         self.proc = proc
         self.fd = fd
         os.set_blocking(self.fd, False)
         self.stalls: list[tuple[int, int]] = []
+        self.slowed: list[tuple[int, int, int]] = []
         self._buf = b""
 
     @classmethod
@@ -128,7 +175,7 @@ class FreezeProbe:
         """Start a probe on ``cpu`` waking on ``k * period_ns + phase_ns`` and reporting wake-ups at least
         ``record_ns`` late; :meth:`poll` keeps the last ``keep`` of them (about half when more come).  None when
         SCHED_FIFO or the CPU is refused (or it does not start)."""
-        args = [str(cpu), str(period_ns), str(phase_ns), str(record_ns)]
+        args = [str(cpu), str(period_ns), str(phase_ns), str(record_ns), str(PROBE_WORK_ITERS)]
         try:
             proc = subprocess.Popen(
                 [sys.executable, "-m", "woodctl.bus.hostwatch", *args],
@@ -146,7 +193,7 @@ class FreezeProbe:
             proc.kill()
             proc.wait()
             return None
-        return cls(cpu, proc, fd, keep)
+        return cls(cpu, proc, fd, keep, period_ns, record_ns)
 
     def poll(self) -> None:
         """Read every record waiting in the pipe (non-blocking)."""
@@ -161,10 +208,16 @@ class FreezeProbe:
                 return
             data = self._buf + chunk
             n = len(data) // _REC.size * _REC.size
-            self.stalls.extend(_REC.iter_unpack(data[:n]))
+            for t, late, work, base in _REC.iter_unpack(data[:n]):
+                slow = is_slowed(work, base)
+                if late >= self.record_ns or not slow:
+                    self.stalls.append((t, late))
+                if slow:
+                    self.slowed.append((t + late, work, base))
             self._buf = data[n:]
-            if len(self.stalls) > self.keep:
-                del self.stalls[: -(self.keep // 2)]
+            for recs in (self.stalls, self.slowed):
+                if len(recs) > self.keep:
+                    del recs[: -(self.keep // 2)]
 
     def late_ms(self, a_ns: int, b_ns: int, min_ns: int = 0) -> float:
         """Largest probe stall (ms) of at least ``min_ns`` whose interval [deadline, deadline + late] overlaps
@@ -174,6 +227,15 @@ class FreezeProbe:
             if t <= b_ns and t + late >= a_ns and late > worst and late >= min_ns:
                 worst = late
         return worst / 1e6
+
+    def slow_factor(self, a_ns: int, b_ns: int) -> float:
+        """Largest slowing (work / fastest work) of a slowed sample whose [wake-up, + work] overlaps [a_ns, b_ns];
+        0 when none."""
+        worst = 0.0
+        for w, work, base in self.slowed:
+            if w <= b_ns and w + work >= a_ns:
+                worst = max(worst, work / base)
+        return worst
 
     def close(self) -> None:
         """Stop the probe process."""
@@ -220,9 +282,15 @@ class Stall:
     steal_ms: float = 0.0  # steal time of the loop's CPU around it (10 ms resolution)
     probe_ms: float = 0.0  # the loop CPU's probe stall overlapping it
     wait_ms: float = 0.0  # the loop thread's run-queue wait around it (its CPU ran something else)
+    slowed: float = 0.0  # the loop CPU's probe work took this many times its fastest in the cycle before (0: not)
 
     def describe(self) -> str:
         """``host freeze of 120 ms (2 CPUs, steal 0 ms)`` or ``stall in this process ...``."""
+        if self.cause == "host" and self.slowed > 0.0 and self.probe_ms < 0.5 * self.ms:
+            return (
+                f"host slowed its CPU: {self.ms:.1f} ms late, the freeze probe's fixed work took {self.slowed:.0f} x "
+                f"its fastest meanwhile (steal {self.steal_ms:.0f} ms)"
+            )
         if self.cause == "host":
             return (
                 f"host freeze of {self.ms:.0f} ms ({self.cpus} CPU{'s' if self.cpus != 1 else ''} stalled, "
@@ -312,8 +380,11 @@ class HostWatch:
         late = {p.cpu: p.late_ms(dl, wake) for p in self.probes}
         st.cpus = sum(1 for v in late.values() if v >= half)
         st.probe_ms = late.get(cpu, 0.0) if cpu is not None else 0.0
+        # the cycle before the deadline ran slow when the probe's work was slowed in it
+        st.slowed = max((p.slow_factor(dl - p.period_ns, wake) for p in self.probes if p.cpu == cpu), default=0.0)
         if cpu is not None and cpu in late:
-            st.cause = "host" if st.probe_ms >= half else ("cpu" if st.wait_ms >= half else "own")
+            host = st.probe_ms >= half or st.slowed > 0.0
+            st.cause = "host" if host else ("cpu" if st.wait_ms >= half else "own")
         else:
             st.cause = "host" if st.steal_ms >= half or st.cpus > 0 else "unknown"
 
@@ -332,4 +403,4 @@ class HostWatch:
 
 
 if __name__ == "__main__":
-    probe_main(*(int(a) for a in sys.argv[1:5]))
+    probe_main(*(int(a) for a in sys.argv[1:6]))
