@@ -43,7 +43,7 @@ ROOT = pathlib.Path(__file__).resolve().parents[1]
 #: control loop: period and the lateness from which a wake-up is recorded (ns)
 CONTROL_PERIOD_NS = 1_000_000
 CONTROL_RECORD_NS = 500_000
-#: the executor loop sleeps until this long before each deadline (woodctl.bus.cyclic.SPIN_NS), ns
+#: the executor loop sleeps until this long before each deadline (woodctl.bus.loop.cyclic.SPIN_NS), ns
 SPIN_NS = 300_000
 #: a control-loop stall at least this long is a host freeze that the demo may not ride through (ms)
 HOST_FREEZE_LIMIT_MS = 100.0

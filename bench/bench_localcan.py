@@ -36,7 +36,7 @@ QUICK_ARGS = "--frames 2000 --latency 300 --round-trip-s 2"
 
 def _bus(kind: str, channel: str) -> can.BusABC:
     if kind == "fastvirtual":  # the executor's virtual bus (cheap copy per receiver)
-        from woodctl.bus.vbus import FastVirtualBus
+        from woodctl.canbus.vbus import FastVirtualBus
 
         return FastVirtualBus(channel=channel)
     return can.Bus(interface=kind, channel=channel)
@@ -133,7 +133,7 @@ def round_trip(kind: str, seconds: float, rt_priority: int = 0) -> tuple[list[fl
     ``kind`` "virtual": the drives in this process; "localcan": in their own (``DrivesProcess``).
     Returns the round trips and the number of cycles whose TPDOs came after the next SYNC.
     """
-    from woodctl.bus import cia402 as c4
+    from woodctl.cia402 import profile as c4
 
     chan = f"bench-rtt-{os.getpid()}-{kind}"
     if kind == "localcan":

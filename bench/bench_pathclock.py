@@ -1,4 +1,4 @@
-"""Per-cycle cost of the path clock (woodctl.bus.pathclock) on the demo's plan, at 2 ms and 1 ms.
+"""Per-cycle cost of the path clock (woodctl.bus.motion.pathclock) on the demo's plan, at 2 ms and 1 ms.
 
 The plan is the one `woodctl demo` streams (paper task, GoldS-PSO synchronized, seed 1).  Per
 cycle period it measures, with the garbage collector off as in the loop:
@@ -24,7 +24,7 @@ import time
 
 import numpy as np
 
-from woodctl.bus.pathclock import PathClock, PathSampler
+from woodctl.bus.motion.pathclock import PathClock, PathSampler
 from woodctl.planner import plan
 from woodctl.task import DEFAULT_TASK, load_task
 

@@ -21,8 +21,8 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from woodctl._io import write_bytes  # noqa: E402
-from woodctl.bus import cia402 as c4  # noqa: E402
+from woodctl.base.outputs import write_bytes  # noqa: E402
+from woodctl.cia402 import profile as c4  # noqa: E402
 from woodctl.sim.axis import Axis  # noqa: E402
 from woodctl.sim.homing import SW_HOMING_ATTAINED, SW_HOMING_ERROR  # noqa: E402
 from woodctl.sim.servo import ServoParams  # noqa: E402

@@ -34,7 +34,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "bench"))
 
-from woodctl._io import write_bytes  # noqa: E402
+from woodctl.base.outputs import write_bytes  # noqa: E402
 from woodctl.planner import plan  # noqa: E402
 from woodctl.task import load_task  # noqa: E402
 

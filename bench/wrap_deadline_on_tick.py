@@ -6,7 +6,7 @@ CLOCK_MONOTONIC grid the kernel's tick fires on; the shipped phase is ``hostwatc
 
 import sys
 
-import woodctl.bus.hostwatch as hostwatch
+import woodctl.bus.host.hostwatch as hostwatch
 
 hostwatch.DEADLINE_PHASE_NS = 0
 

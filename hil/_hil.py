@@ -28,7 +28,7 @@ from _rig import (FREEZE_S, HAS_VCAN, HIL_DATA, PAPER_TASK, PY, ROOT, SHORT_TASK
                   drives_silence, vm_silence_excuse, fifo_permitted, full_plan, localcan_param, not_realtime_threads, paper_task,
                   read_log, realtime_thread, rig, rig_heartbeat_timeout_ms, rig_timeouts, short_plan, short_task,
                   sim_factor, socketcan_param, start_drives_process, steal_ms, wait_until_cycling)
-from woodctl.bus.hostwatch import DEADLINE_PHASE_NS
+from woodctl.bus.host.hostwatch import DEADLINE_PHASE_NS
 
 #: a control-probe record: a wake-up at least this late (ms); 2.5x the p99 requirement and beyond the probe's
 #: own p99 wake-up from a sleep on a calm host (about 0.11 ms; docs/results.md section 4)
@@ -40,7 +40,7 @@ CONTROL_PHASE_NS = DEADLINE_PHASE_NS + 250_000
 
 
 class ControlLoop:
-    """A freeze probe per CPU (:mod:`woodctl.bus.hostwatch`) for the duration of a test: the host's stalls.
+    """A freeze probe per CPU (:mod:`woodctl.bus.host.hostwatch`) for the duration of a test: the host's stalls.
 
     Its probes wake every 1 ms at ``CONTROL_PHASE_NS`` on CLOCK_MONOTONIC, 0.25 ms after the deadlines of a
     loop at 1 or 2 ms, at SCHED_FIFO 99 (the executor's loop runs at 80): only the host or the kernel can make
@@ -51,7 +51,7 @@ class ControlLoop:
     def __enter__(self) -> "ControlLoop":
         import fcntl
 
-        from woodctl.bus.hostwatch import PROBE_PERIOD_NS, FreezeProbe
+        from woodctl.bus.host.hostwatch import PROBE_PERIOD_NS, FreezeProbe
         self.t0 = time.perf_counter_ns()
         self.probes = [] if VM else [
             p for p in (FreezeProbe.start(c, PROBE_PERIOD_NS, CONTROL_PHASE_NS, record_ns=round(WITHHELD_MS * 1e6),

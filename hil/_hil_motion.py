@@ -23,7 +23,7 @@ def drives(task, cyc: float, initial, channel: str, bus: str = "localcan"):
     """Simulated drives on ``bus`` (``localcan`` or ``socketcan``) ``channel`` at ``initial`` (task units),
     riding through RIDE_S."""
     from woodctl.bus.config import ride_through_timeouts
-    from woodctl.bus.realtime import RealtimeSetup, pin_process
+    from woodctl.bus.host.realtime import RealtimeSetup, pin_process
     from woodctl.commands.demo import DRIVES_RT_PRIORITY
     from woodctl.sim.rig import DrivesProcess
     c = task.can

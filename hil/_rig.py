@@ -186,7 +186,7 @@ def start_drives_process(bus: str, task, cyc: float, injections: Sequence = (), 
     process may run at SCHED_FIFO on this machine (two at the same priority on the same CPU: one waits for the
     other; seen: every drive silent for 252 ms at 1 ms beside another HIL run); otherwise the test refuses to
     start, with one line saying why."""
-    from woodctl.bus.realtime import RealtimeSetup, pin_process
+    from woodctl.bus.host.realtime import RealtimeSetup, pin_process
     from woodctl.commands.demo import DRIVES_RT_PRIORITY
     from woodctl.sim.rig import DrivesProcess
     c = task.can
@@ -331,5 +331,5 @@ def assert_controlled_stop(report: dict, states: dict | None, exit_reason: str) 
 
 def steal_ms() -> float:
     """CPU time the hypervisor took from this VM so far (``steal`` in /proc/stat), ms; 0 where unknown."""
-    from woodctl.bus.hostwatch import read_steal_ms
+    from woodctl.bus.host.hostwatch import read_steal_ms
     return sum(read_steal_ms())

@@ -23,9 +23,9 @@ import sys
 import pytest
 
 from _hil import SHORT_TASK, VM, ControlLoop, assert_timing, cycle_deadlines, drives_silence, events, judge
-from woodctl.bus.cyclic import TEST_STALL_ENV
-from woodctl.bus.hostwatch import FreezeProbe, Stall
-from woodctl.bus.phases import LoopResult
+from woodctl.bus.loop.cyclic import TEST_STALL_ENV
+from woodctl.bus.host.hostwatch import FreezeProbe, Stall
+from woodctl.bus.loop.phases import LoopResult
 
 #: the stall: one spin of 6 ms; the bursts: 1.3 ms every 20 ms
 HOG_MS = 6.0

@@ -109,7 +109,7 @@ def test_master_stall_below_the_ride_through_completes(rig, short_plan, short_ta
 
 
 def _rpdo_controlwords(frames, report) -> dict:
-    from woodctl.bus import cia402
+    from woodctl.cia402 import profile as cia402
     ids = {cia402.rpdo1_cob_id(j["node"]): j["node"] for j in report["joints"]}
     out: dict = {n: [] for n in ids.values()}
     for f in frames:
@@ -121,8 +121,8 @@ def _rpdo_controlwords(frames, report) -> dict:
 def _check_path_stop(frames, report) -> None:
     """A stop along the path: no QUICK_STOP ever sent, every drive disabled (transition 5 and the brake delay
     first), within the clock's bound."""
-    from woodctl.bus import cia402
-    from woodctl.bus.brake import end_sequence_problems
+    from woodctl.cia402 import profile as cia402
+    from woodctl.bus.drive.brake import end_sequence_problems
     qs = cia402.CONTROLWORD[cia402.Command.QUICK_STOP]
     for node, cws in _rpdo_controlwords(frames, report).items():
         assert qs not in cws, node
@@ -133,7 +133,7 @@ def _check_path_stop(frames, report) -> None:
 
 
 def _check_quick_stop_sent(frames, report) -> None:
-    from woodctl.bus import cia402
+    from woodctl.cia402 import profile as cia402
     qs = cia402.CONTROLWORD[cia402.Command.QUICK_STOP]
     for node, cws in _rpdo_controlwords(frames, report).items():
         assert qs in cws, node
@@ -141,7 +141,7 @@ def _check_quick_stop_sent(frames, report) -> None:
 
 def _check_quick_stop_next_cycle(frames, report, task) -> None:
     """In the log: the RPDOs sent right after the SYNC that follows the detecting cycle carry QUICK_STOP."""
-    from woodctl.bus import cia402
+    from woodctl.cia402 import profile as cia402
     k = report["info"]["first_fault_cycle"]
     nodes = [j["node"] for j in report["joints"]]
     rpdo_ids = {cia402.rpdo1_cob_id(n): n for n in nodes}

@@ -15,9 +15,9 @@ import time
 from _hil import PY, SHORT_TASK, assert_log_complete, cycle_s
 from _hil_motion import RIDE_FLAG, drives, env
 
-from woodctl.bus import cia402
-from woodctl.bus.brake import end_sequence_problems
-from woodctl.bus.jog import END_MARGIN
+from woodctl.cia402 import profile as cia402
+from woodctl.bus.drive.brake import end_sequence_problems
+from woodctl.bus.operator.jog import END_MARGIN
 
 SPEED = 0.25
 

@@ -3,7 +3,7 @@
 The simulated drives (their own process) power on at seeded random positions.  References: the goal (the
 last position every drive reported equals it to the settling tolerance), the move's limits speed x (v_max,
 a_max, j_max or 10 a_max) against its exact peaks (polynomial roots, in the report), the plan's end for
-``--move-to-start``, and the CiA 402 end sequence in the frame log (woodctl.bus.brake.end_sequence_problems:
+``--move-to-start``, and the CiA 402 end sequence in the frame log (woodctl.bus.drive.brake.end_sequence_problems:
 0x07 before 0x00, the brake delay).
 """
 
@@ -21,8 +21,8 @@ import pytest
 from _hil import PY, SHORT_TASK, VM, assert_log_complete, cycle_s, socketcan_param, vm_silence_excuse
 from _hil_motion import RIDE_FLAG, RIDE_S, drives, env
 
-from woodctl.bus import cia402
-from woodctl.bus.brake import end_sequence_problems
+from woodctl.cia402 import profile as cia402
+from woodctl.bus.drive.brake import end_sequence_problems
 
 SETTLE_COUNTS = 2
 
@@ -71,7 +71,7 @@ def test_move_to_from_random_positions_in_process(short_task, tmp_path, bus):
     from woodctl.bus.config import ride_through_heartbeat_ms
     from woodctl.bus.executor import execute, options_from_task, prepare
     from woodctl.commands._ptp import move_replan
-    from woodctl.motion_ptp import plan_ptp
+    from woodctl.bus.motion.ptp import plan_ptp
     from woodctl.trajectory import limits_of
     task, cyc, speed = short_task, cycle_s(2.0), 0.5
     goal = [0.75, 1.15, 3.0, 0.1]

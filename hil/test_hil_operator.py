@@ -108,7 +108,7 @@ def _vm_silence(out, code: int) -> None:
 
 
 def test_override_half_completes_in_the_time_the_path_clock_predicts(rig, full_plan, paper_task, tmp_path):
-    from woodctl.bus.pathclock import PathClock
+    from woodctl.bus.motion.pathclock import PathClock
     out, cyc = _run(rig, full_plan, paper_task, ["override:at=1.0:r=0.5"])
     r = out.report
     _vm_silence(out, 0)
@@ -137,7 +137,7 @@ def test_override_half_completes_in_the_time_the_path_clock_predicts(rig, full_p
 
 
 def test_sigint_is_a_stop_along_the_path(rig, full_plan, paper_task, tmp_path):
-    from woodctl.bus import cia402
+    from woodctl.cia402 import profile as cia402
     out, cyc = _run(rig, full_plan, paper_task, ["sigint:at=2.5"])
     r = out.report
     _vm_silence(out, 130)
@@ -168,7 +168,7 @@ def test_sigint_is_a_stop_along_the_path(rig, full_plan, paper_task, tmp_path):
     rpdo = {cia402.rpdo1_cob_id(j["node"]) for j in r["joints"]}
     assert not [f for f in frames
                 if not f.is_rx and f.arbitration_id in rpdo and cia402.unpack_rpdo(bytes(f.data))[0] == qs]
-    from woodctl.bus.brake import end_sequence_problems      # the brake-safe end after the path stop
+    from woodctl.bus.drive.brake import end_sequence_problems      # the brake-safe end after the path stop
     assert end_sequence_problems(frames, r["info"]["nodes"], r["info"]["timeouts"]["brake_delay_s"]) == []
     tau = out.history["tau"]
     assert np.all(np.diff(tau) >= 0) and tau[-1] < full_plan.total_time

@@ -17,8 +17,8 @@ import numpy as np
 from _hil import SHORT_TASK, assert_log_complete
 from test_hil_homing import CPU, Drives, _plan_file, _stream
 
-from woodctl.bus import cia402
-from woodctl.bus.brake import end_sequence_problems
+from woodctl.cia402 import profile as cia402
+from woodctl.bus.drive.brake import end_sequence_problems
 from woodctl.cli import main
 
 #: home offsets (task units): X at its switch edge 0.5 m (method 19), Z and A where they stand (37, 35)

@@ -81,7 +81,7 @@ def test_full_plan_streamed_and_tracked(rig, full_plan, paper_task, capsys):
     r = out.report
     _check_tracking(r)
     frames = assert_log_complete(r)
-    from woodctl.bus.brake import end_sequence_problems
+    from woodctl.bus.drive.brake import end_sequence_problems
     assert end_sequence_problems(frames, r["info"]["nodes"], r["info"]["timeouts"]["brake_delay_s"]) == []
     syncs = sum(1 for f in frames if f.arbitration_id == 0x80)
     assert syncs == r["cycles"]

@@ -279,7 +279,7 @@ def test_plan_file_honours_the_umask(tmp_path):
 
 
 def test_evidently_too_little_space_is_refused(tmp_path):
-    from woodctl._io import check_free_space
+    from woodctl.base.outputs import check_free_space
     from woodctl.errors import UsageError
 
     vfs = os.statvfs(tmp_path)

@@ -1,4 +1,4 @@
-"""The brake-safe end (woodctl.bus.brake): transition 5, the brake delay, then disable voltage, for every end.
+"""The brake-safe end (woodctl.bus.drive.brake): transition 5, the brake delay, then disable voltage, for every end.
 
 Lock-step simulated drives and an injected clock (the rig of ``test_loop.py``).  References: the CiA 402
 controlwords (0x0F enable operation, 0x07 disable operation = transition 5, 0x00 disable voltage), the
@@ -14,11 +14,11 @@ import can
 import pytest
 from test_loop import EN, PLAN, QS, Rig
 
-from woodctl.bus import cia402
-from woodctl.bus.brake import end_sequence_problems
-from woodctl.bus.cia402 import Command, State
+from woodctl.cia402 import profile as cia402
+from woodctl.bus.drive.brake import end_sequence_problems
+from woodctl.cia402.profile import Command, State
 from woodctl.bus.config import ride_through_timeouts
-from woodctl.bus.phases import Phase
+from woodctl.bus.loop.phases import Phase
 
 DIS_OP = cia402.CONTROLWORD[Command.DISABLE_OPERATION]
 OFF = cia402.CONTROLWORD[Command.DISABLE_VOLTAGE]
@@ -125,7 +125,7 @@ def test_the_check_and_the_drive_model_catch_the_old_end(lrig):
             break
     assert r.logic.phase is Phase.SETTLE
     r.logic.to = __import__("dataclasses").replace(r.logic.to, brake_delay_s=0.1)
-    import woodctl.bus.brake as brake
+    import woodctl.bus.drive.brake as brake
     saved = brake.end_step
     brake.end_step = lambda L, k: [L.cw.__setitem__(i, OFF) for i in range(L.n)] and None
     try:
@@ -180,7 +180,7 @@ def test_sim_brake_model_transition_by_transition():
 def test_a_drive_refusing_transition_16_gets_disable_voltage_after_the_hold_ask(lrig):
     """A drive that stays in QUICK_STOP_ACTIVE under 0x0F (it refuses transition 16) is asked for
     HOLD_ASK_S, then gets 0x00 (transition 12, the old end) so that the run still ends switched off."""
-    from woodctl.bus.brake import HOLD_ASK_S
+    from woodctl.bus.drive.brake import HOLD_ASK_S
     from woodctl.sim.faults import parse_inject
     r = lrig(PLAN, injections=[parse_inject("emcy:node=2:at=0.25")])
     ax = r.drives[1].axis

@@ -13,8 +13,8 @@ import canopen
 import pytest
 from test_sim_eds import channel, net  # noqa: F401 (fixtures)
 
-from woodctl.bus import cia402
-from woodctl.bus.bringup import DriveSettings, configure_drive, executor_od
+from woodctl.cia402 import profile as cia402
+from woodctl.bus.drive.bringup import DriveSettings, configure_drive, executor_od
 from woodctl.sim.rig import start_drives
 
 

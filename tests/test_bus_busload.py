@@ -1,4 +1,4 @@
-"""Bus-load arithmetic against hand-computed frame lengths (woodctl.bus.busload)."""
+"""Bus-load arithmetic against hand-computed frame lengths (woodctl.cia402.busload)."""
 
 from __future__ import annotations
 
@@ -6,7 +6,7 @@ import math
 
 import pytest
 
-from woodctl.bus import busload
+from woodctl.cia402 import busload
 from woodctl.errors import UsageError
 
 

@@ -7,12 +7,12 @@ import struct
 import can
 import pytest
 
-from woodctl.bus import cia402
-from woodctl.bus.bringup import PdoLayout, executor_od, interpolation_period, _sdo_steps, DriveSettings
-from woodctl.bus.phases import blend as _blend, cw_toward as _cw_toward
-from woodctl.bus.cia402 import State
+from woodctl.cia402 import profile as cia402
+from woodctl.bus.drive.bringup import PdoLayout, executor_od, interpolation_period, _sdo_steps, DriveSettings
+from woodctl.bus.loop.phases import blend as _blend, cw_toward as _cw_toward
+from woodctl.cia402.profile import State
 from woodctl.bus.log import CountingBus, FrameLog
-from woodctl.bus.vbus import FastVirtualBus
+from woodctl.canbus.vbus import FastVirtualBus
 
 
 def test_rpdo_and_tpdo_bytes():
@@ -138,7 +138,7 @@ def test_frame_log_rejects_other_suffixes(tmp_path):
 
 
 def test_feedback_listener_decodes_tpdo_heartbeat_emcy_sdo():
-    from woodctl.bus.receiver import Feedback
+    from woodctl.bus.loop.receiver import Feedback
     log = FrameLog(None)
     try:
         fb = Feedback([1, 2], log)
@@ -152,7 +152,7 @@ def test_feedback_listener_decodes_tpdo_heartbeat_emcy_sdo():
         fb.on_message_received(can.Message(arbitration_id=0x82, data=bytes([0x00, 0x87, 0x11, 0, 0, 0, 0, 0]),
                                            is_extended_id=False))
         fb.on_message_received(can.Message(arbitration_id=0x82, data=bytes(8), is_extended_id=False))  # reset: kept
-        assert len(fb.emcy) == 2  # the error reset is queued too (reported, never a fault: woodctl.bus.emcy)
+        assert len(fb.emcy) == 2  # the error reset is queued too (reported, never a fault: woodctl.bus.loop.emcy)
         _, axis, code, reg, _raw = fb.emcy[0]
         assert (axis, code, reg) == (1, 0x8700, 0x11) and fb.emcy[1][1:4] == (1, 0x0000, 0x00)
         # expedited upload response of 0x6041:0 = 0x0008 (FAULT) from node 2 (CiA 301: 0x4B, index LE, sub, data)
@@ -165,7 +165,7 @@ def test_feedback_listener_decodes_tpdo_heartbeat_emcy_sdo():
 
 
 def test_sdo_request_frames():
-    from woodctl.bus.receiver import sdo_read_request, sdo_write_u16_request
+    from woodctl.bus.loop.receiver import sdo_read_request, sdo_write_u16_request
     # CiA 301 initiate upload: ccs 2 (0x40), index 0x6041 LE, sub 0; download 2 bytes expedited: 0x2B
     assert bytes(sdo_read_request(3, 0x6041).data) == bytes([0x40, 0x41, 0x60, 0, 0, 0, 0, 0])
     assert sdo_read_request(3, 0x6041).arbitration_id == 0x603

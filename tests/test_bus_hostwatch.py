@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from woodctl.bus.hostwatch import Stall
+from woodctl.bus.host.hostwatch import Stall
 
 
 def test_own_stall_names_the_host_slice_its_probe_saw():
@@ -28,7 +28,7 @@ def test_probe_records_kept_and_filtered_by_lateness():
     import sys
     import time
 
-    from woodctl.bus.hostwatch import FreezeProbe
+    from woodctl.bus.host.hostwatch import FreezeProbe
 
     code = (
         "import struct, sys\n"
@@ -55,7 +55,7 @@ def test_slowed_work_samples_are_kept_apart_from_late_wake_ups():
     import os
     import struct
 
-    from woodctl.bus.hostwatch import FreezeProbe
+    from woodctl.bus.host.hostwatch import FreezeProbe
 
     r, w = os.pipe()
     recs = [
@@ -79,7 +79,7 @@ def test_slowed_work_samples_are_kept_apart_from_late_wake_ups():
 
 
 def test_is_slowed_needs_the_factor_and_the_margin():
-    from woodctl.bus.hostwatch import SLOW_FACTOR, SLOW_MIN_NS, is_slowed
+    from woodctl.bus.host.hostwatch import SLOW_FACTOR, SLOW_MIN_NS, is_slowed
 
     assert is_slowed(400_000, 20_000)
     assert not is_slowed(int(SLOW_FACTOR * 20_000) - 1, 20_000)  # under the factor

@@ -16,7 +16,7 @@ import time
 import can
 import pytest
 
-from woodctl.bus import cia402
+from woodctl.cia402 import profile as cia402
 from woodctl.bus.listen import MIN_LISTEN_S, MasterWatch, listen_window_s, refuse_other_master
 from woodctl.errors import UsageError
 
@@ -68,7 +68,7 @@ def test_armed_watch_faults_on_foreign_sync_and_nmt_only_once_each():
 
 def test_feedback_feeds_the_watch():
     from woodctl.bus.log import FrameLog
-    from woodctl.bus.receiver import Feedback
+    from woodctl.bus.loop.receiver import Feedback
 
     fb = Feedback([1, 2, 3, 4], FrameLog(None))
     fb.on_message_received(_msg(cia402.tpdo1_cob_id(1), bytes(6)))

@@ -1,11 +1,11 @@
-"""Monitor: the steady-state Kalman gain against filterpy, estimates of known motions (woodctl.bus.monitor)."""
+"""Monitor: the steady-state Kalman gain against filterpy, estimates of known motions (woodctl.bus.loop.monitor)."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from woodctl.bus.monitor import AxisEstimator, cv_model, jerk_psd_for_bandwidth, steady_state_gain
+from woodctl.bus.loop.monitor import AxisEstimator, cv_model, jerk_psd_for_bandwidth, steady_state_gain
 
 
 def _converged_filterpy(F, Q, H, r):
@@ -98,7 +98,7 @@ def test_per_cycle_cost_is_microseconds():
 
 @pytest.mark.parametrize("m", [1, 3])
 def test_gain_after_skipped_samples_matches_filterpy(m):
-    from woodctl.bus.monitor import gain_schedule
+    from woodctl.bus.loop.monitor import gain_schedule
     dt, r = 2e-3, (1e-6) ** 2 / 12
     q = jerk_psd_for_bandwidth(19.0, r, dt)
     F, Q, H = cv_model(dt, q)

@@ -90,8 +90,8 @@ def _listed(lines, node):
 
 
 def test_dry_run_lists_exactly_the_sdo_writes_of_the_real_run_foreign_eds(tmp_path):
-    from woodctl.bus.drywrites import default_value
-    from woodctl.bus.eds import load_eds
+    from woodctl.bus.drive.drywrites import default_value
+    from woodctl.cia402.eds import load_eds
     from woodctl.bus.executor import execute, options_from_task, prepare
     from woodctl.planner import plan_from_times
     from woodctl.sim.rig import sim_sync_timeout_factor, start_drives
@@ -130,8 +130,8 @@ def test_dry_run_lists_exactly_the_sdo_writes_of_the_real_run_foreign_eds(tmp_pa
 
 @pytest.mark.parametrize("eds", [None, FOREIGN])
 def test_dry_run_names_what_covers_an_absent_optional_object(eds):
-    from woodctl.bus.bringup import DriveSettings, describe
-    from woodctl.bus.eds import load_eds
+    from woodctl.bus.drive.bringup import DriveSettings, describe
+    from woodctl.cia402.eds import load_eds
 
     s = DriveSettings(cycle_us=2000, heartbeat_ms=50, heartbeat_timeout_ms=150, following_error_counts=10,
                       following_error_timeout_ms=20)

@@ -1,11 +1,11 @@
-"""Setpoint table: sampling into int32 counts, the final hold, and the step checks (woodctl.bus.setpoints)."""
+"""Setpoint table: sampling into int32 counts, the final hold, and the step checks (woodctl.bus.motion.setpoints)."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from woodctl.bus.setpoints import build_table
+from woodctl.bus.motion.setpoints import build_table
 from woodctl.errors import TaskError, VerificationError
 from woodctl.trajectory import JointLimits, Plan
 from woodctl.spline import PiecewisePolynomial

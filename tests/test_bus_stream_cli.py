@@ -105,8 +105,8 @@ def test_unknown_interface_exit_2(plan_file, capsys):
 
 def test_executor_imports_are_lean():
     """Importing the stream command and the executor loads no scipy, filterpy, CasADi or matplotlib."""
-    code = ("import sys; import woodctl.commands.stream, woodctl.bus.executor, woodctl.bus.cyclic, "
-            "woodctl.bus.monitor, woodctl.bus.bringup, woodctl.bus.setpoints, woodctl.bus.busload, woodctl.bus.log; "
+    code = ("import sys; import woodctl.commands.stream, woodctl.bus.executor, woodctl.bus.loop.cyclic, "
+            "woodctl.bus.loop.monitor, woodctl.bus.drive.bringup, woodctl.bus.motion.setpoints, woodctl.cia402.busload, woodctl.bus.log; "
             "import canopen, can; "
             "bad = [m for m in sys.modules if m.split('.')[0] in ('scipy', 'filterpy', 'casadi', 'matplotlib', "
             "'control')]; print(','.join(bad))")

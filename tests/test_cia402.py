@@ -1,4 +1,4 @@
-"""CiA 402 state machine (woodctl.bus.cia402) against the standard's tables.
+"""CiA 402 state machine (woodctl.cia402.profile) against the standard's tables.
 
 The references below are written out from CiA 402 / IEC 61800-7-201 (device
 control: statusword state coding, controlword command coding, state
@@ -12,9 +12,9 @@ import random
 
 import pytest
 
-from woodctl.bus import cia402 as c4
-from woodctl.bus.cia402 import Command as C
-from woodctl.bus.cia402 import State as S
+from woodctl.cia402 import profile as c4
+from woodctl.cia402.profile import Command as C
+from woodctl.cia402.profile import State as S
 
 # --------------------------------------------------------------------------- references
 

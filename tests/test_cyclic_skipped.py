@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from test_loop import PLAN, rig  # noqa: F401 (fixture)
 
-from woodctl.bus.cyclic import TEST_STALL_ENV, loop_stall_hook
+from woodctl.bus.loop.cyclic import TEST_STALL_ENV, loop_stall_hook
 
 
 def test_every_skipped_deadline_is_recorded_with_its_lateness(rig):  # noqa: F811

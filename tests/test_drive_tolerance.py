@@ -19,17 +19,17 @@ import can
 import canopen
 import pytest
 
-from woodctl.bus import cia402 as c4
-from woodctl.bus.bringup import DriveSettings, configure_drive, executor_od
-from woodctl.bus.cia402 import State
-from woodctl.bus.drivecheck import IdentityError, restore_consumers
-from woodctl.bus.emcy import emcy_is_warning
-from woodctl.bus.faultlog import FaultKind
+from woodctl.cia402 import profile as c4
+from woodctl.bus.drive.bringup import DriveSettings, configure_drive, executor_od
+from woodctl.cia402.profile import State
+from woodctl.bus.drive.drivecheck import IdentityError, restore_consumers
+from woodctl.bus.loop.emcy import emcy_is_warning
+from woodctl.bus.loop.faultlog import FaultKind
 from woodctl.errors import BusError, TaskError, UsageError
 from woodctl.sim.quirks import Quirks, apply_quirks, parse_quirks
 from woodctl.sim.rig import start_drives
 from woodctl.task import task_from_dict
-from woodctl.task_drive import parse_emcy_pattern
+from woodctl.task.drive import parse_emcy_pattern
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 SHORT_TASK = ROOT / "hil" / "data" / "short.toml"
@@ -235,8 +235,8 @@ def test_static_pdo_map_abort_reported_with_code_and_meaning(channel, net):
 
 
 def test_factor_group_read_where_present_and_reported_not_checkable(channel, net):
-    from woodctl.bus.drywrites import default_value
-    from woodctl.bus.eds import load_eds
+    from woodctl.bus.drive.drywrites import default_value
+    from woodctl.cia402.eds import load_eds
 
     od = load_eds(FOREIGN, 2)
     assert default_value(od, 0x608F, 1) is None  # the EDS gives the encoder increments no value ...
@@ -273,13 +273,17 @@ def test_slow_enable_and_no_bit10_quirks_on_the_axis(channel, net):
     drives, _node = _drive(channel, net, Quirks(slow_enable_s=0.3, no_bit10=True))
     with drives:
         d = drives[2]
+        t0 = time.monotonic()   # a master reads the statusword first: the drive leaves NOT READY in its poll
+        while d.state is not State.SWITCH_ON_DISABLED and time.monotonic() - t0 < 2:
+            time.sleep(0.005)
+        d.od_write(0x1006, 0, 0)  # no SYNC here: without it the drive's SYNC watchdog faults it 3 ms after enable
         d.od_write(0x6060, 0, 8)
         for cw in (0x06, 0x07, 0x0F):
             d.od_write(0x6040, 0, cw)
         t0 = time.monotonic()
         while d.state is not State.OPERATION_ENABLED and time.monotonic() - t0 < 2:
             time.sleep(0.005)
-        assert 0.3 <= time.monotonic() - t0 < 1.0 and d.state is State.OPERATION_ENABLED
+        assert 0.3 <= time.monotonic() - t0 < 1.0 and d.state is State.OPERATION_ENABLED, d.snapshot()
         d.od_write(0x6040, 0, 0x02)  # quick stop
         time.sleep(0.05)
         assert d.state is State.QUICK_STOP_ACTIVE and d.axis.halted

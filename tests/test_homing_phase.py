@@ -1,4 +1,4 @@
-"""The executor's homing phase (woodctl.bus.homing.HomingPhase) in LoopLogic, lock-step, without a bus.
+"""The executor's homing phase (woodctl.bus.drive.homing.HomingPhase) in LoopLogic, lock-step, without a bus.
 
 A scripted drive answers every SYNC: OPERATION_ENABLED, and in mode 6 statusword bits 12 + 10 (homing
 attained) a set number of cycles after its controlword first had bit 4, or bit 13 (homing error).
@@ -7,16 +7,16 @@ References: CiA 402's bits and the order of the groups, the faults and the quick
 
 from __future__ import annotations
 
-from woodctl.bus import cia402
-from woodctl.bus.cia402 import Command, State
+from woodctl.cia402 import profile as cia402
+from woodctl.cia402.profile import Command, State
 from woodctl.bus.config import AxisConfig, ride_through_timeouts
-from woodctl.bus.cyclic import CyclicLoop
-from woodctl.bus.homing import HOMING_ERROR, HOMING_TIMEOUT, HomingObjects, HomingPhase
-from woodctl.bus.homing_run import hold_table
+from woodctl.bus.loop.cyclic import CyclicLoop
+from woodctl.bus.drive.homing import HOMING_ERROR, HOMING_TIMEOUT, HomingObjects, HomingPhase
+from woodctl.bus.drive.homing_run import hold_table
 from woodctl.bus.log import FrameLog
-from woodctl.bus.phases import LoopLogic, Phase
-from woodctl.bus.receiver import Feedback
-from woodctl.bus.setpoints import TableSetpoints
+from woodctl.bus.loop.phases import LoopLogic, Phase
+from woodctl.bus.loop.receiver import Feedback
+from woodctl.bus.motion.setpoints import TableSetpoints
 
 OE = cia402.encode_statusword(State.OPERATION_ENABLED)
 QS = cia402.CONTROLWORD[Command.QUICK_STOP]
@@ -99,7 +99,7 @@ def test_a_joint_not_homed_within_its_timeout_is_a_fault():
 def test_stale_bits_right_after_the_start_edge_do_not_count():
     # a drive that shows "homing attained" at once (left from an earlier run): the group counts as homed only
     # START_CYCLES after its start edge, when the drive has seen bit 4 and answered
-    from woodctl.bus.homing import START_CYCLES
+    from woodctl.bus.drive.homing import START_CYCLES
 
     logic, phase, started, _first, _cws = _run([0, 0, 0])
     assert logic.phase is Phase.DONE and phase.attained == [True, True, True]

@@ -1,4 +1,4 @@
-"""``[can.homing]`` (woodctl.task_homing), the homing objects in counts, the drive limits, the dry runs."""
+"""``[can.homing]`` (woodctl.task.homing), the homing objects in counts, the drive limits, the dry runs."""
 
 from __future__ import annotations
 
@@ -7,13 +7,13 @@ from pathlib import Path
 
 import pytest
 
-from woodctl.bus import drivelimits
+from woodctl.bus.drive import drivelimits
 from woodctl.bus.config import AxisConfig
-from woodctl.bus.homing import HomingObjects, homing_objects, homing_steps
+from woodctl.bus.drive.homing import HomingObjects, homing_objects, homing_steps
 from woodctl.cli import main
 from woodctl.errors import TaskError
 from woodctl.task import load_task
-from woodctl.task_homing import JointHoming
+from woodctl.task.homing import JointHoming
 
 ROOT = Path(__file__).resolve().parents[1]
 SHORT = (ROOT / "hil" / "data" / "short.toml").read_text()
@@ -117,7 +117,7 @@ def test_drive_limit_steps_from_the_range_v_max_and_a_max():
     assert struct.unpack("<i", steps[(0x607D, 1)])[0] == 0 and struct.unpack("<i", steps[(0x607D, 2)])[0] == 1_000_001
     assert struct.unpack("<I", steps[(0x607F, 0)])[0] == 600_000
     assert struct.unpack("<I", steps[(0x60C5, 0)])[0] == 800_000 == struct.unpack("<I", steps[(0x60C6, 0)])[0]
-    from woodctl.bus.bringup import executor_od
+    from woodctl.bus.drive.bringup import executor_od
 
     od_steps = drivelimits.limit_steps(ax, None, od=executor_od(1))
     assert [i for _t, i, _s, _d in od_steps] == [0x607F]  # no range: no 0x607D; the OD lacks 0x60C5/0x60C6

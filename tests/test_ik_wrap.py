@@ -16,7 +16,7 @@ import pytest
 
 from woodctl.errors import TaskError
 from woodctl.robot import PAPER_CHAIN, forward_kinematics, ik_woodworking, wrap_into_range
-from woodctl.tolerance import RANGE_TOL
+from woodctl.base.tolerance import RANGE_TOL
 
 TWO_PI = 2 * math.pi
 

@@ -35,7 +35,7 @@ from woodctl.reference import _casadi, _jerk_nlp, _jerk_ruckig, _jerk_states
 from woodctl.reference import jerk as jerk_mod
 from woodctl.reference.jerk import solve_jerk
 from woodctl.task import load_task
-from woodctl.tolerance import REL_TOL
+from woodctl.base.tolerance import REL_TOL
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 SYNC_OPT = 7.4756  # the 3-5-3 synchronized optimum of the paper task

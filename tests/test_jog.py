@@ -1,4 +1,4 @@
-"""Jog (woodctl.bus.jog): the online generator's limits, the range end, the deadman; then in the loop.
+"""Jog (woodctl.bus.operator.jog): the online generator's limits, the range end, the deadman; then in the loop.
 
 References: an independent brute-force braking distance (braking at the jog acceleration from each state,
 summed cycle by cycle), the limits v_jog and a_jog (|v' - v| <= a dt), the range ends in counts, the
@@ -15,10 +15,10 @@ import pytest
 from test_brake_end import LogRig
 from test_loop import CPU, QuinticPlan
 
-from woodctl.bus.brake import end_sequence_problems
+from woodctl.bus.drive.brake import end_sequence_problems
 from woodctl.bus.config import ride_through_timeouts
-from woodctl.bus.jog import Jog, JogAxis, jog_velocity
-from woodctl.bus.phases import Phase
+from woodctl.bus.operator.jog import Jog, JogAxis, jog_velocity
+from woodctl.bus.loop.phases import Phase
 
 DT = 2e-3
 AX = JogAxis("X", CPU, 0.0, 1.0, v_jog=0.15, a_jog=0.2)

@@ -71,10 +71,10 @@ def _outside(deps):
 
 
 LOWER = {
-    "woodctl.spline": {"woodctl.errors", "woodctl.tolerance"},
-    "woodctl.swarm": {"woodctl.errors", "woodctl.methods"},
-    "woodctl.timing": {"woodctl.errors", "woodctl.methods", "woodctl.tolerance"},
-    "woodctl.trajectory": {"woodctl.errors", "woodctl.methods", "woodctl.tolerance", "woodctl._io", "woodctl._input",
+    "woodctl.spline": {"woodctl.errors", "woodctl.base.tolerance"},
+    "woodctl.swarm": {"woodctl.errors", "woodctl.base.methods"},
+    "woodctl.timing": {"woodctl.errors", "woodctl.base.methods", "woodctl.base.tolerance"},
+    "woodctl.trajectory": {"woodctl.errors", "woodctl.base.methods", "woodctl.base.tolerance", "woodctl.base.outputs", "woodctl.base.inputs",
                            "woodctl.planchecks"},
     "woodctl.planchecks": {"woodctl.errors"},
 }
@@ -112,7 +112,7 @@ def test_reference_returns_data_and_never_imports_the_plan_side(graph):
 
 #: Files the planning engineer owns (their sizes and docstrings are checked here; make lint checks all).
 PLANNING = ["__init__.py", "planner.py", "trajectory.py", "timing.py", "task.py", "robot.py", "errors.py",
-            "tolerance.py", "methods.py", "_io.py", "_input.py", "reference/ipopt353.py",
+            "base/tolerance.py", "base/methods.py", "base/outputs.py", "base/inputs.py", "reference/ipopt353.py",
             "reference/ipopt353_exact.py", "commands/plan.py", "commands/verify.py", "commands/plot.py",
             "commands/bench.py", "commands/_common.py", "cli.py"]
 

@@ -1,6 +1,6 @@
 """The cyclic loop's logic, deterministically: lock-step simulated drives and an injected clock, no real time.
 
-The rig drives :class:`woodctl.bus.cyclic.CyclicLoop` one cycle at a time at
+The rig drives :class:`woodctl.bus.loop.cyclic.CyclicLoop` one cycle at a time at
 a time the test chooses; every frame the loop sends is delivered to
 simulated CiA 402 drives (``woodctl.sim``, ``threaded=False``) at once, and
 their answers are decoded before the next cycle.  The references are the
@@ -16,16 +16,16 @@ import sys
 import can
 import pytest
 
-from woodctl.bus import cia402
-from woodctl.bus.cia402 import Command, State
+from woodctl.cia402 import profile as cia402
+from woodctl.cia402.profile import Command, State
 from woodctl.bus.config import AxisConfig, LoopTimeouts, ride_through_timeouts, strict_timeouts
-from woodctl.bus.cyclic import CyclicLoop
-from woodctl.bus.faultlog import FaultKind
+from woodctl.bus.loop.cyclic import CyclicLoop
+from woodctl.bus.loop.faultlog import FaultKind
 from woodctl.bus.log import FrameLog
-from woodctl.bus.phases import LoopLogic, Phase
-from woodctl.bus.receiver import Feedback
-from woodctl.bus.setpoints import TableSetpoints, build_table
-from woodctl.bus.tracking import REBASE_AFTER, TpdoTracker
+from woodctl.bus.loop.phases import LoopLogic, Phase
+from woodctl.bus.loop.receiver import Feedback
+from woodctl.bus.motion.setpoints import TableSetpoints, build_table
+from woodctl.bus.loop.tracking import REBASE_AFTER, TpdoTracker
 
 CPU = 1e6                      # counts per m
 QS = cia402.CONTROLWORD[Command.QUICK_STOP]

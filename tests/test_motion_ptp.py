@@ -1,4 +1,4 @@
-"""The point-to-point planner (woodctl.motion_ptp) against closed forms and Ruckig's own figures.
+"""The point-to-point planner (woodctl.bus.motion.ptp) against closed forms and Ruckig's own figures.
 
 References: the time-optimal rest-to-rest jerk-limited motion of one axis in closed form (the three
 cases: v and a reached, a not reached, neither), Ruckig's reported duration, the limits S x (v, a, j)
@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from woodctl.errors import UsageError
-from woodctl.motion_ptp import JERK_PER_ACCEL, plan_ptp, ptp_limits
+from woodctl.bus.motion.ptp import JERK_PER_ACCEL, plan_ptp, ptp_limits
 from woodctl.trajectory import JointLimits
 
 

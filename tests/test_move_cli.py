@@ -95,7 +95,7 @@ def test_jog_deadman_bad_input(capsys, value):
 
 def test_concat_is_the_move_then_the_job():
     from woodctl.commands._ptp import concat
-    from woodctl.motion_ptp import plan_ptp
+    from woodctl.bus.motion.ptp import plan_ptp
     from woodctl.planner import plan_from_times
     from woodctl.task import load_task
     task = load_task(SHORT)

@@ -16,15 +16,15 @@ import numpy as np
 import pytest
 from test_loop import CPU, EN, QS, Rig
 
-from woodctl.bus import cia402
-from woodctl.bus.cia402 import State
-from woodctl.bus.controls import OperatorControls
-from woodctl.bus.cyclic import CyclicLoop
-from woodctl.bus.faultlog import FaultKind
-from woodctl.bus.pathclock import PathClock, PathSampler
-from woodctl.bus.pathsource import PathSetpoints
-from woodctl.bus.phases import LoopLogic, Phase
-from woodctl.bus.setpoints import build_table
+from woodctl.cia402 import profile as cia402
+from woodctl.cia402.profile import State
+from woodctl.bus.operator.controls import OperatorControls
+from woodctl.bus.loop.cyclic import CyclicLoop
+from woodctl.bus.loop.faultlog import FaultKind
+from woodctl.bus.motion.pathclock import PathClock, PathSampler
+from woodctl.bus.motion.pathsource import PathSetpoints
+from woodctl.bus.loop.phases import LoopLogic, Phase
+from woodctl.bus.motion.setpoints import build_table
 from woodctl.errors import UsageError
 
 ROOT = __import__("pathlib").Path(__file__).resolve().parents[1]
@@ -286,7 +286,7 @@ def test_terminal_keys_on_a_pty_and_nothing_without_one():
     import os
     import time
 
-    from woodctl.bus.terminal import KeyControls
+    from woodctl.bus.operator.terminal import KeyControls
 
     ctl = OperatorControls()
     err = io.StringIO()

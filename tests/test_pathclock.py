@@ -1,4 +1,4 @@
-"""Path clock and its ramp rule (woodctl.bus.pathclock): limits over whole ramps, exactly.
+"""Path clock and its ramp rule (woodctl.bus.motion.pathclock): limits over whole ramps, exactly.
 
 Every run is checked two ways, independently of the clock's own (interval) bounds:
 
@@ -16,7 +16,7 @@ import math
 import numpy as np
 import pytest
 
-from woodctl.bus.pathclock import DEFAULT_JERK_PER_ACC, MAX_OVERRIDE, RAMP_JERK_FLOOR, PathClock, PathSampler
+from woodctl.bus.motion.pathclock import DEFAULT_JERK_PER_ACC, MAX_OVERRIDE, RAMP_JERK_FLOOR, PathClock, PathSampler
 from woodctl.errors import TaskError, UsageError, VerificationError
 from woodctl.planner import plan_from_times
 from woodctl.spline import Peaks353, PiecewisePolynomial, poly_abs_max

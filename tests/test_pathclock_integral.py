@@ -1,4 +1,4 @@
-"""The path clock's tau is the integral of its rate (woodctl.bus.pathclock.PathClock.step), through ramps.
+"""The path clock's tau is the integral of its rate (woodctl.bus.motion.pathclock.PathClock.step), through ramps.
 
 Reference: the trapezoid rule over the rates the clock reports, cycle by cycle.  Within a cycle the clock's
 rate is a quadratic in t whose integral differs from the trapezoid by ``dt^2 (u_k - u_k+1) / 12`` (u the rate's
@@ -12,7 +12,7 @@ import pathlib
 
 import pytest
 
-from woodctl.bus.pathclock import PathClock
+from woodctl.bus.motion.pathclock import PathClock
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 

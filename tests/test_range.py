@@ -25,7 +25,7 @@ import pytest
 
 from woodctl import load_task, plan
 from woodctl.errors import InfeasibleError
-from woodctl.methods import SWARM_METHODS
+from woodctl.base.methods import SWARM_METHODS
 from woodctl.spline import PiecewisePolynomial, coeffs_353, peaks_353, poly_min_max
 from woodctl.spline.range353 import Range353
 

@@ -24,8 +24,8 @@ import canopen
 import pytest
 from canopen.sdo.exceptions import SdoAbortedError
 
-from woodctl.bus import cia402 as c4
-from woodctl.bus.cia402 import State as S
+from woodctl.cia402 import profile as c4
+from woodctl.cia402.profile import State as S
 from woodctl.errors import UsageError
 from woodctl.sim.faults import parse_inject
 from woodctl.sim.node import EDS_PATH

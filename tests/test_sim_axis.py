@@ -1,6 +1,6 @@
 """The axis behaviour on its own (woodctl.sim.axis): no canopen, no bus, an injected clock.
 
-And the adapter over private canopen / python-can attributes (woodctl.bus.compat).
+And the adapter over private canopen / python-can attributes (woodctl.cia402.compat).
 References: CiA 402 state coding and transitions, CiA 301 EMCY error register,
 closed-form constant-deceleration ramps.
 """
@@ -12,8 +12,8 @@ import sys
 
 import pytest
 
-from woodctl.bus import cia402 as c4
-from woodctl.bus.cia402 import State as S
+from woodctl.cia402 import profile as c4
+from woodctl.cia402.profile import State as S
 from woodctl.sim.axis import Axis, error_register_bits
 from woodctl.sim.faults import parse_inject
 from woodctl.sim.servo import ServoParams
@@ -156,7 +156,7 @@ def test_compat_notifier_threads_and_objects():
     import can
     import canopen
 
-    from woodctl.bus.compat import nmt_state_code, notifier_threads, od_object
+    from woodctl.cia402.compat import nmt_state_code, notifier_threads, od_object
     from woodctl.sim.node import EDS_PATH
 
     bus = can.Bus(interface="virtual", channel="compat-test")

@@ -17,10 +17,10 @@ import can
 import canopen
 import pytest
 
-from woodctl.bus import busload
-from woodctl.bus import cia402 as c4
-from woodctl.bus.bringup import DriveSettings, configure_drive, describe, disable_unused_pdos, executor_od
-from woodctl.bus.eds import check_eds, default_tpdos, load_eds, missing_objects, skipped_objects
+from woodctl.cia402 import busload
+from woodctl.cia402 import profile as c4
+from woodctl.bus.drive.bringup import DriveSettings, configure_drive, describe, disable_unused_pdos, executor_od
+from woodctl.cia402.eds import check_eds, default_tpdos, load_eds, missing_objects, skipped_objects
 from woodctl.errors import BusError, TaskError
 from woodctl.sim.node import EDS_PATH
 from woodctl.sim.rig import sim_sync_timeout_factor, start_drives
@@ -60,7 +60,7 @@ def test_foreign_eds_has_what_bring_up_needs_but_two_optional_objects():
     check_eds(FOREIGN, 3)
     od = load_eds(FOREIGN, 3)
     assert missing_objects(od) == []
-    # the two optional objects, and the drive limits it lacks (0x607F, 0x60C5/0x60C6: woodctl.bus.drivelimits)
+    # the two optional objects, and the drive limits it lacks (0x607F, 0x60C5/0x60C6: woodctl.bus.drive.drivelimits)
     assert skipped_objects(od) == [0x1006, 0x6066, 0x607F, 0x60C5, 0x60C6]
     assert od[0x1800][1].default == 0x40000183  # $NODEID resolved
     assert default_tpdos(od) == [(2, 1), (3, 1), (6, 1)]

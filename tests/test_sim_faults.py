@@ -9,15 +9,7 @@ from __future__ import annotations
 import pytest
 
 from woodctl.errors import UsageError
-from woodctl.sim.faults import (
-    DRIVE_KINDS,
-    EXECUTOR_KINDS,
-    Injection,
-    check_times,
-    emcy_code_problem,
-    parse_inject,
-    parse_injects,
-)
+from woodctl.sim.faults import DRIVE_KINDS, EXECUTOR_KINDS, Injection, check_times, emcy_code_problem, parse_inject, parse_injects
 
 
 @pytest.mark.parametrize(

@@ -15,8 +15,8 @@ import random
 
 import pytest
 
-from woodctl.bus import cia402 as c4
-from woodctl.bus.cia402 import State
+from woodctl.cia402 import profile as c4
+from woodctl.cia402.profile import State
 from woodctl.sim.axis import Axis
 from woodctl.sim.homing import EMCY_HOMING, EMCY_LIMIT_SWITCH, SW_HOMING_ATTAINED, SW_HOMING_ERROR
 from woodctl.sim.servo import ServoParams
@@ -203,7 +203,7 @@ def test_bad_switch_flags_are_one_line_exit_2(flags, named, capsys):
 def test_switch_flags_in_counts_and_the_seeded_power_on_offset():
     import argparse
 
-    from woodctl.sim import switch_cli
+    from woodctl.sim import switches as switch_cli
 
     p = argparse.ArgumentParser()
     switch_cli.add_arguments(p)

@@ -17,7 +17,7 @@ import can
 import canopen
 import pytest
 
-from woodctl.bus import cia402 as c4
+from woodctl.cia402 import profile as c4
 from woodctl.errors import BusError, UsageError
 from woodctl.sim.faults import parse_inject
 from woodctl.sim.rig import DrivesProcess, start_drives_process

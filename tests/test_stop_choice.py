@@ -1,7 +1,7 @@
 """Which controlled stop each fault kind gets, cycle by cycle, on the path-clock rig.
 
 The rig is ``test_operator.PathRig``: the STREAM phase takes its setpoints from the path clock (so the
-path-stop branch of :func:`woodctl.bus.stops.on_faults` is reachable), the simulated drives run in lock step
+path-stop branch of :func:`woodctl.bus.loop.stops.on_faults` is reachable), the simulated drives run in lock step
 and stay OPERATION_ENABLED until the executor commands otherwise.  Each fault is produced on the wire
 (an EMCY frame, a heartbeat that stops or reports another NMT state, a TPDO whose statusword or position
 says so, a send error, a signal, a freeze of the loop) while every drive is enabled.
@@ -18,12 +18,12 @@ import pytest
 from test_loop import EN, QS
 from test_operator import NODES, PathRig, _check_path_stop, _stream_cycles, clock, plan  # noqa: F401 (fixtures)
 
-from woodctl.bus import cia402
-from woodctl.bus.cia402 import State
-from woodctl.bus.controls import OperatorControls
-from woodctl.bus.faultlog import FaultKind
-from woodctl.bus.phases import Phase
-from woodctl.bus.stops import PATH_STOP_KINDS
+from woodctl.cia402 import profile as cia402
+from woodctl.cia402.profile import State
+from woodctl.bus.operator.controls import OperatorControls
+from woodctl.bus.loop.faultlog import FaultKind
+from woodctl.bus.loop.phases import Phase
+from woodctl.bus.loop.stops import PATH_STOP_KINDS
 
 # ---------------------------------------------------------------------------------------------------------
 # The restatement.  A path stop (IEC 60204-1 category 1, braked along the plan by the master) is only sound

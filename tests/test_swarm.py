@@ -11,7 +11,7 @@ import pytest
 from woodctl.errors import UsageError
 from woodctl.swarm import (METHODS, SwarmResult, circle_map, circle_sequence, constriction, default_params,
                            minimize, s_curve_inertia)
-from woodctl.methods import SWARM_METHODS
+from woodctl.base.methods import SWARM_METHODS
 from woodctl.swarm.golden import TAU, GoldenSection
 
 

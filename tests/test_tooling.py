@@ -289,6 +289,34 @@ def test_check_layout_finds_each_rule(tmp_path):
     assert cl.main(["--root", str(pkg)]) == 1
 
 
+def test_check_layout_finds_the_protocol_layer_private_names_and_folder_sizes(tmp_path):
+    """I002: sim/ and bus/ apart, cia402/ under both; P001: a private name imported or read across modules
+    (a private module's public name is fine, so is a module's own); F012: a folder over 12 modules."""
+    cl = _layout()
+    pkg = tmp_path / "woodctl"
+    for d in ("bus", "sim", "cia402", "many"):
+        (pkg / d).mkdir(parents=True)
+        (pkg / d / "__init__.py").write_text(f'"""{d}."""\n')
+    (pkg / "__init__.py").write_text('"""Package."""\n')
+    (pkg / "cia402" / "profile.py").write_text('"""P."""\n_HIDDEN = 1\nOPEN = 2\n\n\ndef f():\n    from ..bus import x\n')
+    (pkg / "bus" / "x.py").write_text('"""X."""\nfrom ..cia402 import profile\nfrom ..cia402.profile import _HIDDEN\n'
+                                     "y = profile._HIDDEN + profile.OPEN\n")
+    (pkg / "bus" / "_core.py").write_text('"""Core."""\nVALUE = 1\n_mine = 2\nz = _mine\n')
+    (pkg / "bus" / "z.py").write_text('"""Z."""\nfrom ._core import VALUE\nfrom . import _core\n')
+    (pkg / "sim" / "drive.py").write_text('"""D."""\nfrom ..cia402 import profile\nfrom ..bus.x import y\n')
+    for k in range(12):
+        (pkg / "many" / f"m{k}.py").write_text(f'"""M{k}."""\n')
+    got = {(path, line, code, msg) for path, line, code, msg in cl.check(pkg)}
+    assert got == {
+        ("woodctl/cia402/profile.py", 7, "I002", "imports woodctl.bus.x (never in woodctl/cia402/: both stand on cia402/)"),
+        ("woodctl/sim/drive.py", 3, "I002", "imports woodctl.bus.x (never in woodctl/sim/: both stand on cia402/)"),
+        ("woodctl/bus/x.py", 3, "P001", "imports _HIDDEN from woodctl.cia402.profile (a private name of another module)"),
+        ("woodctl/bus/x.py", 4, "P001", "reads profile._HIDDEN of woodctl.cia402.profile (a private name of another module)"),
+        ("woodctl/many/", 1, "F012", "folder holds 13 modules (> 12)"),
+        ("woodctl/bus/x.py", 1, "C002", "import cycle through lazy imports: woodctl.bus.x <-> woodctl.cia402.profile"),
+    }, got
+
+
 def test_check_layout_is_quiet_on_a_clean_package(tmp_path, capsys):
     cl = _layout()
     pkg = tmp_path / "woodctl"

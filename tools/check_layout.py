@@ -11,6 +11,9 @@ Codes (the rules are in docs/design.md §3.2 and §8):
 - ``C001`` an import cycle between woodctl modules (module-level imports; ``C002``: through lazy imports)
 - ``I001`` a heavy import outside its place: CasADi outside woodctl/reference/, matplotlib outside
   woodctl/plot.py, CasADi / scipy / filterpy / python-control / matplotlib in woodctl/bus/
+- ``I002`` sim/ and bus/ importing each other, or cia402/ or canbus/ importing either (both stand on cia402/)
+- ``P001`` a private name (``_x``) of another woodctl module imported or read (``from m import _x``, ``m._x``)
+- ``F012`` a folder holding more than 12 modules (``__init__.py`` and ``__main__.py`` count)
 - ``R001`` a pointer outside the repository ("DESIGN 3.7", "issue item 5", "items 3-6", "../shared")
 - ``R002`` a pointer to a file under docs/ that does not exist
 
@@ -30,6 +33,7 @@ from pathlib import Path
 MAX_FUNCTION = 100
 MAX_MODULE = 600
 MAX_MODULE_DOC = 20
+MAX_FOLDER = 12
 DOCS = re.compile(r"\bdocs/[\w./-]*\w")
 OUTSIDE = re.compile(r"DESIGN(\.md)?\b|\bissue items?\b|\bitems? \d+(-\d+)?\b|\.\./shared|/work/shared")
 #: (top-level package, where it may be imported: path prefixes relative to the root's parent)
@@ -41,6 +45,58 @@ PLACES: dict[str, tuple[str, ...]] = {
 BANNED: dict[str, tuple[str, ...]] = {
     "woodctl/bus/": ("casadi", "scipy", "filterpy", "control", "matplotlib"),
 }
+#: (path prefix, woodctl packages it never imports): the protocol layer under master and drives
+APART: dict[str, tuple[str, ...]] = {
+    "woodctl/sim/": ("woodctl.bus",),
+    "woodctl/bus/": ("woodctl.sim",),
+    "woodctl/cia402/": ("woodctl.bus", "woodctl.sim", "woodctl.canbus"),
+    "woodctl/canbus/": ("woodctl.bus", "woodctl.sim"),
+}
+
+
+def _private(name: str) -> bool:
+    return name.startswith("_") and not name.startswith("__")
+
+
+def private_uses(tree: ast.Module, mod: str, is_pkg: bool, known: set[str]) -> Iterator[tuple[int, str]]:
+    """(line, what) for every private name of another woodctl module that ``tree`` imports or reads.
+
+    ``from m import _x`` (``m`` a woodctl module, ``m._x`` not a module of its own) and ``a._x`` where
+    ``a`` is a name this module bound to a woodctl module by an import.
+    """
+    bound: dict[str, str] = {}
+    for node in ast.walk(tree):
+        if isinstance(node, ast.ImportFrom):
+            target = _resolve(mod, is_pkg, node)
+            if target not in known:
+                continue
+            for alias in node.names:
+                sub = f"{target}.{alias.name}"
+                if sub in known:
+                    bound[alias.asname or alias.name] = sub
+                elif _private(alias.name) and target != mod:
+                    yield node.lineno, f"imports {alias.name} from {target}"
+        elif isinstance(node, ast.Import):
+            for alias in node.names:
+                if alias.name in known and alias.asname:
+                    bound[alias.asname] = alias.name
+    for node in ast.walk(tree):
+        if (
+            isinstance(node, ast.Attribute)
+            and isinstance(node.value, ast.Name)
+            and node.value.id in bound
+            and _private(node.attr)
+            and f"{bound[node.value.id]}.{node.attr}" not in known
+        ):
+            yield node.lineno, f"reads {node.value.id}.{node.attr} of {bound[node.value.id]}"
+
+
+def folder_sizes(files: list[Path], base: Path) -> Iterator[tuple[str, int, str, str]]:
+    """A finding for every folder holding more than ``MAX_FOLDER`` modules."""
+    per = Counter(p.parent.relative_to(base).as_posix() for p in files)
+    for folder, n in sorted(per.items()):
+        if n > MAX_FOLDER:
+            yield folder + "/", 1, "F012", f"folder holds {n} modules (> {MAX_FOLDER})"
 
 
 def module_name(path: Path, base: Path) -> str:
@@ -124,7 +180,7 @@ def check(root: Path) -> list[tuple[str, int, str, str]]:
     """Every finding under ``root`` (a package folder) as (path, line, code, message)."""
     base = root.resolve().parent
     files = sorted(p for p in root.resolve().rglob("*.py") if "__pycache__" not in p.parts)
-    found: list[tuple[str, int, str, str]] = []
+    found: list[tuple[str, int, str, str]] = list(folder_sizes(files, base))
     trees = {p: ast.parse(p.read_text(encoding="utf-8"), filename=str(p)) for p in files}
     names = {p: module_name(p, base) for p in files}
     known = set(names.values())
@@ -156,6 +212,8 @@ def check(root: Path) -> list[tuple[str, int, str, str]]:
                 if not (base / d).exists():
                     found.append((rel, i, "R002", f"points to {d}, which does not exist"))
         mod = names[p]
+        for line, what in private_uses(tree, mod, p.name == "__init__.py", known):
+            found.append((rel, line, "P001", f"{what} (a private name of another module)"))
         for target, line, lazy in imports(tree, mod, p.name == "__init__.py", known):
             top = target.split(".")[0]
             allowed = PLACES.get(top)
@@ -164,6 +222,9 @@ def check(root: Path) -> list[tuple[str, int, str, str]]:
             for prefix, banned in BANNED.items():
                 if rel.startswith(prefix) and top in banned:
                     found.append((rel, line, "I001", f"imports {target} (never in {prefix})"))
+            for prefix, apart in APART.items():
+                if rel.startswith(prefix) and any(target == a or target.startswith(a + ".") for a in apart):
+                    found.append((rel, line, "I002", f"imports {target} (never in {prefix}: both stand on cia402/)"))
             if target in known and target != mod and not mod.startswith(target + "."):
                 every[mod].add(target)
                 if not lazy:

@@ -51,7 +51,7 @@ MUTANTS: tuple[Mutant, ...] = (
     Mutant(
         "heartbeat-loss-path-stop",
         "stop choice",
-        "woodctl/bus/stops.py",
+        "woodctl/bus/loop/stops.py",
         _PSK,
         _PSK + "        FaultKind.HEARTBEAT_LOSS,\n",
         ("tests/test_stop_choice.py",),
@@ -59,7 +59,7 @@ MUTANTS: tuple[Mutant, ...] = (
     Mutant(
         "emcy-path-stop",
         "stop choice",
-        "woodctl/bus/stops.py",
+        "woodctl/bus/loop/stops.py",
         _PSK,
         _PSK + "        FaultKind.EMCY,\n",
         ("tests/test_stop_choice.py",),
@@ -67,7 +67,7 @@ MUTANTS: tuple[Mutant, ...] = (
     Mutant(
         "following-error-path-stop",
         "stop choice",
-        "woodctl/bus/stops.py",
+        "woodctl/bus/loop/stops.py",
         _PSK,
         _PSK + "        FaultKind.FOLLOWING_ERROR,\n",
         ("tests/test_stop_choice.py",),
@@ -75,7 +75,7 @@ MUTANTS: tuple[Mutant, ...] = (
     Mutant(
         "stale-tpdo-quick-stop",
         "stop choice",
-        "woodctl/bus/stops.py",
+        "woodctl/bus/loop/stops.py",
         "        FaultKind.TPDO_STALE,\n",
         "",
         ("tests/test_stop_choice.py",),
@@ -115,7 +115,7 @@ MUTANTS: tuple[Mutant, ...] = (
     Mutant(
         "bringup-heartbeat-consumer-node",
         "bring-up writes",
-        "woodctl/bus/bringup.py",
+        "woodctl/bus/drive/bringup.py",
         '_u("<I", (cia402.EXECUTOR_NODE_ID << 16) | s.heartbeat_timeout_ms)',
         '_u("<I", (cia402.EXECUTOR_NODE_ID << 8) | s.heartbeat_timeout_ms)',
         ("tests/test_bringup_writes.py",),
@@ -123,7 +123,7 @@ MUTANTS: tuple[Mutant, ...] = (
     Mutant(
         "setpoints-truncated",
         "setpoints",
-        "woodctl/bus/setpoints.py",
+        "woodctl/bus/motion/setpoints.py",
         "scaled = np.rint(q * cpu)",
         "scaled = np.trunc(q * cpu)",
         ("tests/test_bus_setpoints.py", "tests/test_loop.py"),
@@ -131,7 +131,7 @@ MUTANTS: tuple[Mutant, ...] = (
     Mutant(
         "pathclock-euler",
         "path clock",
-        "woodctl/bus/pathclock.py",
+        "woodctl/bus/motion/pathclock.py",
         "tau = self.tau + dt * r + dt * dt * (2.0 * u + u0) / 6.0",
         "tau = self.tau + dt * r",
         ("tests/test_pathclock_integral.py", "tests/test_pathclock.py"),
@@ -139,7 +139,7 @@ MUTANTS: tuple[Mutant, ...] = (
     Mutant(
         "busload-no-stuffing",
         "bus load",
-        "woodctl/bus/busload.py",
+        "woodctl/cia402/busload.py",
         "bits += (34 + 8 * n_bytes - 1) // 4",
         "bits += (34 + 8 * n_bytes - 1) // 5",
         ("tests/test_bus_busload.py",),
@@ -147,7 +147,7 @@ MUTANTS: tuple[Mutant, ...] = (
     Mutant(
         "pdo-answers-previous-sync",
         "PDO handling",
-        "woodctl/bus/receiver.py",
+        "woodctl/bus/loop/receiver.py",
         "self.latest[i] = (sw, pos, self.sync_index, n)",
         "self.latest[i] = (sw, pos, self.sync_index - 1, n)",
         ("tests/test_loop.py", "tests/test_bus_frames.py"),
@@ -155,7 +155,7 @@ MUTANTS: tuple[Mutant, ...] = (
     Mutant(
         "emcy-error-reset-is-a-fault",
         "PDO handling",
-        "woodctl/bus/receiver.py",
+        "woodctl/bus/loop/receiver.py",
         "if code != cia402.EMCY_NO_ERROR:",
         "if code >= cia402.EMCY_NO_ERROR:",
         ("tests/test_stop_choice.py",),
@@ -163,7 +163,7 @@ MUTANTS: tuple[Mutant, ...] = (
     Mutant(
         "watchdog-heartbeat-doubled",
         "watchdog limits",
-        "woodctl/bus/watchdogs.py",
+        "woodctl/bus/loop/watchdogs.py",
         "if now - ref > L.hb_timeout_ns:",
         "if now - ref > 2 * L.hb_timeout_ns:",
         ("tests/test_loop.py", "tests/test_stop_choice.py"),
@@ -171,7 +171,7 @@ MUTANTS: tuple[Mutant, ...] = (
     Mutant(
         "watchdog-stale-doubled",
         "watchdog limits",
-        "woodctl/bus/watchdogs.py",
+        "woodctl/bus/loop/watchdogs.py",
         "if tr.age[i] >= L._stale and tr.sync[i] >= 0:",
         "if tr.age[i] >= 2 * L._stale and tr.sync[i] >= 0:",
         ("tests/test_loop.py", "tests/test_stop_choice.py"),
@@ -184,7 +184,7 @@ HIL_MUTANTS: tuple[Mutant, ...] = (
     Mutant(
         "loop-periodic-stall",
         "executor loop timing (HIL)",
-        "woodctl/bus/cyclic.py",
+        "woodctl/bus/loop/cyclic.py",
         "                    self.cycle(self._wait(self.t_next))\n",
         "                    self.cycle(self._wait(self.t_next))\n"
         "                    if self.k % 100 == 0:\n"

@@ -15,7 +15,7 @@ from __future__ import annotations
 import sys as _sys
 
 if _sys.argv and _sys.argv[0].replace("\\", "/").rsplit("/", 1)[-1] == "woodctl":  # the console script
-    from . import _startup  # SIGINT/SIGTERM/SIGHUP: one line, exit 130, from here on (before any import)
+    from .base import startup as _startup  # SIGINT/SIGTERM/SIGHUP: one line, exit 130, from here on (before any import)
 
     _startup.install_early_handlers()
 

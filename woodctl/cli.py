@@ -9,7 +9,7 @@ line on stderr and its exit code; argparse errors exit 2 with one line.
 
 from __future__ import annotations
 
-from . import _startup
+from .base import startup as _startup
 
 # before the imports (``woodctl`` installed it already when it imported the package)
 _EARLY = _startup.install_early_handlers() if _startup.is_console_script() or __name__ == "__main__" else False

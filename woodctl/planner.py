@@ -16,13 +16,13 @@ from typing import Any
 
 import numpy as np
 
+from .base.methods import CONSTRAINTS, COORDS, METHODS, MODES
+from .base.tolerance import TIME_TOL
 from .errors import InfeasibleError, UsageError
-from .methods import CONSTRAINTS, COORDS, METHODS, MODES
 from .spline import PiecewisePolynomial, check_four_points, coeffs_353
 from .task import MAX_ITERATIONS, MAX_PARTICLES, Task
 from .timing import TimingProblem, combine_max
 from .timing import polish as _polish
-from .tolerance import TIME_TOL
 from .trajectory import Plan, limits_of
 
 __all__ = ["plan", "plan_from_times", "plan_ipopt", "plan_jerk", "timing_problem", "swarm_memory_bytes", "MEMORY_LIMIT"]
@@ -173,7 +173,7 @@ def plan(
     ----------
     task : Task
     method : str
-        One of :data:`woodctl.methods.METHODS`.
+        One of :data:`woodctl.base.methods.METHODS`.
     mode : {"sync", "per-joint"}
         Synchronized timing (one set of segment times against every joint) or
         the paper's per-joint optimisation with max-of-segments combination.

@@ -350,7 +350,7 @@ def save_figure(fig: Any, out: str | Path, dpi: int = 100, flag: str = "--out") 
     Path
         The file written.
     """
-    from ._io import atomic_output
+    from .base.outputs import atomic_output
 
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)

@@ -18,8 +18,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike
 
+from .base.tolerance import RANGE_TOL
 from .errors import TaskError
-from .tolerance import RANGE_TOL
 
 __all__ = ["MDHJoint", "mdh_transform", "forward_kinematics", "ik_woodworking", "wrap_into_range", "PAPER_CHAIN"]
 

@@ -18,11 +18,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .base.methods import CONSTRAINTS
+from .base.tolerance import REL_TOL, TIME_TOL
 from .errors import InfeasibleError, LimitExcess, TaskError
-from .methods import CONSTRAINTS
 from .spline import Peaks353, check_four_points
 from .spline.range353 import Range353
-from .tolerance import REL_TOL, TIME_TOL
 
 __all__ = ["TimingProblem", "polish", "combine_max"]
 

@@ -19,13 +19,13 @@ from typing import Any
 
 import numpy as np
 
-from ._input import JSON_STRINGS, check_nesting, read_capped
-from ._io import write_text
+from .base.inputs import JSON_STRINGS, check_nesting, read_capped
+from .base.methods import METHODS, PLAN_MODES
+from .base.outputs import write_text
+from .base.tolerance import RANGE_TOL, REL_TOL
 from .errors import LimitExcess, TaskError
-from .methods import METHODS, PLAN_MODES
 from .planchecks import check_degree, numbers, parse_json_int, rest_violations
 from .spline import PiecewisePolynomial
-from .tolerance import RANGE_TOL, REL_TOL
 
 __all__ = ["Plan", "JointLimits", "VerificationReport", "FORMAT", "REL_TOL", "RANGE_TOL", "limits_of"]
 

@@ -20,7 +20,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, replace
 
-from . import cia402
+from ..cia402 import profile as cia402
 
 __all__ = [
     "AxisConfig",
@@ -99,7 +99,7 @@ class LoopTimeouts:
         Hold the final setpoint at least / at most this long.
     brake_delay_s : float
         The end sequence holds SWITCHED_ON (brake engaged, torque on) this long before disable voltage
-        (``[can] brake_delay_ms``; :mod:`woodctl.bus.brake`).
+        (``[can] brake_delay_ms``; :mod:`woodctl.bus.drive.brake`).
     """
 
     ride_through_s: float

@@ -5,7 +5,7 @@ cycle and the heartbeats, exact verification, the setpoint table -- sized
 before it is allocated -- and the bus load) and derives the loop's time
 limits; ``--dry-run`` stops there.  ``execute`` opens a
 :class:`~woodctl.bus.session.BusSession`, brings the drives up, runs the
-cyclic loop (:mod:`woodctl.bus.cyclic`) and returns the metrics report and
+cyclic loop (:mod:`woodctl.bus.loop.cyclic`) and returns the metrics report and
 the exit code.  ``woodctl stream`` and ``woodctl demo`` are thin layers over
 these two.
 
@@ -30,9 +30,9 @@ from typing import Any
 import can
 import numpy as np
 
+from ..cia402 import busload
+from ..cia402 import profile as cia402
 from ..errors import BusError, Interrupted, TaskError, UsageError, VerificationError
-from . import busload, cia402, drivelimits
-from .bringup import DriveSettings, configure_drive, describe, executor_od, interpolation_period
 from .config import (
     FE_TIMEOUT_CYCLES,
     AxisConfig,
@@ -41,20 +41,22 @@ from .config import (
     ride_through_timeouts,
     strict_timeouts,
 )
-from .controls import OperatorControls, check_override
-from .cyclic import CyclicLoop
-from .drivecheck import restore_consumers
-from .faultlog import Fault, FaultKind
-from .hostwatch import HostWatch
+from .drive import drivelimits
+from .drive.bringup import DriveSettings, configure_drive, describe, executor_od, interpolation_period
+from .drive.drivecheck import restore_consumers
+from .host.hostwatch import HostWatch
+from .host.realtime import RealtimeSetup
+from .host.signals import SignalCatcher
 from .listen import listen_window_s, refuse_other_master
-from .pathclock import MAX_OVERRIDE, PathClock, PathSampler
-from .pathsource import PathSetpoints
-from .phases import LoopLogic, LoopResult
-from .realtime import RealtimeSetup
+from .loop.cyclic import CyclicLoop
+from .loop.faultlog import Fault, FaultKind
+from .loop.phases import LoopLogic, LoopResult
+from .motion.pathclock import MAX_OVERRIDE, PathClock, PathSampler
+from .motion.pathsource import PathSetpoints
+from .motion.setpoints import SetpointTable, TableSetpoints, build_table, check_table_size
+from .operator.controls import OperatorControls, check_override
 from .report import build_report, write_report
 from .session import BusSession
-from .setpoints import SetpointTable, TableSetpoints, build_table, check_table_size
-from .signals import SignalCatcher
 
 __all__ = [
     "StreamOptions",
@@ -115,7 +117,7 @@ class StreamOptions:
     bus_kwargs: dict[str, Any] = field(default_factory=dict)
     #: the end sequence's brake delay (SWITCHED_ON held before disable voltage), s
     brake_delay_s: float = 0.1
-    #: the ``[can]`` keys for real drives (woodctl.task_drive); ``enable_timeout_s`` None keeps the timeouts'
+    #: the ``[can]`` keys for real drives (woodctl.task.drive); ``enable_timeout_s`` None keeps the timeouts'
     enable_timeout_s: float | None = None
     mode_timeout_s: float = 0.5
     quick_stop_options: tuple[int, ...] = (6, 5, 2, 1)
@@ -184,13 +186,13 @@ class Prepared:
     timeouts: LoopTimeouts
     clock: PathClock | None = None
     sampler: PathSampler | None = None
-    #: a setpoint source of its own for the STREAM phase (the jog: woodctl.bus.jog.Jog), else None
+    #: a setpoint source of its own for the STREAM phase (the jog: woodctl.bus.operator.jog.Jog), else None
     source: Any = None
     #: after bring-up, called with every drive's actual position (counts, by SDO); the Prepared it returns
     #: is streamed instead (``woodctl move``, ``--move-to-start``, ``woodctl jog``); None: this one
     replan: Callable[[list[int]], Prepared] | None = None
     #: ``(session, prep, signals, rpdo_format)`` after bring-up, before the job's loop, on the same session:
-    #: homing (``woodctl.bus.homing_run.homing_hook``; its BusError: exit 4) or the refusal of unhomed joints
+    #: homing (``woodctl.bus.drive.homing_run.homing_hook``; its BusError: exit 4) or the refusal of unhomed joints
     #: (``refusal_hook``; TaskError: exit 2)
     before_stream: Callable[[BusSession, Prepared, SignalCatcher, str], None] | None = None
 
@@ -205,7 +207,7 @@ class Prepared:
         return describe(o.nodes, self.settings, [drive_od(o.eds, n) for n in o.nodes] if o.eds else None)
 
 
-def _check_cycle(o: StreamOptions) -> int:
+def check_cycle(o: StreamOptions) -> int:
     """The cycle in whole µs; exit 2 naming ``can.cycle_ms`` or ``--cycle-ms`` otherwise."""
     fld = o.cycle_flag
     ms = o.cycle_s * 1e3
@@ -248,7 +250,7 @@ def loop_timeouts(o: StreamOptions) -> LoopTimeouts:
 def drive_od(eds: str | None, node: int) -> Any:
     """The object dictionary bring-up uses for ``node``: the EDS's, else :func:`executor_od`."""
     if eds:
-        from .eds import load_eds
+        from ..cia402.eds import load_eds
 
         return load_eds(eds, node)
     return executor_od(node)
@@ -271,7 +273,7 @@ def prepare(plan: Any, options: StreamOptions, task_bitrate: int | None = None) 
         raise UsageError(f"--nodes: the plan has {J} joints, got {len(o.axes)} axes ({','.join(map(str, o.nodes))})")
     if len(set(o.nodes)) != J or not all(1 <= n <= 127 for n in o.nodes):
         raise UsageError(f"--nodes: need {J} distinct node ids in 1..127, got {','.join(map(str, o.nodes))}")
-    cycle_us = _check_cycle(o)
+    cycle_us = check_cycle(o)
     check_override(o.override, "--override", MAX_OVERRIDE)
     hold = math.ceil(o.settle_hold_s / o.cycle_s) if o.settle_hold_s > 0 else 0
     check_table_size(float(plan.total_time), o.cycle_s, hold)
@@ -479,7 +481,7 @@ def execute(
 ) -> RunOutcome:
     """Open the bus, bring the drives up, stream, stop, report.
 
-    ``controls``: operator commands from other threads (:class:`~woodctl.bus.controls.OperatorControls`:
+    ``controls``: operator commands from other threads (:class:`~woodctl.bus.operator.controls.OperatorControls`:
     ``hold()``, ``resume()``, ``set_override(r)``, ``stop()``); SIGUSR1 toggles hold/resume.  One is made
     when None (SIGUSR1 still works).  ``prep.before_stream`` runs after bring-up, before the loop.
 

@@ -11,7 +11,7 @@ or NMT command that is not the executor's own is a fault
 (``FaultKind.OTHER_MASTER``: controlled stop, report, exit 4).
 
 :class:`MasterWatch` is fed by the receive thread
-(:class:`~woodctl.bus.receiver.Feedback` calls :meth:`MasterWatch.saw` for
+(:class:`~woodctl.bus.loop.receiver.Feedback` calls :meth:`MasterWatch.saw` for
 the identifiers above; the executor's own frames never come back: the bus
 does not echo them, and an echo has ``is_rx`` False).  Standard library only.
 """
@@ -22,8 +22,8 @@ import time
 from collections.abc import Callable, Sequence
 from typing import Any
 
+from ..cia402 import profile as cia402
 from ..errors import UsageError
-from . import cia402
 
 __all__ = ["MasterWatch", "listen_window_s", "refuse_other_master", "MIN_LISTEN_S"]
 

@@ -31,7 +31,7 @@ from typing import Any
 
 import can
 
-from .._io import file_mode
+from ..base.outputs import file_mode
 from ..errors import UsageError
 
 __all__ = ["FrameLog", "CountingBus", "LOG_SUFFIXES", "check_log_path", "log_clock", "ORDER_HORIZON_S"]
@@ -50,7 +50,7 @@ def log_clock() -> float:
 
 def check_log_path(path: str | os.PathLike[str], flag: str = "--log") -> Path:
     """A frame-log path with a known suffix in a writable folder (exit 2 otherwise)."""
-    from .._io import check_writable
+    from ..base.outputs import check_writable
 
     p = Path(path)
     suffix = p.suffix.lower()

@@ -13,7 +13,7 @@ from __future__ import annotations
 from collections.abc import Iterable
 from typing import Any
 
-from . import cia402
+from ..cia402 import profile as cia402
 
 __all__ = ["order_problems"]
 

@@ -7,7 +7,7 @@ stop_kind, stop_duration_s, host_freezes [{time_s, ms, steal_ms, cpus}],
 operator {override, events, intervals}, exit_reason, joints [...]`` and
 ``info`` (context: bus, realtime set-up, stalls, thread names, path clock);
 docs/executor.md ("Report") defines each.
-The file is written atomically (:mod:`woodctl._io`).
+The file is written atomically (:mod:`woodctl.base.outputs`).
 """
 
 from __future__ import annotations
@@ -19,9 +19,9 @@ from typing import Any
 
 import numpy as np
 
-from .._io import write_text
-from .faultlog import Fault
+from ..base.outputs import write_text
 from .log import FrameLog
+from .loop.faultlog import Fault
 
 __all__ = ["build_report", "write_report", "summary_line"]
 

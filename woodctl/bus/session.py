@@ -3,7 +3,7 @@
 :class:`BusSession` opens the python-can bus, the frame log, the feedback
 decoder, the one receive thread, the canopen network used for SDO (through
 a :class:`~woodctl.bus.log.CountingBus`, so SDO and NMT frames are logged
-too) and, when asked, the freeze probes (:mod:`woodctl.bus.hostwatch`).  On
+too) and, when asked, the freeze probes (:mod:`woodctl.bus.host.hostwatch`).  On
 exit the receive thread stops, the frame log is written and renamed into
 place, the bus is shut down and the probes end.
 """
@@ -17,9 +17,9 @@ from typing import Any
 import can
 
 from ..errors import UsageError
-from .hostwatch import FreezeProbe, probe_phase
+from .host.hostwatch import FreezeProbe, probe_phase
 from .log import CountingBus, FrameLog
-from .receiver import Feedback, Receiver
+from .loop.receiver import Feedback, Receiver
 
 __all__ = ["BusSession", "open_bus"]
 
@@ -31,7 +31,7 @@ def open_bus(interface: str, channel: str, bitrate: int = 0, **kwargs: Any) -> c
         kw.setdefault("bitrate", bitrate)
     try:
         if interface == "virtual":
-            from .vbus import FastVirtualBus
+            from ..canbus.vbus import FastVirtualBus
 
             return FastVirtualBus(channel=channel, **kw)
         return can.Bus(interface=interface, channel=channel, **kw)

@@ -38,7 +38,7 @@ def concat(move: Any, job: Any) -> Any:
 def move_replan(task: Any, opts: Any, goal: Any, speed: float, job: Any = None, task_bitrate: int | None = None) -> Any:
     """The executor's ``replan``: actual counts -> the move (then ``job``) prepared; ``info["move"]`` describes it."""
     from ..bus.executor import prepare
-    from ..motion_ptp import plan_ptp
+    from ..bus.motion.ptp import plan_ptp
     from ..trajectory import limits_of
 
     joints = job.joints if job is not None else limits_of(task.joints)

@@ -28,9 +28,9 @@ from typing import Any, TextIO
 
 import numpy as np
 
-from .._io import check_writable, write_text
+from ..base.methods import COORDS, SWARM_METHODS
+from ..base.outputs import check_writable, write_text
 from ..errors import UsageError
-from ..methods import COORDS, SWARM_METHODS
 
 #: Algorithms in the paper's Table 3 column order; the index seeds each pair.
 ALGORITHMS: tuple[str, ...] = ("pso", "cfpso", "spso", "goldsa", "goldspso")
@@ -173,7 +173,7 @@ MAX_SWARM_NUMBERS = 200_000_000
 
 
 def _int_flag(flag: str, value: Any, minimum: int) -> int:
-    from ..numbers import parse_number
+    from ..base.numbers import parse_number
 
     return int(parse_number(str(value), flag, minimum, BENCH_CAPS.get(flag), integer=True))
 

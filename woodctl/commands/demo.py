@@ -27,7 +27,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from .stream import _bitrate, _cycle_ms, add_operator_arguments, ignore_usr1_until_streaming
+from .stream import add_operator_arguments, bitrate_flag, cycle_ms_flag, ignore_usr1_until_streaming
 
 #: SCHED_FIFO priority of the simulated drives' process (below the executor's loop, 50, and receive thread, 40)
 DRIVES_RT_PRIORITY = 30
@@ -49,7 +49,7 @@ def drive_sync_factor(timeouts: Any, cycle_s: float) -> float:
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     """Flags of ``woodctl demo``."""
-    p.add_argument("--cycle-ms", type=_cycle_ms, default=None, help="cycle period, ms (default: the task's, 2)")
+    p.add_argument("--cycle-ms", type=cycle_ms_flag, default=None, help="cycle period, ms (default: the task's, 2)")
     p.add_argument("--json", default=None, metavar="FILE", help="write the metrics report (JSON)")
     p.add_argument(
         "--inject",
@@ -64,7 +64,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument(
         "--bitrate",
-        type=_bitrate,
+        type=bitrate_flag,
         default=None,
         help="bit rate for the bus-load check (default 0: the virtual bus has no bit rate, so no check; "
         "the load at the task's bit rate is still printed)",
@@ -118,7 +118,7 @@ def check_demo_ends(override: float, injections: Sequence) -> None:
 
 def check_outputs(ns: argparse.Namespace) -> Path | None:
     """``--json`` and ``--out`` (a folder, created if missing, and the files in it), before any work (exit 2)."""
-    from .._io import check_distinct, check_writable
+    from ..base.outputs import check_distinct, check_writable
     from ..errors import UsageError
 
     if ns.json:
@@ -291,7 +291,7 @@ def start_sim(
             heartbeat_ms=heartbeat_ms,
             sync_timeout_factor=sync_timeout_factor,
         )
-    from ..bus.realtime import RealtimeSetup, pin_process
+    from ..bus.host.realtime import RealtimeSetup, pin_process
     from ..sim.rig import DrivesProcess
 
     drives = DrivesProcess(

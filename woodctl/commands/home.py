@@ -6,7 +6,7 @@ while the groups of ``can.homing.order`` home in turn, switches back to mode 8 a
 the homed positions.  Exit 0 homed; 2 bad input (one line naming the field or flag); 4 a
 homing error, a timeout, a drive fault or a lost heartbeat (every axis stopped under
 control; one line naming the joint and the method); 130 interrupted.  ``woodctl stream
---home`` uses :mod:`woodctl.commands._homing`.
+--home`` uses :func:`woodctl.bus.drive.homing_run.stream_hook`.
 """
 
 from __future__ import annotations
@@ -19,34 +19,33 @@ __all__ = ["add_arguments", "run"]
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     """Flags of ``woodctl home``."""
-    from .stream import _bitrate, _cycle_ms, _nodes, _ride_ms
+    from ._common import bitrate_flag, cycle_ms_flag, nodes_flag, ride_ms_flag
 
     p.add_argument("task", metavar="TASK", help="task file with a [can.homing] table")
     p.add_argument("--interface", required=True, help="python-can interface: socketcan, virtual, localcan, ...")
     p.add_argument("--channel", required=True, help="python-can channel, e.g. vcan0")
-    p.add_argument("--bitrate", type=_bitrate, default=None, help="bus bit rate, bit/s (default: the task's)")
-    p.add_argument("--nodes", type=_nodes, default=None, help="node id per joint (default: the task's)")
-    p.add_argument("--cycle-ms", type=_cycle_ms, default=None, help="cycle period, ms (default: the task's)")
+    p.add_argument("--bitrate", type=bitrate_flag, default=None, help="bus bit rate, bit/s (default: the task's)")
+    p.add_argument("--nodes", type=nodes_flag, default=None, help="node id per joint (default: the task's)")
+    p.add_argument("--cycle-ms", type=cycle_ms_flag, default=None, help="cycle period, ms (default: the task's)")
     p.add_argument("--log", default=None, metavar="FILE", help="frame log, .blf or .asc")
     p.add_argument("--report", default=None, metavar="FILE", help="homing report, JSON")
     p.add_argument("--no-realtime", action="store_true", help="no SCHED_FIFO / memory locking")
     p.add_argument(
-        "--ride-through-ms", type=_ride_ms, default=None, help="ride through host freezes this long (as stream)"
+        "--ride-through-ms", type=ride_ms_flag, default=None, help="ride through host freezes this long (as stream)"
     )
     p.add_argument("--dry-run", action="store_true", help="print the bring-up and homing sequence; open no bus")
 
 
 def run(ns: argparse.Namespace) -> int:
     """Entry point of ``woodctl home``."""
-    from ..bus.homing_run import home, prepare_homing
+    from ..bus.drive.homing_run import dry_run_lines, home, homing_config, prepare_homing
     from ..bus.report import write_report
     from ..task import load_task
-    from ._homing import _config, dry_run_lines
     from .stream import check_eds, check_outputs, options_from_flags
 
     check_outputs(ns)
     task = load_task(ns.task)
-    cfg = _config(task, ns.task)
+    cfg = homing_config(task, ns.task)
     opts = options_from_flags(task, ns)
     check_eds(opts)
     prep = prepare_homing(opts)

@@ -1,7 +1,7 @@
 """``woodctl jog TASK --interface I --channel C [--speed S] [--deadman-ms MS] [--script FILE]``.
 
 Brings the drives up, reads where the axes stand and runs the cyclic loop with the jog as the setpoint
-source (:class:`woodctl.bus.jog.Jog`: jog speed and acceleration ``S`` x each joint's v_max and a_max, the
+source (:class:`woodctl.bus.operator.jog.Jog`: jog speed and acceleration ``S`` x each joint's v_max and a_max, the
 range ends, a deadman).  On a terminal: ``1``..``9`` choose the joint, ``+`` / ``-`` (held: the key
 repeats) jog continuously, ``]`` / ``[`` step by the increment, ``i`` cycles the increment (0.1 / 1 / 10
 mm or mrad), space stops, ``q`` ends.  Without a terminal (or with ``--script``) the commands are read
@@ -19,9 +19,10 @@ import time
 from dataclasses import replace
 from typing import Any
 
-from ..numbers import number_type
+from ..base.numbers import number_type
 from . import move as _move
 from . import stream as _stream
+from ._common import bitrate_flag, cycle_ms_flag, nodes_flag, ride_ms_flag
 
 #: key events of a scripted ``hold``, s apart (a terminal's key repeat is 30-50 ms)
 HOLD_PERIOD_S = 0.02
@@ -33,7 +34,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--interface", required=True, help="python-can interface: socketcan, localcan, ...")
     p.add_argument("--channel", required=True, help="python-can channel, e.g. vcan0")
     p.add_argument(
-        "--speed", type=_move._speed, default=0.25, metavar="S", help="jog speed and acceleration: S x v_max, a_max"
+        "--speed", type=_move.speed_flag, default=0.25, metavar="S", help="jog speed and acceleration: S x v_max, a_max"
     )
     p.add_argument(
         "--deadman-ms",
@@ -43,13 +44,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="deadman time, ms in [10, 2000] (default 150)",
     )
     p.add_argument("--script", default=None, metavar="FILE", help="commands from FILE ('-': stdin) instead of keys")
-    p.add_argument("--bitrate", type=_stream._bitrate, default=None, help="bus bit rate for the load check (0: none)")
-    p.add_argument("--nodes", type=_stream._nodes, default=None, help="node id per joint (default: the task's)")
-    p.add_argument("--cycle-ms", type=_stream._cycle_ms, default=None, help="cycle period, ms (default: the task's)")
+    p.add_argument("--bitrate", type=bitrate_flag, default=None, help="bus bit rate for the load check (0: none)")
+    p.add_argument("--nodes", type=nodes_flag, default=None, help="node id per joint (default: the task's)")
+    p.add_argument("--cycle-ms", type=cycle_ms_flag, default=None, help="cycle period, ms (default: the task's)")
     p.add_argument("--log", default=None, metavar="FILE", help="frame log, .blf or .asc")
     p.add_argument("--report", default=None, metavar="FILE", help="metrics report, JSON")
     p.add_argument("--no-realtime", action="store_true", help="do not ask for SCHED_FIFO / CPU affinity")
-    p.add_argument("--ride-through-ms", type=_stream._ride_ms, default=None, metavar="MS", help="as woodctl stream")
+    p.add_argument("--ride-through-ms", type=ride_ms_flag, default=None, metavar="MS", help="as woodctl stream")
     p.set_defaults(override=1.0)
 
 
@@ -105,8 +106,8 @@ def run_script(jog: Any, commands: list[tuple[str, float, float]]) -> None:
 def jog_replan(task: Any, opts: Any, speed: float, deadman_s: float, holder: dict) -> Any:
     """The executor's ``replan``: actual counts -> a Prepared whose STREAM source is a :class:`Jog`."""
     from ..bus.executor import prepare
-    from ..bus.jog import Jog, JogAxis
-    from ..motion_ptp import plan_ptp
+    from ..bus.motion.ptp import plan_ptp
+    from ..bus.operator.jog import Jog, JogAxis
     from ..trajectory import limits_of
 
     def replan(counts: list[int]) -> Any:
@@ -135,14 +136,14 @@ def _feeder(holder: dict, commands: list[tuple[str, float, float]] | None, stop:
     if commands is not None:
         run_script(jog, commands)
     else:
-        from ..bus.jogkeys import read_keys
+        from ..bus.operator.jogkeys import read_keys
 
         read_keys(jog, sys.stdin, sys.stderr, stop)
 
 
 def run(ns: argparse.Namespace) -> int:
     """Entry point of ``woodctl jog``."""
-    from .._input import read_capped
+    from ..base.inputs import read_capped
     from ..bus.executor import execute
     from ..errors import UsageError
     from ..task import load_task
@@ -169,7 +170,7 @@ def run(ns: argparse.Namespace) -> int:
     feeder = threading.Thread(target=_feeder, args=(holder, commands, stop), name="woodctl-jog-input", daemon=True)
     feeder.start()
     from ..bus.executor import prepare
-    from ..motion_ptp import plan_ptp
+    from ..bus.motion.ptp import plan_ptp
     from ..trajectory import limits_of
 
     q = [0.5 * (j.range[0] + j.range[1]) for j in task.joints]  # bus-free checks on a standstill

@@ -2,7 +2,7 @@
 
 Brings the drives up, reads every axis' actual position (0x6064 by SDO), plans a synchronized
 jerk-limited point-to-point move there -> goal at ``S`` x each joint's limits
-(:func:`woodctl.motion_ptp.plan_ptp`), verifies it exactly against the task (range included) and streams
+(:func:`woodctl.bus.motion.ptp.plan_ptp`), verifies it exactly against the task (range included) and streams
 it through the executor like any plan: hold, override, the path stop and every watchdog work during it,
 and it ends with the brake-safe end sequence.  ``--pose`` is a 4x4 homogeneous pose (16 numbers,
 row-major) through the task's IK; ``--park`` the task's ``[can] park``.  :func:`._ptp.move_replan` is also
@@ -20,23 +20,24 @@ from typing import Any
 import numpy as np
 
 from . import stream as _stream
+from ._common import bitrate_flag, cycle_ms_flag, nodes_flag, ride_ms_flag
 from ._ptp import move_replan
 
-#: the default share of each joint's v/a/j limits (woodctl.motion_ptp.DEFAULT_SPEED)
+#: the default share of each joint's v/a/j limits (woodctl.bus.motion.ptp.DEFAULT_SPEED)
 DEFAULT_SPEED = 0.25
 
 
-def _speed(text: str) -> float:
-    """``--speed``: a share of the limits in (0, 1] (woodctl.numbers)."""
-    from ..numbers import number_type
+def speed_flag(text: str) -> float:
+    """``--speed``: a share of the limits in (0, 1] (woodctl.base.numbers)."""
+    from ..base.numbers import number_type
 
     return number_type("--speed", 0.0, 1.0, lo_open=True)(text)
 
 
 def _numbers(text: str, flag: str) -> list[float]:
-    """Comma-separated finite numbers (woodctl.numbers: an empty item is bad input)."""
+    """Comma-separated finite numbers (woodctl.base.numbers: an empty item is bad input)."""
+    from ..base.numbers import parse_numbers
     from ..errors import UsageError
-    from ..numbers import parse_numbers
 
     try:
         return parse_numbers(text, flag)
@@ -54,18 +55,18 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     )
     goal.add_argument("--park", action="store_true", help="move to the task's [can] park position")
     p.add_argument(
-        "--speed", type=_speed, default=DEFAULT_SPEED, metavar="S", help="share of each joint's v/a/j limits (0.25)"
+        "--speed", type=speed_flag, default=DEFAULT_SPEED, metavar="S", help="share of each joint's v/a/j limits (0.25)"
     )
     p.add_argument("--interface", required=True, help="python-can interface: socketcan, localcan, ...")
     p.add_argument("--channel", required=True, help="python-can channel, e.g. vcan0")
-    p.add_argument("--bitrate", type=_stream._bitrate, default=None, help="bus bit rate for the load check (0: none)")
-    p.add_argument("--nodes", type=_stream._nodes, default=None, help="node id per joint (default: the task's)")
-    p.add_argument("--cycle-ms", type=_stream._cycle_ms, default=None, help="cycle period, ms (default: the task's)")
+    p.add_argument("--bitrate", type=bitrate_flag, default=None, help="bus bit rate for the load check (0: none)")
+    p.add_argument("--nodes", type=nodes_flag, default=None, help="node id per joint (default: the task's)")
+    p.add_argument("--cycle-ms", type=cycle_ms_flag, default=None, help="cycle period, ms (default: the task's)")
     p.add_argument("--log", default=None, metavar="FILE", help="frame log, .blf or .asc")
     p.add_argument("--report", default=None, metavar="FILE", help="metrics report, JSON")
     p.add_argument("--dry-run", action="store_true", help="check the goal and the bus settings; open no bus")
     p.add_argument("--no-realtime", action="store_true", help="do not ask for SCHED_FIFO / CPU affinity")
-    p.add_argument("--ride-through-ms", type=_stream._ride_ms, default=None, metavar="MS", help="as woodctl stream")
+    p.add_argument("--ride-through-ms", type=ride_ms_flag, default=None, metavar="MS", help="as woodctl stream")
     _stream.add_operator_arguments(p)
 
 
@@ -113,7 +114,7 @@ def run(ns: argparse.Namespace) -> int:
     _stream.ignore_usr1_until_streaming()
     _stream.check_outputs(ns)
     from ..bus.executor import prepare
-    from ..motion_ptp import plan_ptp
+    from ..bus.motion.ptp import plan_ptp
     from ..task import load_task
     from ..trajectory import limits_of
 

@@ -5,8 +5,8 @@ from __future__ import annotations
 import argparse
 import sys
 
-from ..methods import CONSTRAINTS, COORDS, METHODS, MODES
-from ..numbers import number_type
+from ..base.methods import CONSTRAINTS, COORDS, METHODS, MODES
+from ..base.numbers import number_type
 from ..task import DEFAULT_PATIENCE, MAX_ITERATIONS, MAX_PARTICLES
 from ._common import bounded_int, nonneg_int, parse_floats, positive_int, table
 
@@ -78,7 +78,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def run(ns: argparse.Namespace) -> int:
     """Plan; exit 0 when the plan is exactly feasible, 1 when it violates a limit."""
-    from .._io import check_distinct, check_writable
+    from ..base.outputs import check_distinct, check_writable
     from ..planner import plan
     from ..task import load_task
 

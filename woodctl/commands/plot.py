@@ -24,7 +24,7 @@ def run(ns: argparse.Namespace) -> int:
     """Write the figure (atomically); exit 0."""
     import pathlib
 
-    from .._io import check_distinct, check_writable
+    from ..base.outputs import check_distinct, check_writable
     from ..errors import TaskError, UsageError
     from ..task import load_task
     from ..trajectory import Plan

@@ -23,23 +23,11 @@ import math
 import sys
 from typing import Any
 
-
-def _cycle_ms(text: str) -> float:
-    """``--cycle-ms``: in [MIN_CYCLE_MS, MAX_CYCLE_MS] (woodctl.numbers; the floor is what the loop can serve)."""
-    from ..numbers import MAX_CYCLE_MS, MIN_CYCLE_MS, number_type
-
-    return number_type("--cycle-ms", MIN_CYCLE_MS, MAX_CYCLE_MS, unit="ms")(text)
-
-
-def _ride_ms(text: str) -> float:
-    """``--ride-through-ms``: in (0, 10000] ms (woodctl.numbers)."""
-    from ..numbers import number_type
-
-    return number_type("--ride-through-ms", 0.0, 10_000.0, lo_open=True, unit="ms")(text)
+from ._common import bitrate_flag, cycle_ms_flag, nodes_flag, ride_ms_flag
 
 
 def _override(text: str) -> float:
-    """``--override``: the feed override at the start, a number in [0, 1.2] (woodctl.bus.pathclock.MAX_OVERRIDE)."""
+    """``--override``: the feed override at the start, a number in [0, 1.2] (pathclock.MAX_OVERRIDE)."""
     hi = 1.2
     try:
         v = float(text)
@@ -78,9 +66,9 @@ def run_with_controls(prep: Any, replan: Any = None) -> Any:
     ``replan`` (see :class:`~woodctl.bus.executor.Prepared`) plans from the actual positions."""
     import dataclasses
 
-    from ..bus.controls import OperatorControls
     from ..bus.executor import execute
-    from ..bus.terminal import KeyControls
+    from ..bus.operator.controls import OperatorControls
+    from ..bus.operator.terminal import KeyControls
 
     controls = OperatorControls()
     with KeyControls(controls, prep.options.override):
@@ -88,32 +76,10 @@ def run_with_controls(prep: Any, replan: Any = None) -> Any:
 
 
 def _move_speed(text: str) -> float:
-    """``--move-speed``: a share of the limits in (0, 1] (woodctl.numbers)."""
-    from ..numbers import number_type
+    """``--move-speed``: a share of the limits in (0, 1] (woodctl.base.numbers)."""
+    from ..base.numbers import number_type
 
     return number_type("--move-speed", 0.0, 1.0, lo_open=True)(text)
-
-
-def _bitrate(text: str) -> int:
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(
-            f"--bitrate must be an integer bit/s (0 = no bit rate), got {text!r}"
-        ) from None
-    if v != 0 and not 10_000 <= v <= 1_000_000:
-        raise argparse.ArgumentTypeError(f"--bitrate must be 0 or in 10000..1000000 bit/s, got {v}")
-    return v
-
-
-def _nodes(text: str) -> tuple[int, ...]:
-    try:
-        vals = tuple(int(x, 0) for x in text.split(",") if x.strip())
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"--nodes must be comma-separated node ids, got {text!r}") from None
-    if not vals or not all(1 <= n <= 127 for n in vals) or len(set(vals)) != len(vals):
-        raise argparse.ArgumentTypeError(f"--nodes must be distinct node ids in 1..127, got {text!r}")
-    return vals
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -124,13 +90,15 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--channel", required=True, help="python-can channel, e.g. vcan0")
     p.add_argument(
         "--bitrate",
-        type=_bitrate,
+        type=bitrate_flag,
         default=None,
         help="bus bit rate for the load check, bit/s (default: the task's; 0 = no bit rate, e.g. "
         "the virtual bus: no load check)",
     )
-    p.add_argument("--nodes", type=_nodes, default=None, help="node id per joint, e.g. 1,2,3,4 (default: the task's)")
-    p.add_argument("--cycle-ms", type=_cycle_ms, default=None, help="cycle period, ms (default: the task's, 2)")
+    p.add_argument(
+        "--nodes", type=nodes_flag, default=None, help="node id per joint, e.g. 1,2,3,4 (default: the task's)"
+    )
+    p.add_argument("--cycle-ms", type=cycle_ms_flag, default=None, help="cycle period, ms (default: the task's, 2)")
     p.add_argument("--log", default=None, metavar="FILE", help="frame log, .blf or .asc (python-can)")
     p.add_argument("--report", default=None, metavar="FILE", help="metrics report, JSON")
     p.add_argument(
@@ -141,7 +109,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-realtime", action="store_true", help="do not ask for SCHED_FIFO / CPU affinity")
     p.add_argument(
         "--ride-through-ms",
-        type=_ride_ms,
+        type=ride_ms_flag,
         default=None,
         metavar="MS",
         help="ride through stalls of the executor's host up to MS (only for drives whose SYNC watchdog "
@@ -227,7 +195,7 @@ def summary_lines(prep, heading: str = "") -> list[str]:
 
 def check_outputs(ns: argparse.Namespace) -> None:
     """Every output path checked before any reading, planning or bus traffic (exit 2)."""
-    from .._io import check_distinct, check_writable
+    from ..base.outputs import check_distinct, check_writable
     from ..bus.log import check_log_path
 
     if getattr(ns, "log", None):
@@ -244,9 +212,9 @@ def run(ns: argparse.Namespace) -> int:
     """Entry point of ``woodctl stream``."""
     ignore_usr1_until_streaming()
     check_outputs(ns)
-    from .._io import check_distinct
+    from ..base.outputs import check_distinct
+    from ..bus.drive import homing_run as home_cmd
     from ..bus.executor import prepare
-    from . import _homing as home_cmd
 
     plan, task = load_inputs(ns)
     opts = options_from_flags(task, ns)
@@ -314,7 +282,7 @@ def options_from_flags(task: Any, ns: argparse.Namespace) -> Any:
 
 def check_plan_path(plan: Any, name: str) -> None:
     """The plan's path points and continuity, as ``verify --task`` judges them (exit 1, nothing sent)."""
-    from ..bus.drivelimits import blocking_path_problems
+    from ..bus.drive.drivelimits import blocking_path_problems
     from ..errors import VerificationError
     from ..planchecks import path_problems
 
@@ -337,7 +305,7 @@ def check_output_space(prep: Any, log: str | None, report: str | None) -> None:
     """
     import os
 
-    from .._io import check_free_space
+    from ..base.outputs import check_free_space
 
     rows = len(prep.table)
     if log:
@@ -351,7 +319,7 @@ def check_eds(opts) -> None:
     """The drives' EDS (``can.eds``) exists, parses and has what bring-up writes (exit 2 otherwise)."""
     if not opts.eds:
         return
-    from ..bus.eds import check_eds as _check
+    from ..cia402.eds import check_eds as _check
 
     for node in opts.nodes:
         _check(opts.eds, node)

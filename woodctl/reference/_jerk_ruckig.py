@@ -16,9 +16,9 @@ from typing import Any
 
 import numpy as np
 
+from ..base.tolerance import RANGE_TOL
 from ..errors import InfeasibleError, UsageError
 from ..spline import PiecewisePolynomial, poly_min_max
-from ..tolerance import RANGE_TOL
 from ._jerk_states import Otg, finite_times, in_domain, initial_states, refine_states, spline_states
 
 __all__ = ["propagate", "correct_onto", "ruckig_pieces", "ruckig_plan", "ruckig_solve", "REPAIR_FACTORS", "MIN_PIECE"]

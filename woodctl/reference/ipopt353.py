@@ -18,11 +18,11 @@ from typing import Any
 
 import numpy as np
 
+from ..base.methods import MODES
+from ..base.tolerance import REL_TOL
 from ..errors import InfeasibleError, LimitExcess, UsageError
-from ..methods import MODES
 from ..spline import check_four_points
 from ..spline.range353 import Range353
-from ..tolerance import REL_TOL
 from ._casadi import CACHE as _CACHE
 from ._casadi import IPOPT_BASE as _IPOPT_BASE
 from ._casadi import OK_STATUS as _OK

@@ -18,10 +18,10 @@ from typing import Any
 
 import numpy as np
 
+from ..base.tolerance import TIME_TOL
 from ..errors import LimitExcess
 from ..spline import junction_states, peaks_353, quintic_normalized, real_roots_cubic
 from ..spline.range353 import Range353
-from ..tolerance import TIME_TOL
 
 __all__ = [
     "Problem353",

@@ -19,9 +19,9 @@ from typing import Any
 
 import numpy as np
 
+from ..base.tolerance import RANGE_TOL
 from ..errors import InfeasibleError, TaskError, UsageError
 from ..spline import PiecewisePolynomial, coeffs_353, poly_min_max
-from ..tolerance import RANGE_TOL
 from ._casadi import interruptible
 from ._jerk_nlp import jerk_solver, solve_segments
 from ._jerk_ruckig import correct_onto, ruckig_solve

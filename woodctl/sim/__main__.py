@@ -29,9 +29,9 @@ import sys
 import threading
 from collections.abc import Sequence
 
-from ..bus import cia402 as c4
+from ..cia402 import profile as c4
 from ..errors import UsageError, WoodctlError, one_line
-from . import switch_cli
+from . import switches
 
 PROG = "python -m woodctl.sim"
 
@@ -107,7 +107,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="run every thread at SCHED_FIFO with this priority 1..99 (default 0: normal scheduling)",
     )
     p.add_argument("--exit-with-parent", action="store_true", help="stop when the starting process is gone")
-    switch_cli.add_arguments(p)
+    switches.add_arguments(p)
     p.add_argument(
         "--quirks",
         action="append",
@@ -169,7 +169,7 @@ def _config(ns: argparse.Namespace) -> dict:
         "hb": hb,
         "faults": faults,
         "sync_timeout_factor": factor,
-        "switches": switch_cli.configs(ns, cpu),
+        "switches": switches.configs(ns, cpu),
         "quirks": _quirks(ns.quirks, nodes),
     }
 

@@ -1,6 +1,6 @@
 """The behaviour of one simulated CiA 402 axis (CSP), without canopen and without a bus.
 
-The CiA 402 state machine (the table of :mod:`woodctl.bus.cia402`), the servo
+The CiA 402 state machine (the table of :mod:`woodctl.cia402.profile`), the servo
 model stepped once per SYNC, quick-stop and fault-reaction ramps, the SYNC,
 heartbeat-consumer and following-error watchdogs, EMCY bookkeeping and the
 injections of :mod:`woodctl.sim.faults`.  The caller (:mod:`woodctl.sim.node`)
@@ -17,8 +17,8 @@ from collections.abc import Callable, Iterable
 from dataclasses import dataclass, replace
 from typing import NamedTuple
 
-from ..bus import cia402 as c4
-from ..bus.cia402 import Command, State
+from ..cia402 import profile as c4
+from ..cia402.profile import Command, State
 from . import homing as hm
 from .faults import Injection
 from .servo import ServoModel, ServoParams

@@ -23,9 +23,9 @@ import can
 import canopen
 from canopen.sdo.exceptions import SdoAbortedError
 
-from ..bus import cia402 as c4
-from ..bus.cia402 import State
-from ..bus.compat import nmt_state_code, od_object
+from ..cia402 import profile as c4
+from ..cia402.compat import nmt_state_code, od_object
+from ..cia402.profile import State
 from ..errors import UsageError
 from .axis import Axis, EmcyRecord
 from .faults import Injection
@@ -66,7 +66,7 @@ def load_drive_od(od: Any, node_id: int, flag: str = "eds") -> Any:
         (exit 2) an EDS that does not parse, or one without an object the
         simulated drive needs; the message names ``flag`` and the path.
     """
-    from ..bus.eds import load_eds
+    from ..cia402.eds import load_eds
 
     path = None
     if od is None or isinstance(od, str):

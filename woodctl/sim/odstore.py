@@ -22,8 +22,8 @@ from typing import Any, Protocol
 from canopen.objectdictionary import datatypes as dt
 from canopen.sdo.exceptions import SdoAbortedError
 
-from ..bus import cia402 as c4
-from ..bus.compat import od_object
+from ..cia402 import profile as c4
+from ..cia402.compat import od_object
 from .axis import DEFAULT_FE_TIMEOUT_S, FE_OFF, Axis, wrap_i32
 
 __all__ = [

@@ -28,9 +28,9 @@ from typing import Any
 
 from canopen.sdo.exceptions import SdoAbortedError
 
-from ..bus import cia402 as c4
-from ..bus.cia402 import State
-from ..bus.compat import nmt_state_code
+from ..cia402 import profile as c4
+from ..cia402.compat import nmt_state_code
+from ..cia402.profile import State
 from ..errors import UsageError
 
 __all__ = ["Quirks", "parse_quirks", "quirks_from", "apply_quirks", "gate_sdo", "QUIRK_NAMES"]

@@ -22,8 +22,8 @@ from typing import Any
 import can
 import canopen
 
-from ..bus import cia402 as c4
-from ..bus.cia402 import State
+from ..cia402 import profile as c4
+from ..cia402.profile import State
 from ..errors import UsageError
 from .faults import Injection
 from .node import SimDrive, load_drive_od
@@ -62,7 +62,7 @@ def sim_sync_timeout_factor(cycle_s: float) -> float:
 def _open_bus(cfg: dict[str, Any]) -> can.BusABC:
     """``can.Bus(**cfg)``; on ``virtual``, the executor's cheap-copy virtual bus (same channel registry)."""
     if cfg.get("interface") == "virtual":
-        from ..bus.vbus import FastVirtualBus
+        from ..canbus.vbus import FastVirtualBus
 
         return FastVirtualBus(**{k: v for k, v in cfg.items() if k != "interface"})
     return can.Bus(**cfg)

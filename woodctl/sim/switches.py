@@ -1,22 +1,42 @@
-"""Home switch, limit switches and encoder index of one simulated axis, and its digital inputs 0x60FD.
+"""Home switch, limit switches and encoder index of one simulated axis, its inputs 0x60FD, and their flags.
 
-Positions here are *physical* counts: where the carriage really is, which a
-drive with an incremental encoder does not know after power-on.  The encoder
-reads ``physical - shift`` (:attr:`Switches.shift`); at power-on ``shift`` is
-the configured power-on offset (arbitrary, or random from a seed), and homing
-(:mod:`woodctl.sim.homing`) sets it so that the home event reads the home
-offset 0x607C.  0x60FD bit layout (CiA 402): bit 0 negative limit switch,
-bit 1 positive limit switch, bit 2 home switch; bit 16 (manufacturer-specific
-range 16..31) the encoder index, high in the SYNC cycle in which an index
-mark was crossed.  ``docs/sim.md`` has the picture.
+Positions here are *physical* counts: where the carriage really is, which a drive with an incremental
+encoder does not know after power-on.  The encoder reads ``physical - shift`` (:attr:`Switches.shift`);
+at power-on ``shift`` is the configured power-on offset (arbitrary, or random from a seed), and homing
+(:mod:`woodctl.sim.homing`) sets it so that the home event reads the home offset 0x607C.  0x60FD (CiA
+402): bit 0 negative limit switch, bit 1 positive, bit 2 home switch; bit 16 (manufacturer range) the
+encoder index, high in the SYNC cycle in which a mark was crossed.  ``docs/sim.md`` has the picture.
+The ``python -m woodctl.sim`` flags (:func:`add_arguments`, :func:`configs`; task units)::
+
+    --home-switch H[,H...]        home switch edge (active above it; --home-switch-below: below it)
+    --limit-switches LO:HI[,...]  limit switches (active at and beyond LO and HI)
+    --index-period P[,P...]       one index mark every P (encoder revolution or lead), marks at k*P
+    --power-on-offset O[,O...]    the encoder reads physical - O after power-on
+    --power-on-seed S             O drawn uniformly from [-0.1, 0.1] units per axis (seeded)
+    --homing-max-travel T         a homing search gives up after T (default 10 units)
 """
 
 from __future__ import annotations
 
+import argparse
 import math
+import random
+from collections.abc import Sequence
 from dataclasses import dataclass
 
-__all__ = ["SwitchConfig", "Switches", "DI_NEG_LIMIT", "DI_POS_LIMIT", "DI_HOME", "DI_INDEX", "clamp_target"]
+from ..errors import UsageError
+
+__all__ = [
+    "SwitchConfig",
+    "Switches",
+    "DI_NEG_LIMIT",
+    "DI_POS_LIMIT",
+    "DI_HOME",
+    "DI_INDEX",
+    "clamp_target",
+    "add_arguments",
+    "configs",
+]
 
 DI_NEG_LIMIT = 1 << 0
 DI_POS_LIMIT = 1 << 1
@@ -121,3 +141,78 @@ def clamp_target(target: float, lo: int, hi: int) -> tuple[float, bool]:
     if target > hi:
         return float(hi), True
     return target, False
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    """Add the switch flags to the simulator's parser."""
+    p.add_argument("--home-switch", default=None, help="home switch edge per axis, m or rad (active above it)")
+    p.add_argument("--home-switch-below", action="store_true", help="home switches active below their edge")
+    p.add_argument("--limit-switches", default=None, help="limit switches LO:HI per axis, m or rad")
+    p.add_argument("--index-period", default=None, help="encoder index period per axis, m or rad")
+    p.add_argument("--power-on-offset", default=None, help="encoder = physical - offset at power-on, m or rad")
+    p.add_argument("--power-on-seed", type=int, default=None, help="random power-on offsets in +-0.1 units")
+    p.add_argument("--homing-max-travel", type=float, default=None, help="homing search limit, m or rad")
+
+
+def _values(flag: str, text: str | None, n: int) -> list[str] | None:
+    if text is None:
+        return None
+    parts = [t.strip() for t in text.split(",")]
+    if len(parts) == 1:
+        parts = parts * n
+    if len(parts) != n:
+        raise UsageError(f"{flag}: bad value {text!r}: expected 1 or {n} values (one per node)")
+    return parts
+
+
+def _num(flag: str, text: str, whole: str) -> float | None:
+    if text.lower() in ("", "none", "-"):
+        return None
+    try:
+        return float(text)
+    except ValueError:
+        raise UsageError(f"{flag}: bad value {whole!r}: expected numbers (or none)") from None
+
+
+def configs(ns: argparse.Namespace, cpu: Sequence[float]) -> list[SwitchConfig] | None:
+    """One :class:`SwitchConfig` per node from the flags (counts), or None when no flag was given."""
+    n = len(cpu)
+    flags = (ns.home_switch, ns.limit_switches, ns.index_period, ns.power_on_offset, ns.power_on_seed)
+    if all(f is None for f in flags) and ns.homing_max_travel is None:
+        return None
+    home = _values("--home-switch", ns.home_switch, n) or ["none"] * n
+    limits = _values("--limit-switches", ns.limit_switches, n) or ["none:none"] * n
+    index = _values("--index-period", ns.index_period, n) or ["none"] * n
+    offset = _values("--power-on-offset", ns.power_on_offset, n)
+    rng = random.Random(ns.power_on_seed)
+    travel = ns.homing_max_travel if ns.homing_max_travel is not None else 10.0
+    if not travel > 0:
+        raise UsageError(f"--homing-max-travel: bad value {ns.homing_max_travel!r}: must be > 0")
+    out = []
+    for i, c in enumerate(cpu):
+        lo_hi = limits[i].split(":")
+        if len(lo_hi) != 2:
+            raise UsageError(f"--limit-switches: bad value {ns.limit_switches!r}: expected LO:HI per node")
+        lo, hi = (_num("--limit-switches", t, ns.limit_switches) for t in lo_hi)
+        if lo is not None and hi is not None and not lo < hi:
+            raise UsageError(f"--limit-switches: bad value {ns.limit_switches!r}: need LO < HI")
+        h = _num("--home-switch", home[i], str(ns.home_switch))
+        period = _num("--index-period", index[i], str(ns.index_period))
+        if period is not None and not period > 0:
+            raise UsageError(f"--index-period: bad value {ns.index_period!r}: must be > 0")
+        if offset is not None:
+            o = _num("--power-on-offset", offset[i], str(ns.power_on_offset)) or 0.0
+        else:
+            o = rng.uniform(-0.1, 0.1) if ns.power_on_seed is not None else 0.0
+        out.append(
+            SwitchConfig(
+                home=None if h is None else h * c,
+                home_below=bool(ns.home_switch_below),
+                limit_neg=None if lo is None else lo * c,
+                limit_pos=None if hi is None else hi * c,
+                index_period=None if period is None else period * c,
+                power_on_offset=o * c,
+                max_travel=travel * c,
+            )
+        )
+    return out

@@ -9,8 +9,8 @@ from typing import Any
 
 import numpy as np
 
+from ..base.methods import COORDS, SWARM_METHODS
 from ..errors import UsageError
-from ..methods import COORDS, SWARM_METHODS
 from ._core import Method, SwarmResult, make_seed_sequence, run
 from .goldsa import GoldSA
 from .goldspso import GoldSPSO
@@ -28,7 +28,7 @@ _IMPL: dict[str, type[Method]] = {
     "goldspso": GoldSPSO,
 }
 
-#: Method names accepted by :func:`minimize` (:data:`woodctl.methods.SWARM_METHODS`).
+#: Method names accepted by :func:`minimize` (:data:`woodctl.base.methods.SWARM_METHODS`).
 METHODS: tuple[str, ...] = SWARM_METHODS
 assert set(_IMPL) == set(METHODS)
 

@@ -1,0 +1,1 @@
+"""Drive-side set-up: bring-up, identity and limit checks, homing, the brake."""

@@ -1,0 +1,1 @@
+"""The host under the executor: real-time set-up, freeze probes, signals."""

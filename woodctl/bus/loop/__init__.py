@@ -1,0 +1,1 @@
+"""The executor's cyclic loop: phases, stops, watchdogs, monitoring, feedback."""

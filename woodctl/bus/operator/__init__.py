@@ -1,0 +1,1 @@
+"""Operator controls of the executor: hold, resume, override, the terminal, jog."""

@@ -1,0 +1,1 @@
+"""CiA 301/402 knowledge shared by the executor and the simulated drives."""
