@@ -214,10 +214,10 @@ def check_cycle(o: StreamOptions) -> int:
     if not (o.cycle_s > 0 and math.isfinite(o.cycle_s)):
         raise UsageError(f"{fld}: must be > 0 ms, got {ms:.4g}")
     cycle_us = o.cycle_s * 1e6
-    if abs(cycle_us - round(cycle_us)) > 1e-6:
+    if abs(cycle_us - cia402.cycle_us(o.cycle_s)) > 1e-6:
         raise UsageError(f"{fld}: must be a whole number of microseconds, got {ms:.6g} ms")
     try:
-        interpolation_period(round(cycle_us))
+        interpolation_period(cia402.cycle_us(o.cycle_s))
     except ValueError as exc:
         raise UsageError(f"{fld}: {ms:.4g} ms: {exc}") from None
     hb_period = heartbeat_period_ms(o.heartbeat_ms, o.cycle_s)
@@ -227,7 +227,7 @@ def check_cycle(o: StreamOptions) -> int:
             f"not within can.heartbeat_timeout_ms = {o.heartbeat_timeout_ms}: every drive would "
             f"time out"
         )
-    return round(cycle_us)
+    return cia402.cycle_us(o.cycle_s)
 
 
 def loop_timeouts(o: StreamOptions) -> LoopTimeouts:
@@ -351,7 +351,7 @@ def open_session(o: StreamOptions) -> BusSession:
         probes=o.realtime,
         bus_kwargs=o.bus_kwargs,
         log_flag=o.log_flag,
-        cycle_ns=round(o.cycle_s * 1e9),
+        cycle_ns=cia402.cycle_ns(o.cycle_s),
     )
 
 

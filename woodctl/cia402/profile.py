@@ -359,6 +359,20 @@ def hold_command(target: State) -> Command:
 #: Drive: SYNC timeout as a multiple of the communication cycle period 0x1006.
 SYNC_TIMEOUT_FACTOR = 1.5
 
+
+def cycle_ns(cycle_s: float) -> int:
+    """The cycle (s, a float from the task or a flag) as whole ns: the one conversion of master and drives.
+
+    ``round``, never ``int``: ``int(0.000123 * 1e9)`` is 122999.
+    """
+    return round(cycle_s * 1e9)
+
+
+def cycle_us(cycle_s: float) -> int:
+    """The cycle as whole µs: the value of 0x1006 (CiA 301 communication cycle period) and of 0x60C2."""
+    return round(cycle_s * 1e6)
+
+
 # --------------------------------------------------------------------------- CiA 301 / PDO layout
 
 SYNC_COB_ID = 0x80

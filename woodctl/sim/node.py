@@ -194,7 +194,7 @@ class SimDrive:
         )
         interp_value, interp_index = _interp_period(cycle_s)
         stored = {
-            (0x1006, 0): round(cycle_s * 1e6),
+            (0x1006, 0): c4.cycle_us(cycle_s),
             (0x1017, 0): int(heartbeat_ms),
             (0x60C2, 1): interp_value,
             (0x60C2, 2): interp_index,

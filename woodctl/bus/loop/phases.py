@@ -153,6 +153,7 @@ class LoopLogic:
         self.axes = list(axes)
         self.nodes = [a.node for a in axes]
         self.cycle_s = float(cycle_s)
+        self.cycle_ns = cia402.cycle_ns(self.cycle_s)
         self.to = timeouts
         self.setpoints = setpoints
         self.path = setpoints if isinstance(setpoints, PathSetpoints) else None
@@ -240,7 +241,7 @@ class LoopLogic:
         if skipped:
             self.res.missed_cycles += skipped
             if not self.missed_run:
-                self.last_sync_ns = deadline_ns - int(self.cycle_s * 1e9)
+                self.last_sync_ns = deadline_ns - self.cycle_ns
             self.missed_run += skipped
             self.host.event(deadline_ns, now_ns)
         else:
