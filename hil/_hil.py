@@ -25,7 +25,7 @@ import pytest
 
 from _rig import (FREEZE_S, HAS_VCAN, HIL_DATA, PAPER_TASK, PY, ROOT, SHORT_TASK, SHORT_TIMES,  # noqa: F401
                   SIM_READY_TIMEOUT_S, VM, VM_CYCLE_MS, Rig, assert_controlled_stop, assert_log_complete, cycle_s,
-                  drives_silence, vm_silence_excuse, fifo_permitted, full_plan, localcan_param, not_realtime_threads, paper_task,
+                  drives_silence, vm_silence_excuse, fifo_permitted, full_plan, not_realtime_threads, paper_task,
                   read_log, realtime_thread, rig, rig_heartbeat_timeout_ms, rig_timeouts, short_plan, short_task,
                   sim_factor, socketcan_param, start_drives_process, steal_ms, wait_until_cycling)
 from woodctl.bus.host.hostwatch import DEADLINE_PHASE_NS
@@ -73,14 +73,11 @@ class ControlLoop:
         """Largest record (ms) of the probe on ``cpu`` whose [deadline, wake-up] overlaps [a_ns, b_ns]; 0: none."""
         return max((p.late_ms(a_ns, b_ns) for p in self.probes if p.cpu == cpu), default=0.0)
 
-    def slowed(self, cpu: int | None, a_ns: int, b_ns: int) -> float:
-        """Largest slowing (x its fastest) of a work sample of the probe on ``cpu`` within [a_ns, b_ns]; 0: none."""
-        return max((p.slow_factor(a_ns, b_ns) for p in self.probes if p.cpu == cpu), default=0.0)
-
     def evidence(self, cpu: int | None, deadline_ns: int, wake_ns: int, cycle_ns: int) -> bool:
         """The rule's evidence for the event [deadline, wake-up] (see the module docstring)."""
+        from woodctl.bus.host.hostwatch import slowed_before
         return (self.overlap_ms(cpu, deadline_ns, wake_ns) > 0.0
-                or self.slowed(cpu, deadline_ns - cycle_ns, wake_ns) > 0.0)
+                or any(slowed_before(p, deadline_ns, wake_ns, cycle_ns) > 0.0 for p in self.probes if p.cpu == cpu))
 
     def on(self, cpu: int | None) -> bool:
         return any(p.cpu == cpu for p in self.probes)

@@ -24,7 +24,7 @@ def drives(task, cyc: float, initial, channel: str, bus: str = "localcan"):
     riding through RIDE_S."""
     from woodctl.bus.config import ride_through_timeouts
     from woodctl.bus.host.realtime import RealtimeSetup, pin_process
-    from woodctl.commands.demo import DRIVES_RT_PRIORITY
+    from woodctl.sim.rtthreads import DRIVES_RT_PRIORITY
     from woodctl.sim.rig import DrivesProcess
     c = task.can
     factor = ride_through_timeouts(cyc, c.heartbeat_ms, RIDE_S).drive_sync_timeout_s / cyc

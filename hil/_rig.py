@@ -187,7 +187,7 @@ def start_drives_process(bus: str, task, cyc: float, injections: Sequence = (), 
     other; seen: every drive silent for 252 ms at 1 ms beside another HIL run); otherwise the test refuses to
     start, with one line saying why."""
     from woodctl.bus.host.realtime import RealtimeSetup, pin_process
-    from woodctl.commands.demo import DRIVES_RT_PRIORITY
+    from woodctl.sim.rtthreads import DRIVES_RT_PRIORITY
     from woodctl.sim.rig import DrivesProcess
     c = task.can
     init = list(task.waypoints[0]) if initial is None else list(initial)
@@ -238,9 +238,9 @@ class Rig:
 
     def run(self, plan, task, task_path: pathlib.Path, cyc: float, inject: Sequence[str] = (),
             initial: Sequence[float] | None = None, log: bool = True, **kw: Any):
-        """Stream ``plan``; returns (RunOutcome or exception, None)."""
+        """Stream ``plan``; returns the RunOutcome, or the exception a refusal raised."""
         from woodctl.bus.executor import execute, prepare
-        from woodctl.commands.demo import split_injections
+        from woodctl.sim.faults import split_injections
         injections, stalls = split_injections(list(inject))
         sigint = [f.at for f in injections if f.kind == "sigint"]
         opts = self.options(task, cyc, log=log, sigint_at=min(sigint) if sigint else None, master_stalls=tuple(stalls),
@@ -251,20 +251,14 @@ class Rig:
                 out = execute(prep)
             except Exception as exc:  # refusals are part of what the tests check
                 out = exc
-        return out, None
-
-    def close(self) -> None:
-        pass
+        return out
 
 
-localcan_param = "localcan"
 
 
-@pytest.fixture(params=[localcan_param, socketcan_param])
+@pytest.fixture(params=["localcan", socketcan_param])
 def rig(request, tmp_path):
-    r = Rig(request.param, tmp_path)
-    yield r
-    r.close()
+    return Rig(request.param, tmp_path)
 
 
 def read_log(path) -> list:
@@ -316,7 +310,7 @@ def vm_silence_excuse(report: dict) -> str | None:
             f"timeout {timeout:.2f} s) while the executor sent {syncs} SYNCs")
 
 
-def assert_controlled_stop(report: dict, states: dict | None, exit_reason: str) -> None:
+def assert_controlled_stop(report: dict, exit_reason: str) -> None:
     """Fault runs: exit reason, a fault row, final states, a stop latency."""
     assert report["exit_reason"] == exit_reason
     assert report["faults"], report
@@ -324,8 +318,6 @@ def assert_controlled_stop(report: dict, states: dict | None, exit_reason: str) 
         assert set(f) == {"time_s", "node", "kind", "detail"}
     for j in report["joints"]:
         assert j["final_state"] in ("QUICK_STOP_ACTIVE", "SWITCH_ON_DISABLED"), j
-    if states is not None:
-        assert set(states.values()) <= {"QUICK_STOP_ACTIVE", "SWITCH_ON_DISABLED"}, states
     assert report["stop_latency_s"] is not None and report["stop_latency_s"] >= 0
 
 

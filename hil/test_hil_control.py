@@ -146,7 +146,7 @@ def test_p99_counts_the_late_cycles_no_probe_record_overlaps():
 def test_a_slowed_cpu_excuses_the_deadline_after_the_cycle_it_slowed():
     """A deadline missed by 2.3 ms after a cycle whose CPU the host slowed (the probe's work 20 x its fastest,
     woken on time, half a cycle before the deadline): excused.  The same sample two cycles earlier: not, nor a
-    sample on another CPU."""
+    sample on another CPU, nor a miss of 25 cycles (a CPU slowed 20 x stretches one cycle's work 20 x)."""
     t0, cyc = 5_000_000_000, 1_000_000
     res = _run(t0, cyc, [0] * 200, [(t0 + 50 * cyc, 2_300_000)])
     ctl = _pipe_control(t0, cyc, [], slowed=(49,))
@@ -154,6 +154,8 @@ def test_a_slowed_cpu_excuses_the_deadline_after_the_cycle_it_slowed():
     assert not unexcused and "1 with a control-probe record" in excused[0], (unexcused, excused)
     assert "1 work samples slowed, largest 20 x" in figures, figures
     assert judge(res, _pipe_control(t0, cyc, [], slowed=(47,)), 1, 5.0, 100.0)[0]
+    long = _run(t0, cyc, [0] * 200, [(t0 + 50 * cyc, 25_000_000)])        # 25 cycles: more than 20 x explains
+    assert judge(long, ctl, 1, 5.0, 100.0)[0]
     assert judge(res, _pipe_control(t0, cyc, [], cpu=0, slowed=(49,)), 1, 5.0, 100.0)[0]
 
 
@@ -192,7 +194,7 @@ def _beside_a_hog(short_plan, short_task, tmp_path, cyc: float):
     hogs = [subprocess.Popen(_hog_cmd(hog_cpu, BURST_MS, BURST_PERIOD_MS, n), stdout=subprocess.PIPE, text=True)]
     try:
         with ControlLoop() as ctl:
-            out, _ = Rig("localcan", tmp_path).run(short_plan, short_task, SHORT_TASK, cyc)
+            out = Rig("localcan", tmp_path).run(short_plan, short_task, SHORT_TASK, cyc)
     finally:
         for h in hogs:
             h.kill()

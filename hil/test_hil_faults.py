@@ -55,11 +55,11 @@ PATH_KINDS = {"sigint", "sigterm", "operator-stop", "missed-cycles", "tpdo-stale
                          ids=[c[0].split(":")[0] + ("-code" if "code=" in c[0] else "") for c in CASES])
 def test_fault_injection_controlled_stop(rig, short_plan, short_task, spec, code, kinds, node, stop_kinds):
     cyc = cycle_s(2.0)
-    out, states = rig.run(short_plan, short_task, SHORT_TASK, cyc, inject=[spec])
+    out = rig.run(short_plan, short_task, SHORT_TASK, cyc, inject=[spec])
     assert not isinstance(out, Exception), out
     r = out.report
     assert out.exit_code == code, (r["exit_reason"], r["faults"])
-    assert_controlled_stop(r, states, "interrupted" if code == 130 else "fault")
+    assert_controlled_stop(r, "interrupted" if code == 130 else "fault")
     first = r["faults"][0]
     if first["kind"] not in kinds and (why := vm_silence_excuse(r)):
         pytest.xfail(f"first detection {first['kind']} (expected {'/'.join(sorted(kinds))}): {why}")
@@ -94,7 +94,7 @@ def test_fault_injection_controlled_stop(rig, short_plan, short_task, spec, code
 def test_master_stall_below_the_ride_through_completes(rig, short_plan, short_task):
     """An executor stall of half the ride-through: the run completes, the stall is counted in the report."""
     cyc = cycle_s(2.0)
-    out, states = rig.run(short_plan, short_task, SHORT_TASK, cyc, inject=[f"master-stall:at=1.0:ms={_BELOW}"])
+    out = rig.run(short_plan, short_task, SHORT_TASK, cyc, inject=[f"master-stall:at=1.0:ms={_BELOW}"])
     assert not isinstance(out, Exception), out
     r = out.report
     assert out.exit_code == 0, r["faults"]
@@ -103,8 +103,6 @@ def test_master_stall_below_the_ride_through_completes(rig, short_plan, short_ta
     assert any(s["ms"] >= _BELOW - 2e3 * cyc and s["cause"] == "own" for s in r["info"]["stalls"]), r["info"]["stalls"]
     assert all(j["final_state"] == "SWITCH_ON_DISABLED" and j["final_error"] <= 1e-5 for j in r["joints"]), \
         r["joints"]
-    if states is not None:
-        assert set(states.values()) == {"SWITCH_ON_DISABLED"}, states
     assert_log_complete(r)
 
 

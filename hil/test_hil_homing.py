@@ -53,7 +53,7 @@ class Drives:
     """``python -m woodctl.sim`` for the short task's four axes with switches (a context manager)."""
 
     def __init__(self, bus: str, initial: str, *extra: str, seed: int = 1, switches: bool = True):
-        from woodctl.commands.demo import DRIVES_RT_PRIORITY
+        from woodctl.sim.rtthreads import DRIVES_RT_PRIORITY
         from woodctl.sim.rig import DrivesProcess
 
         self.interface = "localcan" if bus == "localcan" else "socketcan"

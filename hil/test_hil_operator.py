@@ -28,7 +28,7 @@ def _run(rig, plan, task, inject):
     from woodctl.sim.faults import parse_injects
     cyc = cycle_s(2.0)
     events = operator_events(parse_injects(list(inject)))
-    out, _ = rig.run(plan, task, PAPER_TASK, cyc, inject=list(inject), operator_events=events)
+    out = rig.run(plan, task, PAPER_TASK, cyc, inject=list(inject), operator_events=events)
     assert not isinstance(out, Exception), out
     return out, cyc
 

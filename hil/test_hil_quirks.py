@@ -39,7 +39,7 @@ ALL_TOLERATED = [
 
 def _drives(bus: str, channel: str, task, cyc: float, quirks, injections=()):
     from woodctl.bus.host.realtime import RealtimeSetup, pin_process
-    from woodctl.commands.demo import DRIVES_RT_PRIORITY
+    from woodctl.sim.rtthreads import DRIVES_RT_PRIORITY
     from woodctl.sim.rig import DrivesProcess
 
     c = task.can

@@ -19,22 +19,41 @@ import time
 import pytest
 
 from _hil import (FREEZE_S, HAS_VCAN, PAPER_TASK, PY, ROOT, SHORT_TASK, VM, assert_log_complete, cycle_s,
-                  fifo_permitted, socketcan_param, start_drives_process, wait_until_cycling)
+                  fifo_permitted, read_log, socketcan_param, start_drives_process, wait_until_cycling)
 
 
 def test_refuse_plan_far_from_actual_position(rig, short_plan, short_task):
     from woodctl.errors import TaskError
     init = list(short_task.waypoints[0])
     init[1] += 0.005                                  # axis 2 (Z) 5 mm away; tolerance 1 mm
-    out, states = rig.run(short_plan, short_task, SHORT_TASK, cycle_s(2.0), initial=init)
+    out = rig.run(short_plan, short_task, SHORT_TASK, cycle_s(2.0), initial=init)
     assert isinstance(out, TaskError), out
     assert out.exit_code == 2
     msg = str(out)
     assert "axis 2 (Z" in msg and "0.005" in msg and "tolerance 0.001" in msg, msg
     assert "--move-to-start" in msg, msg                                # names the way to get there
     assert "\n" not in msg
-    if states is not None:
-        assert set(states.values()) == {"SWITCH_ON_DISABLED"}, states   # nothing was enabled
+    assert not _enables(rig.tmp / "frames.blf"), "a refused plan enabled a drive"      # nothing was enabled
+
+
+def _enables(log) -> list:
+    """Every controlword with ENABLE OPERATION (bit 3) in the frame log: an RPDO (0x200 + node, the
+    controlword first) or an SDO download to 0x6040; none when no log was written."""
+    from woodctl.cia402 import profile as cia402
+    if not log.exists():
+        return []
+    out = []
+    for f in read_log(log):
+        cob, d = f.arbitration_id, bytes(f.data)
+        if 0x201 <= cob <= 0x27F and len(d) >= 2:
+            cw = int.from_bytes(d[:2], "little")
+        elif 0x601 <= cob <= 0x67F and len(d) >= 6 and d[0] & 0xE0 == 0x20 and d[1:3] == b"\x40\x60":
+            cw = int.from_bytes(d[4:6], "little")
+        else:
+            continue
+        if cw & cia402.CW_ENABLE_OPERATION:
+            out.append((f.timestamp, hex(cob), hex(cw)))
+    return out
 
 
 def _listen(bus_kind: str):

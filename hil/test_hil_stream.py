@@ -66,18 +66,18 @@ def _assert_timing(out, ctl: ControlLoop) -> None:
 
 def _stream_full(rig, full_plan, paper_task, cyc):
     with ControlLoop() as ctl:
-        out, states = rig.run(full_plan, paper_task, PAPER_TASK, cyc)
+        out = rig.run(full_plan, paper_task, PAPER_TASK, cyc)
     assert not isinstance(out, Exception), out
     if out.exit_code != 0 and (why := vm_silence_excuse(out.report)):  # the emulated VM only, from the log
         pytest.xfail(f"exit {out.exit_code}, first detection {out.report['faults'][0]['kind']}: {why}")
     assert out.exit_code == 0, (out.report["faults"], ctl.describe())
-    return out, states, ctl
+    return out, ctl
 
 
 def test_full_plan_streamed_and_tracked(rig, full_plan, paper_task, capsys):
     """The default plan (GoldS-PSO, sync) at 2 ms: tracked, settled, logged; timing on localcan."""
     cyc = cycle_s(2.0)
-    out, states, ctl = _stream_full(rig, full_plan, paper_task, cyc)
+    out, ctl = _stream_full(rig, full_plan, paper_task, cyc)
     r = out.report
     _check_tracking(r)
     frames = assert_log_complete(r)
@@ -85,8 +85,6 @@ def test_full_plan_streamed_and_tracked(rig, full_plan, paper_task, capsys):
     assert end_sequence_problems(frames, r["info"]["nodes"], r["info"]["timeouts"]["brake_delay_s"]) == []
     syncs = sum(1 for f in frames if f.arbitration_id == 0x80)
     assert syncs == r["cycles"]
-    if states is not None:
-        assert set(states.values()) == {"SWITCH_ON_DISABLED"}
     if rig.bus == "localcan" and not VM:
         with capsys.disabled():
             _assert_timing(out, ctl)
@@ -111,7 +109,7 @@ def test_short_plan_tracked_with_report_file(rig, short_plan, short_task, tmp_pa
     """A short plan; the report written to a file has the report's fields, exactly."""
     import json
     rep = tmp_path / "report.json"
-    out, _ = rig.run(short_plan, short_task, SHORT_TASK, cycle_s(2.0), report_path=str(rep))
+    out = rig.run(short_plan, short_task, SHORT_TASK, cycle_s(2.0), report_path=str(rep))
     assert not isinstance(out, Exception), out
     assert out.exit_code == 0, out.report["faults"]
     r = json.loads(rep.read_text())

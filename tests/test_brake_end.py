@@ -124,7 +124,7 @@ def test_the_check_and_the_drive_model_catch_the_old_end(lrig):
         if r.logic.phase is Phase.SETTLE:
             break
     assert r.logic.phase is Phase.SETTLE
-    r.logic.to = __import__("dataclasses").replace(r.logic.to, brake_delay_s=0.1)
+    r.logic.timeouts = __import__("dataclasses").replace(r.logic.timeouts, brake_delay_s=0.1)
     import woodctl.bus.drive.brake as brake
     saved = brake.end_step
     brake.end_step = lambda L, k: [L.cw.__setitem__(i, OFF) for i in range(L.n)] and None

@@ -91,3 +91,39 @@ def test_is_slowed_needs_the_factor_and_the_margin():
 def test_a_stall_the_host_slowed_says_so():
     text = Stall(2.0, 2.3, cause="host", slowed=18.4).describe()
     assert text.startswith("host slowed its CPU: 2.3 ms late") and "18 x its fastest" in text
+
+
+def _slowed_probe(at_ns: int, factor: int, period_ns: int = 2_000_000):
+    import os
+    import struct
+
+    from woodctl.bus.host.hostwatch import FreezeProbe
+
+    r, w = os.pipe()
+    os.write(w, struct.pack("<qqqq", at_ns, 10_000, factor * 20_000, 20_000))
+    os.close(w)
+    probe = FreezeProbe(1, None, r, period_ns=period_ns, record_ns=250_000)
+    probe.poll()
+    os.close(r)
+    return probe
+
+
+def test_a_slowed_sample_explains_only_the_cycle_after_it_and_no_longer_a_miss():
+    """A sample 20 x slowed half a cycle (2 ms) before a deadline explains a miss of up to 20 cycles; not one
+    of 123 ms (an injected stall with such a sample inside it), nor a deadline two cycles later."""
+    from woodctl.bus.host.hostwatch import HostWatch, slowed_before
+
+    cyc, dl = 2_000_000, 100_000_000
+    probe = _slowed_probe(dl - cyc // 2, 20)
+    assert slowed_before(probe, dl, dl + 2_300_000, cyc) == 20.0
+    assert slowed_before(probe, dl, dl + 20 * cyc, cyc) == 20.0
+    assert slowed_before(probe, dl, dl + 123_000_000, cyc) == 0.0
+    assert slowed_before(probe, dl + 2 * cyc, dl + 2 * cyc + 2_300_000, cyc) == 0.0
+    hw = HostWatch.__new__(HostWatch)
+    hw.probes, hw.loop_cpu = [probe], 1
+    inside = _slowed_probe(dl + 60_000_000, 19)        # the 123 ms stall: a slowed sample in the middle
+    for p, ms, cause in ((probe, 2.3, "host"), (inside, 123.0, "own")):
+        hw.probes = [p]
+        st = Stall(1.0, ms)
+        hw.attribute(st, dl, dl + round(ms * 1e6), [0.0, 0.0], [0.0, 0.0])
+        assert st.cause == cause, (ms, st)

@@ -329,7 +329,7 @@ def test_unlisted_emcy_without_fault_stops_and_bit10_absent_stop_ends_from_feedb
     assert res.exit_reason == "fault" and res.faults[0].kind == FaultKind.EMCY and res.faults[0].node == 2
     assert res.stop_kind == "quick" and res.emcy[0]["warning"] is False
     # CiA 402 leaves bit 10 reserved in QUICK STOP ACTIVE (CSP): standstill is judged from the positions
-    assert res.stop_duration_s is not None and res.stop_duration_s < 0.5 < r.logic.to.quick_stop_s
+    assert res.stop_duration_s is not None and res.stop_duration_s < 0.5 < r.logic.timeouts.quick_stop_s
     assert all(s is State.SWITCH_ON_DISABLED for s in res.final_states), res.final_states
 
 

@@ -61,7 +61,7 @@ class PathRig(Rig):
         self.logic = LoopLogic(
             self.logic.axes,
             self.cycle_s,
-            self.logic.to,
+            self.logic.timeouts,
             self.source,
             self.fb,
             10**6,

@@ -360,15 +360,15 @@ def bring_up(s: BusSession, prep: Prepared, sig: SignalCatcher) -> str:
     import canopen
 
     o = prep.options
-    fb = s.feedback
+    feedback = s.feedback
     t_reset = time.perf_counter_ns()
     for n in o.nodes:
         s.network.bus.send(can.Message(arbitration_id=cia402.NMT_COB_ID, data=[0x82, n], is_extended_id=False))
     deadline = time.monotonic() + prep.timeouts.bootup_s
-    while not all(ns > t_reset for ns in fb.bootup_ns):
+    while not all(ns > t_reset for ns in feedback.bootup_ns):
         sig.check()
         if time.monotonic() > deadline:
-            missing = [str(n) for i, n in enumerate(o.nodes) if fb.bootup_ns[i] <= t_reset]
+            missing = [str(n) for i, n in enumerate(o.nodes) if feedback.bootup_ns[i] <= t_reset]
             raise BusError(
                 f"node(s) {', '.join(missing)}: no boot-up message within {prep.timeouts.bootup_s:g} s "
                 f"after NMT reset communication on {o.interface} {o.channel}"
@@ -385,11 +385,11 @@ def bring_up(s: BusSession, prep: Prepared, sig: SignalCatcher) -> str:
         s.drive_notes[n] = notes
         rl, tl = configure_drive(node, prep.settings[i], sig.check, notes)
         node.sdo.RESPONSE_TIMEOUT = prep.timeouts.sdo_s
-        fb.set_tpdo_format(tl.struct_format)
+        feedback.set_tpdo_format(tl.struct_format)
         rpdo_fmt = rl.struct_format
         sig.check()
     # bring-up read 0x6041 by SDO: those answers are not the loop's polls of drives without TPDOs
-    fb.sdo_status.clear()
+    feedback.sdo_status.clear()
     return rpdo_fmt
 
 

@@ -210,29 +210,26 @@ def controlword_command(cw: int, prev_cw: int | None = None, state: State | None
 
 # --------------------------------------------------------------------------- transitions
 
-S = State
-C = Command
-
 #: The standard's transitions triggered by a command: (number, state, command, new state).  Pairs not
 #: listed leave the state unchanged.  (READY_TO_SWITCH_ON, ENABLE_OPERATION) is the standard's
 #: "switch on + enable operation" (3 + 4).  TRANSITIONS and TRANSITION_NUMBERS are derived from it.
 TRANSITION_TABLE: tuple[tuple[str, State, Command, State], ...] = (
-    ("2", S.SWITCH_ON_DISABLED, C.SHUTDOWN, S.READY_TO_SWITCH_ON),
-    ("3", S.READY_TO_SWITCH_ON, C.SWITCH_ON, S.SWITCHED_ON),
-    ("3+4", S.READY_TO_SWITCH_ON, C.ENABLE_OPERATION, S.OPERATION_ENABLED),
-    ("4", S.SWITCHED_ON, C.ENABLE_OPERATION, S.OPERATION_ENABLED),
-    ("5", S.OPERATION_ENABLED, C.DISABLE_OPERATION, S.SWITCHED_ON),
-    ("6", S.SWITCHED_ON, C.SHUTDOWN, S.READY_TO_SWITCH_ON),
-    ("7", S.READY_TO_SWITCH_ON, C.QUICK_STOP, S.SWITCH_ON_DISABLED),
-    ("7", S.READY_TO_SWITCH_ON, C.DISABLE_VOLTAGE, S.SWITCH_ON_DISABLED),
-    ("8", S.OPERATION_ENABLED, C.SHUTDOWN, S.READY_TO_SWITCH_ON),
-    ("9", S.OPERATION_ENABLED, C.DISABLE_VOLTAGE, S.SWITCH_ON_DISABLED),
-    ("10", S.SWITCHED_ON, C.DISABLE_VOLTAGE, S.SWITCH_ON_DISABLED),
-    ("10", S.SWITCHED_ON, C.QUICK_STOP, S.SWITCH_ON_DISABLED),
-    ("11", S.OPERATION_ENABLED, C.QUICK_STOP, S.QUICK_STOP_ACTIVE),
-    ("12", S.QUICK_STOP_ACTIVE, C.DISABLE_VOLTAGE, S.SWITCH_ON_DISABLED),
-    ("15", S.FAULT, C.FAULT_RESET, S.SWITCH_ON_DISABLED),
-    ("16", S.QUICK_STOP_ACTIVE, C.ENABLE_OPERATION, S.OPERATION_ENABLED),  # option code 5..8 only
+    ("2", State.SWITCH_ON_DISABLED, Command.SHUTDOWN, State.READY_TO_SWITCH_ON),
+    ("3", State.READY_TO_SWITCH_ON, Command.SWITCH_ON, State.SWITCHED_ON),
+    ("3+4", State.READY_TO_SWITCH_ON, Command.ENABLE_OPERATION, State.OPERATION_ENABLED),
+    ("4", State.SWITCHED_ON, Command.ENABLE_OPERATION, State.OPERATION_ENABLED),
+    ("5", State.OPERATION_ENABLED, Command.DISABLE_OPERATION, State.SWITCHED_ON),
+    ("6", State.SWITCHED_ON, Command.SHUTDOWN, State.READY_TO_SWITCH_ON),
+    ("7", State.READY_TO_SWITCH_ON, Command.QUICK_STOP, State.SWITCH_ON_DISABLED),
+    ("7", State.READY_TO_SWITCH_ON, Command.DISABLE_VOLTAGE, State.SWITCH_ON_DISABLED),
+    ("8", State.OPERATION_ENABLED, Command.SHUTDOWN, State.READY_TO_SWITCH_ON),
+    ("9", State.OPERATION_ENABLED, Command.DISABLE_VOLTAGE, State.SWITCH_ON_DISABLED),
+    ("10", State.SWITCHED_ON, Command.DISABLE_VOLTAGE, State.SWITCH_ON_DISABLED),
+    ("10", State.SWITCHED_ON, Command.QUICK_STOP, State.SWITCH_ON_DISABLED),
+    ("11", State.OPERATION_ENABLED, Command.QUICK_STOP, State.QUICK_STOP_ACTIVE),
+    ("12", State.QUICK_STOP_ACTIVE, Command.DISABLE_VOLTAGE, State.SWITCH_ON_DISABLED),
+    ("15", State.FAULT, Command.FAULT_RESET, State.SWITCH_ON_DISABLED),
+    ("16", State.QUICK_STOP_ACTIVE, Command.ENABLE_OPERATION, State.OPERATION_ENABLED),  # option code 5..8 only
 )
 
 #: (state, command) -> new state, from TRANSITION_TABLE.
@@ -244,14 +241,12 @@ TRANSITION_NUMBERS: dict[tuple[State, Command], str] = {(f, c): n for n, f, c, _
 #: Automatic transitions (no command): number -> (from, to, event).  ``None``
 #: as "from" means "any state" (13: a fault is detected).
 AUTOMATIC_TRANSITIONS: dict[str, tuple[State | None, State, str]] = {
-    "0": (None, S.NOT_READY_TO_SWITCH_ON, "power on / reset application"),
-    "1": (S.NOT_READY_TO_SWITCH_ON, S.SWITCH_ON_DISABLED, "drive initialised"),
-    "12": (S.QUICK_STOP_ACTIVE, S.SWITCH_ON_DISABLED, "quick stop completed (option code 1..4)"),
-    "13": (None, S.FAULT_REACTION_ACTIVE, "fault detected"),
-    "14": (S.FAULT_REACTION_ACTIVE, S.FAULT, "fault reaction completed"),
+    "0": (None, State.NOT_READY_TO_SWITCH_ON, "power on / reset application"),
+    "1": (State.NOT_READY_TO_SWITCH_ON, State.SWITCH_ON_DISABLED, "drive initialised"),
+    "12": (State.QUICK_STOP_ACTIVE, State.SWITCH_ON_DISABLED, "quick stop completed (option code 1..4)"),
+    "13": (None, State.FAULT_REACTION_ACTIVE, "fault detected"),
+    "14": (State.FAULT_REACTION_ACTIVE, State.FAULT, "fault reaction completed"),
 }
-
-del S, C
 
 
 def apply_command(state: State, command: Command | None) -> State:

@@ -27,10 +27,9 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from .stream import add_operator_arguments, bitrate_flag, cycle_ms_flag, ignore_usr1_until_streaming
+from ._common import bitrate_flag, cycle_ms_flag
+from .stream import add_operator_arguments, ignore_usr1_until_streaming
 
-#: SCHED_FIFO priority of the simulated drives' process (below the executor's loop, 50, and receive thread, 40)
-DRIVES_RT_PRIORITY = 30
 #: the simulated drives run in the executor's process: their threads get SCHED_FIFO this far below the loop
 #: (below the receive thread), so a busy machine cannot preempt one that holds the GIL
 IN_PROCESS_DRIVES_FIFO_BELOW = 20
@@ -138,14 +137,6 @@ def check_outputs(ns: argparse.Namespace) -> Path | None:
     return out_dir
 
 
-def split_injections(specs: Sequence[str]) -> tuple[list, list[tuple[float, float]]]:
-    """(every injection, the master stalls as ``(at_s, ms)``) from the ``--inject`` values (exit 2 when bad)."""
-    from ..sim.faults import parse_injects
-
-    injections = parse_injects(list(specs))
-    return injections, [(i.at, float(i.ms or 0.0)) for i in injections if i.kind == "master-stall"]
-
-
 def demo_options(
     task: Any, ns: argparse.Namespace, injections: Sequence, stalls: Sequence[tuple[float, float]], out_dir: Path | None
 ) -> Any:
@@ -180,6 +171,8 @@ def demo_options(
 def run(ns: argparse.Namespace) -> int:
     """Entry point of ``woodctl demo``."""
     ignore_usr1_until_streaming()
+    from ..sim.faults import split_injections
+
     injections, stalls = split_injections(ns.inject)  # bad --inject: exit 2 before any work
     check_demo_ends(getattr(ns, "override", 1.0), injections)
     out_dir = check_outputs(ns)
@@ -292,6 +285,7 @@ def start_sim(
             sync_timeout_factor=sync_timeout_factor,
         )
     from ..bus.host.realtime import RealtimeSetup, pin_process
+    from ..sim import rtthreads
     from ..sim.rig import DrivesProcess
 
     drives = DrivesProcess(
@@ -304,7 +298,7 @@ def start_sim(
         injections,
         heartbeat_ms=heartbeat_ms,
         sync_timeout_factor=sync_timeout_factor,
-        rt_priority=DRIVES_RT_PRIORITY if opts.realtime else 0,
+        rt_priority=rtthreads.DRIVES_RT_PRIORITY if opts.realtime else 0,
     )
     if opts.realtime:
         pin_process(drives.pid, RealtimeSetup.other_cpus())

@@ -293,3 +293,9 @@ def check_times(injections: Iterable[Injection], plan_end_s: float) -> None:
             raise _bad(
                 inj.spec(), f"at={inj.at:g} s is after the plan's end ({plan_end_s:g} s), so it would never happen"
             )
+
+
+def split_injections(specs: Sequence[str]) -> tuple[list[Injection], list[tuple[float, float]]]:
+    """(every injection, the master stalls as ``(at_s, ms)``) from the ``--inject`` values (exit 2 when bad)."""
+    injections = parse_injects(list(specs))
+    return injections, [(i.at, float(i.ms or 0.0)) for i in injections if i.kind == "master-stall"]

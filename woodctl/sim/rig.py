@@ -205,10 +205,6 @@ class SimulatedDrives:
         """CiA 402 state per node."""
         return {n: d.state for n, d in self.drives.items()}
 
-    def fault_reference(self, node: int) -> float | None:
-        """Drive clock (s) at which ``node`` first entered OPERATION_ENABLED: ``Injection.at`` counts from here."""
-        return self.drives[node].oe_since
-
     # -------------------------------------------------------------- lock-step
 
     def feed(self, msg: can.Message) -> None:

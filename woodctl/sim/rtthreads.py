@@ -11,7 +11,12 @@ from __future__ import annotations
 
 import os
 
-__all__ = ["fifo_every_thread"]
+__all__ = ["fifo_every_thread", "DRIVES_RT_PRIORITY"]
+
+#: SCHED_FIFO priority of the simulated drives' process when it runs beside the executor: below the loop
+#: (``woodctl.bus.host.realtime.LOOP_PRIORITY``) and its receive thread (``HELPER_PRIORITY_BELOW`` under
+#: it); tests/test_priorities.py checks the order
+DRIVES_RT_PRIORITY = 30
 
 
 def fifo_every_thread(priority: int, note: str) -> str:

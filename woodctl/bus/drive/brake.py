@@ -34,40 +34,44 @@ HOLD_ASK_S = 0.1
 _CW = cia402.CONTROLWORD
 
 
-def end_step(L: Any, k: int) -> None:
+def end_step(logic: Any, k: int) -> None:
     """Controlwords (and, for a re-enabled quick-stopped axis, targets) of cycle ``k`` of the end sequence.
 
-    ``L`` is the :class:`~woodctl.bus.loop.phases.LoopLogic`; ``L.to.brake_delay_s`` the brake delay, s.  The
-    cycle each axis was first seen in SWITCHED_ON is kept in ``L.brake_k`` (per axis, None before).
+    ``logic`` is the :class:`~woodctl.bus.loop.phases.LoopLogic`; ``logic.timeouts.brake_delay_s`` the brake
+    delay, s.  The cycle each axis was first seen in SWITCHED_ON is kept in ``logic.brake_k`` (per axis, None
+    before).
     """
-    bk = L.brake_k
-    delay = L.to.brake_delay_s
-    tr = L.tr
-    for i in range(L.n):
-        s = tr.states[i]
+    bk = logic.brake_k
+    delay = logic.timeouts.brake_delay_s
+    track = logic.track
+    for i in range(logic.n):
+        s = track.states[i]
         if s is State.OPERATION_ENABLED:
-            L.cw[i] = _CW[Command.DISABLE_OPERATION]
+            logic.cw[i] = _CW[Command.DISABLE_OPERATION]
         elif (
-            s is State.QUICK_STOP_ACTIVE and tr.fresh[i] and tr.sw[i] & cia402.SW_TARGET_REACHED and _may_hold(L, i, k)
+            s is State.QUICK_STOP_ACTIVE
+            and track.fresh[i]
+            and track.sw[i] & cia402.SW_TARGET_REACHED
+            and _may_hold(logic, i, k)
         ):
-            L.target[i] = tr.pos[i]
-            L.cw[i] = _CW[Command.ENABLE_OPERATION]
+            logic.target[i] = track.pos[i]
+            logic.cw[i] = _CW[Command.ENABLE_OPERATION]
         elif s is State.SWITCHED_ON:
             if bk[i] is None:
                 bk[i] = k
-            waited = (k - bk[i]) * L.cycle_s
-            L.cw[i] = _CW[Command.DISABLE_OPERATION] if waited < delay - 1e-9 else _CW[Command.DISABLE_VOLTAGE]
+            waited = (k - bk[i]) * logic.cycle_s
+            logic.cw[i] = _CW[Command.DISABLE_OPERATION] if waited < delay - 1e-9 else _CW[Command.DISABLE_VOLTAGE]
         else:
-            L.cw[i] = _toward_disabled(s, L.last_cw[i])
+            logic.cw[i] = _toward_disabled(s, logic.last_cw[i])
 
 
-def _may_hold(L: Any, i: int, k: int) -> bool:
+def _may_hold(logic: Any, i: int, k: int) -> bool:
     """Transition 16 is asked for at most :data:`HOLD_ASK_S` per axis (a drive with option code 1..4, or one
     that refuses it, gets the old disable voltage from QUICK_STOP_ACTIVE after that)."""
-    qk = L.brake_qs_k
+    qk = logic.brake_qs_k
     if qk[i] is None:
         qk[i] = k
-    return (k - qk[i]) * L.cycle_s < HOLD_ASK_S
+    return (k - qk[i]) * logic.cycle_s < HOLD_ASK_S
 
 
 def _toward_disabled(state: State | None, last_cw: int) -> int:

@@ -94,16 +94,16 @@ def read_back(node: Any, steps: Sequence[Step]) -> None:
             )
 
 
-def check(L: Any, k: int, now_ns: int) -> None:
-    """Statusword bit 11 of any axis in a motion phase -> fault ``internal-limit`` (``L``: the LoopLogic)."""
-    tr = L.tr
-    for i in range(L.n):
-        if tr.fresh[i] and tr.sw[i] & cia402.SW_INTERNAL_LIMIT:
-            a = L.axes[i]
-            L.fault(
+def check(logic: Any, k: int, now_ns: int) -> None:
+    """Statusword bit 11 of any axis in a motion phase -> fault ``internal-limit`` (``logic``: the LoopLogic)."""
+    track = logic.track
+    for i in range(logic.n):
+        if track.fresh[i] and track.sw[i] & cia402.SW_INTERNAL_LIMIT:
+            a = logic.axes[i]
+            logic.fault(
                 INTERNAL_LIMIT,
                 i,
-                f"joint {a.name}: statusword 0x{tr.sw[i]:04X} bit 11 (internal limit active): the drive "
+                f"joint {a.name}: statusword 0x{track.sw[i]:04X} bit 11 (internal limit active): the drive "
                 f"clamped the target to its software position limits 0x607D",
                 now_ns,
                 k,

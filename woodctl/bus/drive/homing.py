@@ -214,33 +214,38 @@ class HomingPhase:
 
     def step(self, logic: LoopLogic, k: int, now_ns: int) -> None:
         """Controlwords for this cycle; the checks of the running group."""
-        L = logic
-        tr = L.tr
+        track = logic.track
         group = self.current()
-        for i in range(L.n):
-            L.cw[i] = _CW_START if i in group else _CW[Command.ENABLE_OPERATION]
+        for i in range(logic.n):
+            logic.cw[i] = _CW_START if i in group else _CW[Command.ENABLE_OPERATION]
             if self.objects[i] is not None:
-                L.target[i] = tr.pos[i]  # mode 6 ignores 0x607A; CSP after homing starts where the axis is
-        for i in range(L.n):
-            s = tr.states[i]
-            if tr.fresh[i] and s is not State.OPERATION_ENABLED and s not in (State.FAULT, State.FAULT_REACTION_ACTIVE):
-                L.fault(FaultKind.DRIVE_STATE, i, f"drive left OPERATION_ENABLED: {s.name if s else '?'}", now_ns, k)
+                logic.target[i] = track.pos[i]  # mode 6 ignores 0x607A; CSP after homing starts where the axis is
+        for i in range(logic.n):
+            s = track.states[i]
+            if (
+                track.fresh[i]
+                and s is not State.OPERATION_ENABLED
+                and s not in (State.FAULT, State.FAULT_REACTION_ACTIVE)
+            ):
+                logic.fault(
+                    FaultKind.DRIVE_STATE, i, f"drive left OPERATION_ENABLED: {s.name if s else '?'}", now_ns, k
+                )
         if not group:
-            L._enter(Phase.FINISH, k)
+            logic._enter(Phase.FINISH, k)
             return
-        elapsed = (k - self.k_group) * L.cycle_s
+        elapsed = (k - self.k_group) * logic.cycle_s
         counting = k - self.k_group >= START_CYCLES
         for i in group:
             h = self.objects[i]
             assert h is not None
-            sw = tr.sw[i]
-            if counting and tr.fresh[i] and sw & SW_HOMING_ERROR:
-                L.fault(HOMING_ERROR, i, f"statusword 0x{sw:04X}: bit 13 (homing error)", now_ns, k)
-            elif counting and tr.fresh[i] and sw & SW_HOMING_ATTAINED and sw & cia402.SW_TARGET_REACHED:
+            sw = track.sw[i]
+            if counting and track.fresh[i] and sw & SW_HOMING_ERROR:
+                logic.fault(HOMING_ERROR, i, f"statusword 0x{sw:04X}: bit 13 (homing error)", now_ns, k)
+            elif counting and track.fresh[i] and sw & SW_HOMING_ATTAINED and sw & cia402.SW_TARGET_REACHED:
                 if not self.attained[i]:
                     self.attained[i], self.attained_s[i] = True, elapsed
             elif not self.attained[i] and elapsed > h.timeout_s:
-                L.fault(HOMING_TIMEOUT, i, f"not homed within {h.timeout_s:g} s", now_ns, k)
+                logic.fault(HOMING_TIMEOUT, i, f"not homed within {h.timeout_s:g} s", now_ns, k)
         if all(self.attained[i] for i in group):
             self.group, self.k_group = self.group + 1, k
 

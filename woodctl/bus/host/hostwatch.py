@@ -308,6 +308,17 @@ class Stall:
         return f"stall of {self.ms:.0f} ms (no freeze probe ran; steal {self.steal_ms:.0f} ms)"
 
 
+def slowed_before(probe: FreezeProbe, deadline_ns: int, wake_ns: int, cycle_ns: int) -> float:
+    """The slowing (x its fastest) that explains a deadline missed until ``wake_ns``; 0 when none does.
+
+    A slowed sample explains a miss when it lies in the cycle before the deadline (the cycle whose work
+    overran) and the miss is at most that many cycles long: a CPU slowed 20 x stretches a cycle's work 20 x,
+    not a stall of 60 cycles (an injected 123 ms stall had a slowed sample 19 x somewhere inside it).
+    """
+    f = probe.slow_factor(deadline_ns - cycle_ns, deadline_ns)
+    return f if f > 0.0 and wake_ns - deadline_ns <= f * cycle_ns else 0.0
+
+
 class HostWatch:
     """Collects the loop's missed deadlines and attributes them (see the module docstring).
 
@@ -378,7 +389,7 @@ class HostWatch:
         st.cpus = sum(1 for v in late.values() if v >= half)
         st.probe_ms = late.get(cpu, 0.0) if cpu is not None else 0.0
         # the cycle before the deadline ran slow when the probe's work was slowed in it
-        st.slowed = max((p.slow_factor(dl - p.period_ns, wake) for p in self.probes if p.cpu == cpu), default=0.0)
+        st.slowed = max((slowed_before(p, dl, wake, p.period_ns) for p in self.probes if p.cpu == cpu), default=0.0)
         if cpu is not None and cpu in late:
             host = st.probe_ms >= half or st.slowed > 0.0
             st.cause = "host" if host else ("cpu" if st.wait_ms >= half else "own")

@@ -195,9 +195,3 @@ def pin_process(pid: int, cpus: set[int]) -> int:
         except OSError:
             pass
     return n
-
-
-def other_threads() -> list[str]:
-    """Names of the process's Python threads other than the calling one (for the report)."""
-    me = threading.current_thread()
-    return [t.name for t in threading.enumerate() if t is not me]

@@ -89,7 +89,7 @@ class CyclicLoop:
     ):
         self.bus = bus
         self.log = log
-        self.fb = feedback
+        self.feedback = feedback
         self.logic = logic
         cyc = logic.cycle_s
         self.cycle_ns = round(cyc * 1e9)
@@ -165,8 +165,8 @@ class CyclicLoop:
             late = now - self.t_next
         c0 = self.cpu_clock()
         logic = self.logic
-        logic.tr.snapshot(self.fb.latest)  # before SYNC k: no answer to it can be in the copy
-        self.fb.sync_index = k
+        logic.track.snapshot(self.feedback.latest)  # before SYNC k: no answer to it can be in the copy
+        self.feedback.sync_index = k
         self._send(self.sync_msg)
         if logic.rpdo_on:
             for m in self.rpdo_msgs:

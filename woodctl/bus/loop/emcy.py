@@ -29,19 +29,19 @@ def emcy_is_warning(code: int, patterns: Iterable[tuple[int, int]]) -> bool:
     return code != 0 and any(code & mask == value for value, mask in patterns)
 
 
-def take(L: Any, k: int, ns: int, axis: int, code: int, register: int, raw: bytes) -> None:
+def take(logic: Any, k: int, ns: int, axis: int, code: int, register: int, raw: bytes) -> None:
     """One received EMCY in cycle ``k``: a report row, and a fault unless it is a warning, a reset or early.
 
-    ``L`` is the LoopLogic (``emcy_warnings``, ``emcy_rows``, ``t0_ns``, ``nodes``, ``fault``).
+    ``logic`` is the LoopLogic (``emcy_warnings``, ``emcy_rows``, ``t0_ns``, ``nodes``, ``fault``).
     """
-    warning = emcy_is_warning(code, getattr(L, "emcy_warnings", ()))
-    early = ns < L.t0_ns
-    rows = L.res.emcy
+    warning = emcy_is_warning(code, getattr(logic, "emcy_warnings", ()))
+    early = ns < logic.t0_ns
+    rows = logic.res.emcy
     if len(rows) < MAX_ROWS:
         rows.append(
             {
-                "time_s": 0.0 if early else round((ns - L.t0_ns) / 1e9, 6),
-                "node": L.nodes[axis],
+                "time_s": 0.0 if early else round((ns - logic.t0_ns) / 1e9, 6),
+                "node": logic.nodes[axis],
                 "code": code,
                 "register": register,
                 "warning": warning,
@@ -50,4 +50,4 @@ def take(L: Any, k: int, ns: int, axis: int, code: int, register: int, raw: byte
         )
     if code == 0 or warning or early:
         return
-    L.fault(FaultKind.EMCY, axis, f"EMCY 0x{code:04X} register 0x{register:02X} ({raw.hex()})", ns, k)
+    logic.fault(FaultKind.EMCY, axis, f"EMCY 0x{code:04X} register 0x{register:02X} ({raw.hex()})", ns, k)

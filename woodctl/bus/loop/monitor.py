@@ -234,7 +234,7 @@ class Monitor:
 
     def step(
         self,
-        tr: TpdoTracker,
+        track: TpdoTracker,
         lo: Sequence[int],
         mid: Sequence[int],
         hi: Sequence[int],
@@ -249,9 +249,9 @@ class Monitor:
         """
         over = -1
         for i, e in enumerate(self.est):
-            sample = tr.sample[i]
+            sample = track.sample[i]
             if sample:
-                e.update(tr.pos[i] / self.cpu[i])
+                e.update(track.pos[i] / self.cpu[i])
             else:
                 e.predict()
             st = self.stats[i]
@@ -261,11 +261,11 @@ class Monitor:
             if aa > st.max_est_acceleration:
                 st.max_est_acceleration = aa
             if sample and dev is not None:
-                d = abs(mid[i] - tr.pos[i])
+                d = abs(mid[i] - track.pos[i])
                 if d > dev[i]:
                     dev[i] = d
             if sample and check:
-                p = tr.pos[i]
+                p = track.pos[i]
                 fe_u = abs(mid[i] - p) / self.cpu[i]
                 if fe_u > st.max_following_error and dev is None:
                     st.max_following_error = fe_u

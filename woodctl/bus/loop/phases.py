@@ -154,17 +154,17 @@ class LoopLogic:
         self.nodes = [a.node for a in axes]
         self.cycle_s = float(cycle_s)
         self.cycle_ns = cia402.cycle_ns(self.cycle_s)
-        self.to = timeouts
+        self.timeouts = timeouts
         self.setpoints = setpoints
         self.path = setpoints if isinstance(setpoints, PathSetpoints) else None
         self.controls = controls
         self.operator_events = sorted(operator_events)
-        self.fb = feedback
+        self.feedback = feedback
         self.hb_timeout_ns = int(heartbeat_timeout_ms * 1e6)
         self.rx_alive, self.log_error, self.signal_flag = rx_alive, log_error, signal_flag
         self.sigint_at = sigint_at
         self.master_stalls = sorted(master_stalls)
-        self.tr = TpdoTracker(n)
+        self.track = TpdoTracker(n)
         self.mon = Monitor(axes, cycle_s)
         self.faults = FaultLog(self.nodes)
         self.host = hostwatch if hostwatch is not None else HostWatch(None)
@@ -256,10 +256,10 @@ class LoopLogic:
             if path is not None:
                 self.tau_ring[k % 5] = path.tau
                 self.rate_ring[k % 5] = path.rate if self.k_stream0 is not None else 0.0
-        tr = self.tr
-        tr.update(k, self.phase in WATCHED_PHASES)
-        for i, (sw, _ns) in self.fb.sdo_status.items():
-            tr.set_state(i, sw)
+        track = self.track
+        track.update(k, self.phase in WATCHED_PHASES)
+        for i, (sw, _ns) in self.feedback.sdo_status.items():
+            track.set_state(i, sw)
         if self.phase in MOTION_PHASES or self.phase in STOP_PHASES:
             self._monitor(k, now_ns)
         if self.phase is not Phase.START:
@@ -290,10 +290,10 @@ class LoopLogic:
         lo, mid, hi = r[(k - 4) % 5], r[(k - 3) % 5], r[(k - 2) % 5]
         stopping = self.phase in _NO_STOP_DEV
         over = self.mon.step(
-            self.tr, lo, mid, hi, check=self.phase in MOTION_PHASES, dev=self.stop_dev if stopping else None
+            self.track, lo, mid, hi, check=self.phase in MOTION_PHASES, dev=self.stop_dev if stopping else None
         )
         if over >= 0:
-            fe = self.mon.following_error(over, mid, self.tr.pos)
+            fe = self.mon.following_error(over, mid, self.track.pos)
             self.fault(
                 FaultKind.FOLLOWING_ERROR,
                 over,
@@ -306,9 +306,9 @@ class LoopLogic:
             self.history.add(
                 (k - 2 - self.k_ref) * self.cycle_s,
                 r[j],
-                self.tr.pos,
+                self.track.pos,
                 self.mon.est,
-                self.tr.fresh,
+                self.track.fresh,
                 self.tau_ring[(k - 2) % 5],  # the path time of stream time t (sent at SYNC k - 2)
                 self.rate_ring[(k - 2) % 5],
             )
@@ -359,11 +359,11 @@ class LoopLogic:
         self.phase, self.phase_k = phase, k
 
     def _all_states(self, wanted: State) -> bool:
-        return all(s is wanted for s in self.tr.states)
+        return all(s is wanted for s in self.track.states)
 
     def _cw_all(self, target: State) -> None:
         for i in range(self.n):
-            self.cw[i] = cw_toward(self.tr.states[i], target, self.last_cw[i])
+            self.cw[i] = cw_toward(self.track.states[i], target, self.last_cw[i])
 
     def _nmt(self, command: int) -> None:
         import can
@@ -380,8 +380,8 @@ class LoopLogic:
         self._enter(Phase.WAIT_FEEDBACK, k)
 
     def _wait_feedback(self, k: int, now_ns: int) -> None:
-        tr = self.tr
-        if all(s >= 0 for s in tr.sync) and tr.all_fresh():
+        track = self.track
+        if all(s >= 0 for s in track.sync) and track.all_fresh():
             far = self._start_check() if self.handler is None else []
             if far:
                 self.res.refusal = "; ".join(far)
@@ -389,15 +389,15 @@ class LoopLogic:
                 self._enter(Phase.DONE, k)
                 return
             for i in range(self.n):
-                self.target[i] = tr.pos[i]
-                self.mon.reset(i, tr.pos[i])
+                self.target[i] = track.pos[i]
+                self.mon.reset(i, track.pos[i])
                 for row in self.ring:
-                    row[i] = tr.pos[i]
+                    row[i] = track.pos[i]
             self.rpdo_on = True
             if self.handler is not None:
-                self.plan_start = list(tr.pos)  # homing: no plan, no preroll (blend() of no distance is [])
+                self.plan_start = list(track.pos)  # homing: no plan, no preroll (blend() of no distance is [])
             self.preroll = blend(
-                list(tr.pos),
+                list(track.pos),
                 self.plan_start,
                 [a.counts_per_unit for a in self.axes],
                 [a.v_max for a in self.axes],
@@ -405,12 +405,13 @@ class LoopLogic:
                 self.cycle_s,
             )
             self._enter(Phase.ENABLE, k)
-        elif k - self.phase_k > self.to.cycles(self.to.feedback_s, self.cycle_s, at_least=50):
-            missing = [str(self.nodes[i]) for i in range(self.n) if tr.sync[i] < 0]
+        elif k - self.phase_k > self.timeouts.cycles(self.timeouts.feedback_s, self.cycle_s, at_least=50):
+            missing = [str(self.nodes[i]) for i in range(self.n) if track.sync[i] < 0]
             self.fault(
                 FaultKind.TPDO_STALE,
                 None,
-                f"no TPDO after NMT start from node(s) {', '.join(missing) or '?'} within {self.to.feedback_s:g} s",
+                f"no TPDO after NMT start from node(s) {', '.join(missing) or '?'} "
+                f"within {self.timeouts.feedback_s:g} s",
                 now_ns,
                 k,
             )
@@ -419,7 +420,7 @@ class LoopLogic:
     def _start_check(self) -> list[str]:
         far = []
         for i, a in enumerate(self.axes):
-            d = abs(self.plan_start[i] - self.tr.pos[i]) / a.counts_per_unit
+            d = abs(self.plan_start[i] - self.track.pos[i]) / a.counts_per_unit
             if d > a.start_tolerance:
                 far.append(
                     f"axis {i + 1} ({a.name}, node {a.node}) is {d:.6g} from the plan's first point "
@@ -428,7 +429,7 @@ class LoopLogic:
         return far
 
     def _enable(self, k: int, now_ns: int) -> None:
-        if self._all_states(State.OPERATION_ENABLED) and self.tr.all_fresh():
+        if self._all_states(State.OPERATION_ENABLED) and self.track.all_fresh():
             if self.handler is not None:
                 self._enter(Phase.HOMING, k)
                 self.handler.begin(self, k)
@@ -439,16 +440,16 @@ class LoopLogic:
                 self._preroll(k, now_ns)
             else:
                 self._begin_stream(k)
-        elif self._elapsed(k) > self.to.enable_s:
+        elif self._elapsed(k) > self.timeouts.enable_s:
             bad = [
                 f"node {self.nodes[i]} {s.name if s else '?'}"
-                for i, s in enumerate(self.tr.states)
+                for i, s in enumerate(self.track.states)
                 if s is not State.OPERATION_ENABLED
             ]
             self.fault(
                 FaultKind.ENABLE_TIMEOUT,
                 None,
-                f"not OPERATION_ENABLED after {self.to.enable_s:g} s: {', '.join(bad)}",
+                f"not OPERATION_ENABLED after {self.timeouts.enable_s:g} s: {', '.join(bad)}",
                 now_ns,
                 k,
             )
@@ -487,15 +488,17 @@ class LoopLogic:
 
     def _settle(self, k: int, now_ns: int) -> None:
         self.setpoints.final(self.target)
-        tr = self.tr
-        if all(tr.fresh[i] and abs(tr.pos[i] - self.target[i]) <= SETTLE_TOL_COUNTS for i in range(self.n)):
+        track = self.track
+        if all(track.fresh[i] and abs(track.pos[i] - self.target[i]) <= SETTLE_TOL_COUNTS for i in range(self.n)):
             self.settle_ok += 1
         else:
             self.settle_ok = 0
         t = self._elapsed(k)
-        if (t >= self.to.settle_min_s and self.settle_ok >= SETTLE_CONSECUTIVE) or t >= self.to.settle_max_s:
+        if (
+            t >= self.timeouts.settle_min_s and self.settle_ok >= SETTLE_CONSECUTIVE
+        ) or t >= self.timeouts.settle_max_s:
             self.res.final_error = [
-                abs(tr.pos[i] - self.target[i]) / a.counts_per_unit for i, a in enumerate(self.axes)
+                abs(track.pos[i] - self.target[i]) / a.counts_per_unit for i, a in enumerate(self.axes)
             ]
             self._enter(Phase.FINISH, k)
             self._finish(k, now_ns)
@@ -504,7 +507,7 @@ class LoopLogic:
         brake.end_step(self, k)  # transition 5, the brake delay, then disable voltage
         if (self._all_states(State.SWITCH_ON_DISABLED) and k > self.phase_k + 1) or self._elapsed(
             k
-        ) > self.to.disable_s + self.to.brake_delay_s:
+        ) > self.timeouts.disable_s + self.timeouts.brake_delay_s:
             self._nmt(0x80)
             self._enter(Phase.DONE, k)
 
@@ -514,14 +517,14 @@ class LoopLogic:
         res = self.res
         self.host.finish()
         res.cycles = cycles
-        res.tpdo_late = self.tr.late
+        res.tpdo_late = self.track.late
         res.stalls = list(self.host.stalls)
         res.probe_cpus = [p.cpu for p in self.host.probes]
         watchdogs.attribute_missed_faults(self)
-        res.final_states = list(self.tr.states)
+        res.final_states = list(self.track.states)
         if not res.final_error:
             res.final_error = [
-                abs(self.target[i] - self.tr.pos[i]) / a.counts_per_unit for i, a in enumerate(self.axes)
+                abs(self.target[i] - self.track.pos[i]) / a.counts_per_unit for i, a in enumerate(self.axes)
             ]
         res.faults = self.faults.sorted()
         res.exit_reason = self.faults.exit_reason()

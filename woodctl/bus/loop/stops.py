@@ -50,140 +50,145 @@ _STOPPED = frozenset({State.QUICK_STOP_ACTIVE, State.SWITCH_ON_DISABLED, State.F
 _CW = cia402.CONTROLWORD
 
 
-def on_faults(L: Any, k: int) -> None:
+def on_faults(logic: Any, k: int) -> None:
     """A fault is in the log and no stop is running yet, or a path stop is: choose (or keep) the stop."""
-    rows = L.faults.rows
-    if L.phase is Phase.PATH_STOP:
-        new = rows[L.path_stop_rows :]
-        L.path_stop_rows = len(rows)
+    rows = logic.faults.rows
+    if logic.phase is Phase.PATH_STOP:
+        new = rows[logic.path_stop_rows :]
+        logic.path_stop_rows = len(rows)
         if any(f.kind not in PATH_STOP_KINDS for f in new):
-            _escalate(L, k)
+            _escalate(logic, k)
         return
-    healthy = all(s is State.OPERATION_ENABLED for s in L.tr.states)
+    healthy = all(s is State.OPERATION_ENABLED for s in logic.track.states)
     if (
-        L.path is not None
-        and L.phase is Phase.STREAM
+        logic.path is not None
+        and logic.phase is Phase.STREAM
         and healthy
         and all(f.kind in PATH_STOP_KINDS for f in rows)
-        and not L.path.stopped
+        and not logic.path.stopped
     ):
-        L.path.stop()
-        L.path_stop_rows = len(rows)
-        L.res.stop_kind = "path"
-        L.stop_k = k
-        L.event(k, "stop")
-        L._enter(Phase.PATH_STOP, k)
+        logic.path.stop()
+        logic.path_stop_rows = len(rows)
+        logic.res.stop_kind = "path"
+        logic.stop_k = k
+        logic.event(k, "stop")
+        logic._enter(Phase.PATH_STOP, k)
         return
-    L.res.stop_kind = "quick"
-    L.stop_k = k
-    L._enter(Phase.STOP, k)
+    logic.res.stop_kind = "quick"
+    logic.stop_k = k
+    logic._enter(Phase.STOP, k)
 
 
-def _escalate(L: Any, k: int) -> None:
-    L.res.stop_kind = "quick"
-    L.res.path_stop_escalated = True
-    L._enter(Phase.STOP, k)
+def _escalate(logic: Any, k: int) -> None:
+    logic.res.stop_kind = "quick"
+    logic.res.path_stop_escalated = True
+    logic._enter(Phase.STOP, k)
 
 
-def path_stop(L: Any, k: int, now_ns: int) -> None:
+def path_stop(logic: Any, k: int, now_ns: int) -> None:
     """The clock brakes along the plan; the drives stay enabled; disable once every axis stood still."""
-    L.path.advance(L.target)
-    for i in range(L.n):
-        L.cw[i] = _CW[Command.ENABLE_OPERATION]
-    tr = L.tr
-    stale2 = 2 * L._stale
-    blind = [i for i in range(L.n) if tr.age[i] >= stale2 and tr.sync[i] >= 0]
+    logic.path.advance(logic.target)
+    for i in range(logic.n):
+        logic.cw[i] = _CW[Command.ENABLE_OPERATION]
+    track = logic.track
+    stale2 = 2 * logic._stale
+    blind = [i for i in range(logic.n) if track.age[i] >= stale2 and track.sync[i] >= 0]
     if blind:
-        L.fault(
+        logic.fault(
             FaultKind.PATH_STOP_OVERRUN,
             blind[0],
-            f"path stop: no TPDO for {tr.age[blind[0]]} cycles: quick stop of every axis",
+            f"path stop: no TPDO for {track.age[blind[0]]} cycles: quick stop of every axis",
             now_ns,
             k,
         )
-        _escalate(L, k)
-        quick_stop(L, k, now_ns)
+        _escalate(logic, k)
+        quick_stop(logic, k, now_ns)
         return
-    moving = [not _standing(L, i) for i in range(L.n)]
-    still = L.path.stopped and not any(moving) and all(tr.fresh)
-    L.still_cycles = L.still_cycles + 1 if still else 0
-    t = L._elapsed(k)
-    if L.still_cycles >= STANDSTILL_CYCLES:
-        L.stopped_ns = now_ns
-        L.res.standstill_s = (now_ns - (L.faults.first_ns or now_ns)) / 1e9
-        L.res.stop_duration_s = t
-        _states_at_stop(L)
-        L._enter(Phase.STOP_DISABLE, k)
-    elif t > L.path.stop_bound_s:
-        L.fault(
+    moving = [not _standing(logic, i) for i in range(logic.n)]
+    still = logic.path.stopped and not any(moving) and all(track.fresh)
+    logic.still_cycles = logic.still_cycles + 1 if still else 0
+    t = logic._elapsed(k)
+    if logic.still_cycles >= STANDSTILL_CYCLES:
+        logic.stopped_ns = now_ns
+        logic.res.standstill_s = (now_ns - (logic.faults.first_ns or now_ns)) / 1e9
+        logic.res.stop_duration_s = t
+        _states_at_stop(logic)
+        logic._enter(Phase.STOP_DISABLE, k)
+    elif t > logic.path.stop_bound_s:
+        logic.fault(
             FaultKind.PATH_STOP_OVERRUN,
             None,
-            f"path stop not at standstill within its bound {L.path.stop_bound_s:.3f} s: quick stop of every axis",
+            f"path stop not at standstill within its bound {logic.path.stop_bound_s:.3f} s: quick stop of every axis",
             now_ns,
             k,
         )
-        _escalate(L, k)
-        quick_stop(L, k, now_ns)
+        _escalate(logic, k)
+        quick_stop(logic, k, now_ns)
 
 
-def quick_stop(L: Any, k: int, now_ns: int) -> None:
+def quick_stop(logic: Any, k: int, now_ns: int) -> None:
     """QUICK_STOP to every axis; disable only once every axis stands still (or the time is up)."""
-    L._cw_all(State.QUICK_STOP_ACTIVE)
-    poll_blind(L, k, resets=False)
-    states = L.tr.states
+    logic._cw_all(State.QUICK_STOP_ACTIVE)
+    poll_blind(logic, k, resets=False)
+    states = logic.track.states
     all_stopped = all(s in _STOPPED for s in states)
-    if all_stopped and L.stopped_ns is None:
-        L.stopped_ns = now_ns
-    moving = [not _standing(L, i) for i in range(L.n)]
+    if all_stopped and logic.stopped_ns is None:
+        logic.stopped_ns = now_ns
+    moving = [not _standing(logic, i) for i in range(logic.n)]
     still = all_stopped and not any(moving)
-    L.still_cycles = L.still_cycles + 1 if still else 0
-    if L.still_cycles == 1:
-        L.res.standstill_s = (now_ns - (L.faults.first_ns or now_ns)) / 1e9
-        if L.stop_k is not None:
-            L.res.stop_duration_s = (k - L.stop_k) * L.cycle_s
+    logic.still_cycles = logic.still_cycles + 1 if still else 0
+    if logic.still_cycles == 1:
+        logic.res.standstill_s = (now_ns - (logic.faults.first_ns or now_ns)) / 1e9
+        if logic.stop_k is not None:
+            logic.res.stop_duration_s = (k - logic.stop_k) * logic.cycle_s
     # bit 10 is optional in QUICK_STOP_ACTIVE (CiA 402): where every drive sets it, it shortens the wait
-    bit10 = all(s is State.QUICK_STOP_ACTIVE and L.tr.sw[i] & cia402.SW_TARGET_REACHED for i, s in enumerate(states))
+    bit10 = all(
+        s is State.QUICK_STOP_ACTIVE and logic.track.sw[i] & cia402.SW_TARGET_REACHED for i, s in enumerate(states)
+    )
     need = BIT10_STANDSTILL_CYCLES if bit10 else STANDSTILL_CYCLES
-    if L.still_cycles >= need or L._elapsed(k) > L.to.quick_stop_s:
-        _states_at_stop(L)
-        L._enter(Phase.STOP_DISABLE, k)
+    if logic.still_cycles >= need or logic._elapsed(k) > logic.timeouts.quick_stop_s:
+        _states_at_stop(logic)
+        logic._enter(Phase.STOP_DISABLE, k)
 
 
-def _states_at_stop(L: Any) -> None:
-    states = L.tr.states
-    L.res.unconfirmed_nodes = [L.nodes[i] for i, s in enumerate(states) if s not in _STOPPED]
-    L.res.stop_states = {L.nodes[i]: (s.name if s else "UNKNOWN") for i, s in enumerate(states)}
+def _states_at_stop(logic: Any) -> None:
+    states = logic.track.states
+    logic.res.unconfirmed_nodes = [logic.nodes[i] for i, s in enumerate(states) if s not in _STOPPED]
+    logic.res.stop_states = {logic.nodes[i]: (s.name if s else "UNKNOWN") for i, s in enumerate(states)}
 
 
-def _standing(L: Any, i: int) -> bool:
+def _standing(logic: Any, i: int) -> bool:
     """Axis ``i`` stands still: its position moved by at most ``STANDSTILL_TOL_COUNTS`` since the last
     cycle (judged from the feedback alone: bit 10 may be absent in QUICK_STOP_ACTIVE)."""
-    tr = L.tr
-    moved = abs(tr.pos[i] - L.last_pos[i]) > STANDSTILL_TOL_COUNTS
-    L.last_pos[i] = tr.pos[i]
+    track = logic.track
+    moved = abs(track.pos[i] - logic.last_pos[i]) > STANDSTILL_TOL_COUNTS
+    logic.last_pos[i] = track.pos[i]
     return not moved
 
 
-def stop_disable(L: Any, k: int, now_ns: int) -> None:
+def stop_disable(logic: Any, k: int, now_ns: int) -> None:
     """The brake-safe end to SWITCH_ON_DISABLED (FAULT reset by SDO for drives without TPDOs); then NMT
     pre-operational."""
-    brake.end_step(L, k)  # transition 5 (16 then 5 after a quick stop), the brake delay, disable voltage
-    poll_blind(L, k, resets=True)
-    done = L._all_states(State.SWITCH_ON_DISABLED) and k > L.phase_k + 1
-    if done or L._elapsed(k) > L.to.disable_s + L.to.fault_reset_s + L.to.brake_delay_s:
-        L._nmt(0x80)
-        L._enter(Phase.DONE, k)
+    brake.end_step(logic, k)  # transition 5 (16 then 5 after a quick stop), the brake delay, disable voltage
+    poll_blind(logic, k, resets=True)
+    done = logic._all_states(State.SWITCH_ON_DISABLED) and k > logic.phase_k + 1
+    if (
+        done
+        or logic._elapsed(k) > logic.timeouts.disable_s + logic.timeouts.fault_reset_s + logic.timeouts.brake_delay_s
+    ):
+        logic._nmt(0x80)
+        logic._enter(Phase.DONE, k)
 
 
-def poll_blind(L: Any, k: int, resets: bool) -> None:
+def poll_blind(logic: Any, k: int, resets: bool) -> None:
     """Drives whose TPDOs stopped: read 0x6041 by SDO; in FAULT, reset by SDO (0x6040 = 0, then 0x80)."""
-    j = k - L.phase_k
-    for i in range(L.n):
-        if L.tr.age[i] < L._stale or L.tr.sync[i] < 0:
+    j = k - logic.phase_k
+    for i in range(logic.n):
+        if logic.track.age[i] < logic._stale or logic.track.sync[i] < 0:
             continue
-        node = L.nodes[i]
-        if resets and L.tr.states[i] is State.FAULT and j % 25 in (1, 3):
+        node = logic.nodes[i]
+        if resets and logic.track.states[i] is State.FAULT and j % 25 in (1, 3):
             value = _CW[Command.DISABLE_VOLTAGE] if j % 25 == 1 else _CW[Command.FAULT_RESET]
-            L.outbox.append(sdo_write_u16_request(node, 0x6040, 0, value))
+            logic.outbox.append(sdo_write_u16_request(node, 0x6040, 0, value))
         elif j % SDO_POLL_CYCLES == 0:
-            L.outbox.append(sdo_read_request(node, 0x6041, 0))
+            logic.outbox.append(sdo_read_request(node, 0x6041, 0))

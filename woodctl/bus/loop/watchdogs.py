@@ -20,72 +20,77 @@ from .phase import MOTION_PHASES, WATCHED_PHASES
 __all__ = ["check", "attribute_missed_faults"]
 
 
-def check(L: Any, k: int, now: int) -> None:
-    """Every watchdog for cycle ``k`` at ``now`` (ns); ``L`` is the LoopLogic, faults go to ``L.fault``."""
-    if L.send_error is not None:
-        L.fault(FaultKind.SEND_ERROR, None, L.send_error, now, k)
-    if L.missed_run > L._max_missed:
-        gap = L.missed_run + 1
+def check(logic: Any, k: int, now: int) -> None:
+    """Every watchdog for cycle ``k`` at ``now`` (ns); ``logic`` is the LoopLogic, faults go to ``logic.fault``."""
+    if logic.send_error is not None:
+        logic.fault(FaultKind.SEND_ERROR, None, logic.send_error, now, k)
+    if logic.missed_run > logic._max_missed:
+        gap = logic.missed_run + 1
         # the gap passed the limit at (last SYNC + ride-through), before the loop could notice it
-        at = min(now, L.last_sync_ns + int(L.to.ride_through_s * 1e9)) if L.last_sync_ns else now
-        L.fault(
+        at = min(now, logic.last_sync_ns + int(logic.timeouts.ride_through_s * 1e9)) if logic.last_sync_ns else now
+        logic.fault(
             FaultKind.MISSED_CYCLES,
             None,
-            f"{L.missed_run} cycles missed in a row (no SYNC for "
-            f"{gap * L.cycle_s * 1e3:.0f} ms, over the {L.to.ride_through_s * 1e3:.0f} ms ridden through)",
+            f"{logic.missed_run} cycles missed in a row (no SYNC for "
+            f"{gap * logic.cycle_s * 1e3:.0f} ms, over the "
+            f"{logic.timeouts.ride_through_s * 1e3:.0f} ms ridden through)",
             at,
             k,
         )
-    if k % 8 == 0 and not L.rx_alive():
-        L.fault(FaultKind.RX_THREAD, None, "receive thread is not running", now, k)
-    err = L.log_error()
+    if k % 8 == 0 and not logic.rx_alive():
+        logic.fault(FaultKind.RX_THREAD, None, "receive thread is not running", now, k)
+    err = logic.log_error()
     if err is not None:
-        L.fault(FaultKind.LOG_WRITE, None, err, now, k)
-    fb = L.fb
-    while fb.emcy:
-        emcy.take(L, k, *fb.emcy.popleft())
-    watch = getattr(L.fb, "watch", None)
+        logic.fault(FaultKind.LOG_WRITE, None, err, now, k)
+    feedback = logic.feedback
+    while feedback.emcy:
+        emcy.take(logic, k, *feedback.emcy.popleft())
+    watch = getattr(logic.feedback, "watch", None)
     other = watch.new_fault() if watch is not None else None
     if other is not None:
-        L.fault(FaultKind.OTHER_MASTER, None, other, now, k)
-    flag = L.signal_flag()
+        logic.fault(FaultKind.OTHER_MASTER, None, other, now, k)
+    flag = logic.signal_flag()
     if flag is not None:
         kind, ns = flag
-        L.fault(kind, None, f"{kind.upper()} received", ns, k)
-    _heartbeats(L, k, now, L.phase in WATCHED_PHASES)
-    if L.phase in WATCHED_PHASES:
-        tr = L.tr
-        for i in range(L.n):
-            if tr.age[i] >= L._stale and tr.sync[i] >= 0:
-                L.fault(
+        logic.fault(kind, None, f"{kind.upper()} received", ns, k)
+    _heartbeats(logic, k, now, logic.phase in WATCHED_PHASES)
+    if logic.phase in WATCHED_PHASES:
+        track = logic.track
+        for i in range(logic.n):
+            if track.age[i] >= logic._stale and track.sync[i] >= 0:
+                logic.fault(
                     FaultKind.TPDO_STALE,
                     i,
-                    f"no TPDO for {tr.age[i]} cycles ({tr.age[i] * L.cycle_s * 1e3:.0f} ms)",
+                    f"no TPDO for {track.age[i]} cycles ({track.age[i] * logic.cycle_s * 1e3:.0f} ms)",
                     now,
                     k,
                 )
-            s = tr.states[i]
+            s = track.states[i]
             if s is State.FAULT or s is State.FAULT_REACTION_ACTIVE:
-                L.fault(FaultKind.DRIVE_FAULT, i, f"statusword 0x{tr.sw[i]:04X} ({s.name})", now, k)
-            elif L.phase in MOTION_PHASES and s is not State.OPERATION_ENABLED and tr.fresh[i]:
-                L.fault(
-                    FaultKind.DRIVE_STATE, i, f"drive left OPERATION_ENABLED: {s.name if s else hex(tr.sw[i])}", now, k
+                logic.fault(FaultKind.DRIVE_FAULT, i, f"statusword 0x{track.sw[i]:04X} ({s.name})", now, k)
+            elif logic.phase in MOTION_PHASES and s is not State.OPERATION_ENABLED and track.fresh[i]:
+                logic.fault(
+                    FaultKind.DRIVE_STATE,
+                    i,
+                    f"drive left OPERATION_ENABLED: {s.name if s else hex(track.sw[i])}",
+                    now,
+                    k,
                 )
-            elif L.phase in MOTION_PHASES and tr.fresh[i]:
-                _following(L, i, k, now)
+            elif logic.phase in MOTION_PHASES and track.fresh[i]:
+                _following(logic, i, k, now)
 
 
-def _following(L: Any, i: int, k: int, now: int) -> None:
+def _following(logic: Any, i: int, k: int, now: int) -> None:
     """CSP bit 12 (drive follows the command value) set once, then clear for as long as a TPDO may be
     stale: the drive stopped following, a fault.  Armed by the first bit 12 seen (-1: not yet)."""
-    nf = L.__dict__.setdefault("not_following", [-1] * L.n)
-    sw = L.tr.sw[i]
+    nf = logic.__dict__.setdefault("not_following", [-1] * logic.n)
+    sw = logic.track.sw[i]
     if sw & cia402.SW_CSP_FOLLOWING:
         nf[i] = 0
     elif nf[i] >= 0:
         nf[i] += 1
-    if nf[i] == L._stale:
-        L.fault(
+    if nf[i] == logic._stale:
+        logic.fault(
             FaultKind.NOT_FOLLOWING,
             i,
             f"statusword 0x{sw:04X}: bit 12 (follows the command value) clear for {nf[i]} cycles in CSP",
@@ -94,52 +99,52 @@ def _following(L: Any, i: int, k: int, now: int) -> None:
         )
 
 
-def _heartbeats(L: Any, k: int, now: int, watched: bool) -> None:
+def _heartbeats(logic: Any, k: int, now: int, watched: bool) -> None:
     """A heartbeat counts from the loop's start: every drive must produce one within the timeout."""
-    fb = L.fb
-    t0 = L.t0_ns
-    for i in range(L.n):
-        hb = fb.hb_ns[i]
+    feedback = logic.feedback
+    t0 = logic.t0_ns
+    for i in range(logic.n):
+        hb = feedback.hb_ns[i]
         ref = hb if hb > t0 else t0
-        if now - ref > L.hb_timeout_ns:
-            L.fault(
+        if now - ref > logic.hb_timeout_ns:
+            logic.fault(
                 FaultKind.HEARTBEAT_LOSS,
                 i,
-                f"no heartbeat for {(now - ref) / 1e6:.0f} ms (timeout {L.hb_timeout_ns / 1e6:g} ms)",
+                f"no heartbeat for {(now - ref) / 1e6:.0f} ms (timeout {logic.hb_timeout_ns / 1e6:g} ms)",
                 now,
                 k,
             )
-        hs = fb.hb_state[i]
+        hs = feedback.hb_state[i]
         if (
             watched
             and hs is not None
             and hs != cia402.NMT_OPERATIONAL
             and hb > t0
-            and now - t0 > L.to.nmt_grace_s * 1e9
+            and now - t0 > logic.timeouts.nmt_grace_s * 1e9
         ):
-            L.fault(FaultKind.NMT_STATE, i, f"heartbeat reports NMT state 0x{hs:02X}", now, k)
+            logic.fault(FaultKind.NMT_STATE, i, f"heartbeat reports NMT state 0x{hs:02X}", now, k)
 
 
-def attribute_missed_faults(L: Any) -> None:
+def attribute_missed_faults(logic: Any) -> None:
     """Append what the host did to faults a freeze can explain (after the stalls are attributed).
 
     ``missed-cycles``: the loop's own stall that tripped it (host freeze or this process).
     ``tpdo-stale`` / ``heartbeat-loss``: a host freeze on any CPU during the drive's silence.
     """
-    for f in L.faults.rows:
-        t_ns = L.t0_ns + int(f.time_s * 1e9)
+    for f in logic.faults.rows:
+        t_ns = logic.t0_ns + int(f.time_s * 1e9)
         if f.kind == FaultKind.MISSED_CYCLES:
             st = max(
-                (s for s in L.host.stalls if 0 <= s.time_s - f.time_s <= s.ms / 1e3 + 2 * L.cycle_s),
+                (s for s in logic.host.stalls if 0 <= s.time_s - f.time_s <= s.ms / 1e3 + 2 * logic.cycle_s),
                 key=lambda s: s.ms,
                 default=None,
             )
             if st is not None:
                 f.detail += f"; {st.describe()}"
         elif f.kind in (FaultKind.TPDO_STALE, FaultKind.HEARTBEAT_LOSS):
-            window = L.to.stale_tpdo_s if f.kind == FaultKind.TPDO_STALE else L.hb_timeout_ns / 1e9
+            window = logic.timeouts.stale_tpdo_s if f.kind == FaultKind.TPDO_STALE else logic.hb_timeout_ns / 1e9
             a = t_ns - int(window * 1e9)
-            late = [(p.late_ms(a, t_ns), p.cpu) for p in L.host.probes]
+            late = [(p.late_ms(a, t_ns), p.cpu) for p in logic.host.probes]
             worst = max(late, default=(0.0, None))
             if worst[0] >= 0.5 * window * 1e3:
                 f.detail += f"; host freeze of {worst[0]:.0f} ms on CPU {worst[1]} meanwhile"

@@ -357,17 +357,17 @@ class PathClock:
         failed, ``f/8`` first (where it fails the larger ones nearly always do); else the current
         dr/dt itself; else the fallback.  At most four certifications.
         """
-        fb = self._fallback(r, u)
+        fallback = self._fallback(r, u)
         pref = self._preferred(r, u, goal, 4.0 * self.brake_jerk)
-        self.limited = abs(pref - fb) > 1e-12
+        self.limited = abs(pref - fallback) > 1e-12
         if not self.limited:
             self._frac = 1.0
-            return fb
+            return fallback
         if self._certified(r, u, pref):
             self._frac = 1.0
             self.limited = False
             return pref
-        base = u if (pref - u) * (fb - u) < 0.0 else fb
+        base = u if (pref - u) * (fallback - u) < 0.0 else fallback
         f = 2.0 * self._frac if self._frac < 0.25 else 0.5
         tight = self._tight
         big = base + f * (pref - base)
@@ -388,7 +388,7 @@ class PathClock:
         self._frac = max(0.0625 * f, 1.0 / 1024.0)
         if base == u and self._certified(r, u, u):
             return u  # keep dr/dt: on a limit
-        return fb  # certified when it was committed (an earlier cycle's check)
+        return fallback  # certified when it was committed (an earlier cycle's check)
 
     def _certified(self, r: float, u: float, u0: float) -> bool:
         """Whether the cycle ending at dr/dt = ``u0`` and the fallback after it keep every joint within its limits.

@@ -137,27 +137,27 @@ def plan_ptp(
                     f"{source}: {name} joint {i + 1} ({jt.name}) = {q[i]:.6g} is outside its range [{lo:g}, {hi:g}]"
                 )
     lim = ptp_limits(joints, speed)
-    otg, inp, tr = ruckig.Ruckig(J), ruckig.InputParameter(J), ruckig.Trajectory(J)
+    otg, inp, traj = ruckig.Ruckig(J), ruckig.InputParameter(J), ruckig.Trajectory(J)
     inp.current_position, inp.target_position = q0.tolist(), q1.tolist()
     inp.current_velocity = inp.current_acceleration = inp.target_velocity = inp.target_acceleration = [0.0] * J
     m = 1.0 - LIMIT_MARGIN
     inp.max_velocity, inp.max_acceleration, inp.max_jerk = (lim[:, c] * m for c in range(3))
     try:
-        result = otg.calculate(inp, tr)
+        result = otg.calculate(inp, traj)
     except ruckig.RuckigError as exc:
         raise InfeasibleError(f"{source}: Ruckig found no move: {exc}") from None
-    if result not in (ruckig.Result.Working, ruckig.Result.Finished) or not np.isfinite(tr.duration):
+    if result not in (ruckig.Result.Working, ruckig.Result.Finished) or not np.isfinite(traj.duration):
         raise InfeasibleError(f"{source}: Ruckig found no move ({result})")
-    if tr.duration <= MIN_PIECE:
+    if traj.duration <= MIN_PIECE:
         h, jerk = np.full(3, 1e-3 / 3), np.zeros((J, 3))
     else:
-        h, jerk = _pieces(tr, J)
+        h, jerk = _pieces(traj, J)
         jerk = _correct(q0, q1, jerk, h)
     q, v, a = _propagate(q0, jerk, h)
     q[:, -1] = q1
     coeffs = np.stack([q[:, :-1], v[:, :-1], a[:, :-1] / 2.0, jerk / 6.0], axis=-1)
     breaks = np.concatenate([[0.0], np.cumsum(h)])
-    info = {"ptp": {"speed": float(speed), "limits": lim.tolist(), "ruckig_duration_s": float(tr.duration)}}
+    info = {"ptp": {"speed": float(speed), "limits": lim.tolist(), "ruckig_duration_s": float(traj.duration)}}
     return Plan(
         pp=PiecewisePolynomial(breaks, coeffs),
         joints=tuple(joints),
