@@ -176,7 +176,7 @@ def test_bring_up_maps_pdo1_and_disables_the_rest(channel, net):
         def refuse(sub, value):
             raise canopen.SdoAbortedError(0x08000020)
 
-        d.store._check[0x1802] = refuse  # ... and the drive refuses to let go
+        d.store.write_checks[0x1802] = refuse  # ... and the drive refuses to let go
         with pytest.raises(BusError, match="node 2: SDO disabling the other PDOs aborted"):
             configure_drive(node, SETTINGS)
 

@@ -287,7 +287,7 @@ def test_a_stale_tpdo_gets_the_path_stop(srig):
     """Node 2's TPDOs lost for the stale limit + 2 cycles (under twice the limit: no escalation)."""
     r = srig()
     k0 = r.stream_until(600)
-    n_lost = r.logic._stale + 2
+    n_lost = r.logic.stale + 2
     r.tamper = lambda k, m: None if k0 <= k < k0 + n_lost and _tpdo_node(m) == 2 else m
     res = r.run(max_cycles=20000)
     assert RESTATED["tpdo-stale"] == PATH

@@ -291,7 +291,9 @@ def test_check_layout_finds_each_rule(tmp_path):
 
 def test_check_layout_finds_the_protocol_layer_private_names_and_folder_sizes(tmp_path):
     """I002: sim/ and bus/ apart, cia402/ under both; P001: a private name imported or read across modules
-    (a private module's public name is fine, so is a module's own); F012: a folder over 12 modules."""
+    (a private module's public name is fine, so is a module's own); P002: a private attribute this module does
+    not define, of another object (``other._m`` of its own class is fine, so is ``os._exit``); F012: a folder
+    over 12 modules."""
     cl = _layout()
     pkg = tmp_path / "woodctl"
     for d in ("bus", "sim", "cia402", "many"):
@@ -302,7 +304,9 @@ def test_check_layout_finds_the_protocol_layer_private_names_and_folder_sizes(tm
     (pkg / "bus" / "x.py").write_text('"""X."""\nfrom ..cia402 import profile\nfrom ..cia402.profile import _HIDDEN\n'
                                      "y = profile._HIDDEN + profile.OPEN\n")
     (pkg / "bus" / "_core.py").write_text('"""Core."""\nVALUE = 1\n_mine = 2\nz = _mine\n')
-    (pkg / "bus" / "z.py").write_text('"""Z."""\nfrom ._core import VALUE\nfrom . import _core\n')
+    (pkg / "bus" / "z.py").write_text('"""Z."""\nimport os\nfrom ._core import VALUE\nfrom . import _core\n\n\n'
+                                     "class A:\n    def g(self, other):\n        self._m = 1\n        return other._m\n\n\n"
+                                     "def f(o):\n    return o._hidden, os._exit\n")
     (pkg / "sim" / "drive.py").write_text('"""D."""\nfrom ..cia402 import profile\nfrom ..bus.x import y\n')
     for k in range(12):
         (pkg / "many" / f"m{k}.py").write_text(f'"""M{k}."""\n')
@@ -313,6 +317,7 @@ def test_check_layout_finds_the_protocol_layer_private_names_and_folder_sizes(tm
         ("woodctl/bus/x.py", 3, "P001", "imports _HIDDEN from woodctl.cia402.profile (a private name of another module)"),
         ("woodctl/bus/x.py", 4, "P001", "reads profile._HIDDEN of woodctl.cia402.profile (a private name of another module)"),
         ("woodctl/many/", 1, "F012", "folder holds 13 modules (> 12)"),
+        ("woodctl/bus/z.py", 14, "P002", "touches o._hidden (a private attribute defined elsewhere)"),
         ("woodctl/bus/x.py", 1, "C002", "import cycle through lazy imports: woodctl.bus.x <-> woodctl.cia402.profile"),
     }, got
 

@@ -13,6 +13,8 @@ Codes (the rules are in docs/design.md §3.2 and §8):
   woodctl/plot.py, CasADi / scipy / filterpy / python-control / matplotlib in woodctl/bus/
 - ``I002`` sim/ and bus/ importing each other, or cia402/ or canbus/ importing either (both stand on cia402/)
 - ``P001`` a private name (``_x``) of another woodctl module imported or read (``from m import _x``, ``m._x``)
+- ``P002`` a private attribute (``obj._x``) of an object of another module read or set (``self``/``cls``
+  aside; ``cia402/compat.py`` holds the shims for third-party private attributes)
 - ``F012`` a folder holding more than 12 modules (``__init__.py`` and ``__main__.py`` count)
 - ``R001`` a pointer outside the repository ("DESIGN 3.7", "issue item 5", "items 3-6", "../shared")
 - ``R002`` a pointer to a file under docs/ that does not exist
@@ -89,6 +91,46 @@ def private_uses(tree: ast.Module, mod: str, is_pkg: bool, known: set[str]) -> I
             and f"{bound[node.value.id]}.{node.attr}" not in known
         ):
             yield node.lineno, f"reads {node.value.id}.{node.attr} of {bound[node.value.id]}"
+
+
+#: modules allowed to touch private attributes of other packages' objects (third-party shims)
+SHIMS = ("woodctl/cia402/compat.py",)
+
+
+def own_privates(tree: ast.Module) -> set[str]:
+    """Private names this module defines: functions, classes, class attributes, ``self._x`` assignments."""
+    out: set[str] = set()
+    for node in ast.walk(tree):
+        if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef, ast.ClassDef)) and _private(node.name):
+            out.add(node.name)
+        elif isinstance(node, ast.Attribute) and isinstance(node.ctx, ast.Store) and _private(node.attr):
+            if isinstance(node.value, ast.Name) and node.value.id in ("self", "cls"):
+                out.add(node.attr)
+        elif isinstance(node, (ast.Assign, ast.AnnAssign)):
+            for t in node.targets if isinstance(node, ast.Assign) else [node.target]:
+                if isinstance(t, ast.Name) and _private(t.id):
+                    out.add(t.id)
+    return out
+
+
+def private_attributes(tree: ast.Module) -> Iterator[tuple[int, str]]:
+    """(line, what) for every ``obj._x`` whose ``_x`` this module does not define (``obj`` not self/cls)."""
+    own = own_privates(tree)
+    modules = {
+        a.asname or a.name.split(".")[0]
+        for n in ast.walk(tree)
+        if isinstance(n, (ast.Import, ast.ImportFrom))
+        for a in n.names
+    }  # a module's private name is P001's
+    for node in ast.walk(tree):
+        if not (isinstance(node, ast.Attribute) and _private(node.attr)) or node.attr in own:
+            continue
+        base = node.value
+        if isinstance(base, ast.Name) and (base.id in ("self", "cls") or base.id in modules):
+            continue
+        if isinstance(base, ast.Call) and isinstance(base.func, ast.Name) and base.func.id == "super":
+            continue
+        yield node.lineno, f"touches {ast.unparse(base)}.{node.attr}"
 
 
 def folder_sizes(files: list[Path], base: Path) -> Iterator[tuple[str, int, str, str]]:
@@ -214,6 +256,9 @@ def check(root: Path) -> list[tuple[str, int, str, str]]:
         mod = names[p]
         for line, what in private_uses(tree, mod, p.name == "__init__.py", known):
             found.append((rel, line, "P001", f"{what} (a private name of another module)"))
+        if rel not in SHIMS:
+            for line, what in private_attributes(tree):
+                found.append((rel, line, "P002", f"{what} (a private attribute defined elsewhere)"))
         for target, line, lazy in imports(tree, mod, p.name == "__init__.py", known):
             top = target.split(".")[0]
             allowed = PLACES.get(top)

@@ -95,7 +95,7 @@ class FrameLog:
                 kwargs = {"compression_level": 0} if suffix == ".blf" else {}
                 self._writer = can.Logger(self._tmp, **kwargs)
             except OSError as exc:
-                self._discard()
+                self.discard()
                 raise UsageError(f"{flag}: {self.path}: cannot write ({exc.strerror or exc})") from None
 
     # -- producers (any thread) -------------------------------------------
@@ -181,9 +181,9 @@ class FrameLog:
                         self._tmp = None
                     except OSError as exc:
                         self.error = exc
-                self._discard()
+                self.discard()
 
-    def _discard(self) -> None:
+    def discard(self) -> None:
         if self._tmp is not None:
             with contextlib.suppress(OSError):
                 os.unlink(self._tmp)

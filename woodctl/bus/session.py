@@ -93,7 +93,7 @@ class BusSession:
             try:
                 self.bus = open_bus(interface, channel, bitrate, **kw)
             except BaseException:
-                self.log._discard()  # no bus, no log file (as before the order changed)
+                self.log.discard()  # no bus, no log file (as before the order changed)
                 raise
             self.network.bus = CountingBus(self.bus, self.log)
             self.receiver = Receiver(self.bus, self.feedback, self.log, self.network).start()

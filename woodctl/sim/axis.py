@@ -322,7 +322,7 @@ class Axis:
         if cmd is Command.FAULT_RESET:
             if state is State.FAULT:
                 self.clear_errors(send=True)
-                self._enter(State.SWITCH_ON_DISABLED)  # transition 15
+                self.enter(State.SWITCH_ON_DISABLED)  # transition 15
                 return
             cmd = c4.controlword_command(cw & ~c4.CW_FAULT_RESET, None, state)
         new = c4.TRANSITIONS.get((state, cmd)) if cmd is not None else None
@@ -334,9 +334,9 @@ class Axis:
             and not c4.quick_stop_stays_active(self.settings.qs_option)
         ):
             return  # transition 16 only with option 5..8
-        self._enter(new)
+        self.enter(new)
 
-    def _enter(self, new: State) -> None:
+    def enter(self, new: State) -> None:
         old = self.state
         now = self.clock()
         self._brake(old, new, now)
@@ -470,7 +470,7 @@ class Axis:
         elif option == 3:
             new = c4.apply_command(state, Command.QUICK_STOP)
         if new is not state:
-            self._enter(new)
+            self.enter(new)
 
     # ------------------------------------------------------------------ injections
 

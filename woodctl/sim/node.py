@@ -170,9 +170,9 @@ class SimDrive:
         _check_args(node_id, cycle_s, counts_per_unit, quick_stop_decel, heartbeat_ms)
         self.id = node_id
         self.cpu = float(counts_per_unit)
-        self._clock = clock
-        self._lock = threading.RLock()
-        self._network = network
+        self.clock = clock
+        self.lock = threading.RLock()
+        self.network = network
         od = load_drive_od(od, node_id)
         self.node = canopen.LocalNode(node_id, od)
         self.tpdo_sent = 0
@@ -314,7 +314,7 @@ class SimDrive:
 
     def snapshot(self) -> dict[str, Any]:
         """A plain-dict copy of the drive's state (for tests and reports)."""
-        with self._lock:
+        with self.lock:
             a = self.axis
             return {
                 "node": self.id,
@@ -343,9 +343,9 @@ class SimDrive:
         cob = c4.heartbeat_cob_id(node) if node is not None else None
         if cob != self._hb_cob:
             if self._hb_cob is not None:
-                self._network.unsubscribe(self._hb_cob, self.on_heartbeat)
+                self.network.unsubscribe(self._hb_cob, self.on_heartbeat)
             if cob is not None:
-                self._network.subscribe(cob, self.on_heartbeat)
+                self.network.subscribe(cob, self.on_heartbeat)
             self._hb_cob = cob
 
     def heartbeat_producer_written(self) -> None:
@@ -356,21 +356,21 @@ class SimDrive:
     def pdos_changed(self) -> None:
         """Subscribe the valid RPDOs' COB-IDs; prebuild a frame per valid TPDO."""
         for cob in self._rpdo_cobs:
-            self._network.unsubscribe(cob, self.on_rpdo)
+            self.network.unsubscribe(cob, self.on_rpdo)
         self._rpdo_cobs = sorted(self.store.rpdos)
         for cob in self._rpdo_cobs:
-            self._network.subscribe(cob, self.on_rpdo)
+            self.network.subscribe(cob, self.on_rpdo)
         self._tpdo_msgs = {
             p.cob_id: can.Message(arbitration_id=p.cob_id, data=bytearray(p.codec.size), is_extended_id=False)
             for p in self.store.tpdos
         }
 
     def _on_read(self, index: int, subindex: int, od: Any) -> Any:
-        with self._lock:
+        with self.lock:
             return self.store.on_read(index, subindex, od)
 
     def _on_write(self, index: int, subindex: int, od: Any, data: bytes) -> None:
-        with self._lock:
+        with self.lock:
             self.store.on_write(index, subindex, od, data)
 
     # ------------------------------------------------------------------ boot / NMT
@@ -379,7 +379,7 @@ class SimDrive:
         """Power-on / end of an NMT reset: boot-up frame, PRE-OPERATIONAL, heartbeat on, 402 transition 1."""
         nmt = self.node.nmt
         nmt.stop_heartbeat()
-        with self._lock:
+        with self.lock:
             self.axis.boot()
         nmt.send_command(0x81)  # state INITIALISING: sends the boot-up frame 0x700+n [0x00]
         nmt.send_command(0x80)  # INITIALISING -> PRE-OPERATIONAL: starts the heartbeat from 0x1017
@@ -393,7 +393,7 @@ class SimDrive:
         cmd, target = data[0], data[1]
         if target not in (0, self.id) or cmd not in (0x81, 0x82):
             return
-        with self._lock:
+        with self.lock:
             if cmd == 0x81:  # reset node: application + communication
                 self.store.restore(comm_only=False)
                 self.axis.reset_application()
@@ -407,7 +407,7 @@ class SimDrive:
         """An RPDO frame: kept for the next SYNC (synchronous types) or acted on at once (NMT OPERATIONAL only)."""
         if nmt_state_code(self.node.nmt) != c4.NMT_OPERATIONAL:
             return
-        with self._lock:
+        with self.lock:
             pdo = self.store.rpdos.get(can_id)
             if pdo is None or len(data) < pdo.codec.size:
                 return
@@ -421,8 +421,8 @@ class SimDrive:
 
     def on_sync(self, can_id: int = c4.SYNC_COB_ID, data: bytearray | None = None, timestamp: float = 0.0) -> None:
         """SYNC: step the axis, apply the RPDO kept since the last SYNC, send the TPDOs due."""
-        now = self._clock()
-        with self._lock:
+        now = self.clock()
+        with self.lock:
             if not self.axis.sync(now) or nmt_state_code(self.node.nmt) != c4.NMT_OPERATIONAL:
                 return
             due = [p for p in self.store.tpdos if p.due()]
@@ -433,7 +433,7 @@ class SimDrive:
                 msg = self._tpdo_msgs[p.cob_id]
                 p.codec.pack_into(msg.data, 0, *[g() for g in p.getters])
                 msgs.append(msg)
-        bus = self._network.bus
+        bus = self.network.bus
         for msg in msgs:
             try:
                 with self._send_lock:
@@ -453,23 +453,23 @@ class SimDrive:
 
     def on_heartbeat(self, can_id: int, data: bytearray, timestamp: float) -> None:
         """Heartbeat of the node watched through 0x1016: (re)arm the consumer."""
-        with self._lock:
-            self.axis.heartbeat(self._clock())
+        with self.lock:
+            self.axis.heartbeat(self.clock())
 
     def poll(self, now: float | None = None) -> None:
         """Check the time-based watchdogs and advance a running ramp (call every few ms)."""
-        with self._lock:
-            self.axis.poll(self._clock() if now is None else now)
+        with self.lock:
+            self.axis.poll(self.clock() if now is None else now)
 
     def inject(self, injection: Injection) -> None:
         """Inject now (ignoring ``injection.at``)."""
-        with self._lock:
+        with self.lock:
             self.axis.inject(injection)
 
     def close(self) -> None:
         """Stop the heartbeat and detach from the network."""
         self.node.nmt.stop_heartbeat()
-        net = self._network
+        net = self.network
         subs = [(c4.SYNC_COB_ID, self.on_sync), (c4.NMT_COB_ID, self.on_nmt), (self._hb_cob, self.on_heartbeat)]
         subs += [(cob, self.on_rpdo) for cob in self._rpdo_cobs]
         for cob, cb in subs:

@@ -154,7 +154,7 @@ class ObjectStore:
         self.tpdos: list[Pdo] = []
         self.rpdos: dict[int, Pdo] = {}
         self.decel_fallback = float(stored.get((0x6085, 0), 1))
-        self._check: dict[int, Callable[[int, int], None]] = {
+        self.write_checks: dict[int, Callable[[int, int], None]] = {
             0x6060: self._check_mode,
             0x1005: self._check_sync_cob,
             0x605A: self._range(0, 8),
@@ -162,19 +162,19 @@ class ObjectStore:
             0x6085: self._range(1, None),
             0x1003: self._check_history,
         }
-        self._apply: dict[int, Callable[[int, int], None]] = {
+        self.write_effects: dict[int, Callable[[int, int], None]] = {
             0x6040: lambda sub, v: axis.controlword(v),
             0x1016: self._apply_hb_consumer,
             0x1017: lambda sub, v: hooks.heartbeat_producer_written(),
             0x1003: lambda sub, v: axis.error_history.clear(),
         }
         for index in (0x6060, 0x1006, 0x60C2, 0x6065, 0x6066, 0x605A, 0x6007, 0x6085, *HOMING_OBJECTS):
-            self._apply[index] = lambda sub, v: self.load_settings()
+            self.write_effects[index] = lambda sub, v: self.load_settings()
         for index in self.pdo_indices():
             is_map = index & 0x0200
-            self._check[index] = functools.partial(self._check_pdo_map if is_map else self._check_pdo_comm, index)
-            self._apply[index] = lambda sub, v: self.build_pdos()
-        self._live: dict[int, Callable[[int], Any]] = {
+            self.write_checks[index] = functools.partial(self._check_pdo_map if is_map else self._check_pdo_comm, index)
+            self.write_effects[index] = lambda sub, v: self.build_pdos()
+        self.live_readers: dict[int, Callable[[int], Any]] = {
             0x6041: lambda sub: axis.statusword(),
             0x6064: lambda sub: axis.position_counts,
             0x606C: lambda sub: axis.velocity_counts,
@@ -209,7 +209,7 @@ class ObjectStore:
 
     def live(self, index: int, subindex: int = 0) -> Any:
         """The value a read (SDO or TPDO) returns: the live value, else the stored one."""
-        reader = self._live.get(index)
+        reader = self.live_readers.get(index)
         value = reader(subindex) if reader is not None else None
         return self.value(index, subindex, 0) if value is None else value
 
@@ -227,17 +227,17 @@ class ObjectStore:
 
     def on_read(self, index: int, subindex: int, od: Any) -> Any:
         """``LocalNode`` read callback: a live value, or None to let canopen answer from the store."""
-        reader = self._live.get(index)
+        reader = self.live_readers.get(index)
         return None if reader is None else reader(subindex)
 
     def on_write(self, index: int, subindex: int, od: Any, data: bytes) -> None:
         """``LocalNode`` write callback: check (SDO abort on a bad value), store, then act."""
         value = od.decode_raw(data)
-        check = self._check.get(index)
+        check = self.write_checks.get(index)
         if check is not None:
             check(subindex, value)
         self.data.setdefault(index, {})[subindex] = bytes(data)  # canopen stores it again afterwards
-        apply = self._apply.get(index)
+        apply = self.write_effects.get(index)
         if apply is not None:
             apply(subindex, value)
 
@@ -391,7 +391,7 @@ class ObjectStore:
 
     def _getter(self, index: int, sub: int) -> Callable[[], Any]:
         """A zero-argument reader of what a TPDO carries for ``index:sub`` (live, else stored)."""
-        reader = self._live.get(index)
+        reader = self.live_readers.get(index)
         if reader is not None and index != 0x1003:
             return functools.partial(reader, sub)
         return functools.partial(self.live, index, sub)

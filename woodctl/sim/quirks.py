@@ -160,7 +160,7 @@ def parse_quirks(specs: Sequence[str], nodes: Sequence[int]) -> dict[int, Quirks
 
 def gate_sdo(drive: Any) -> None:
     """CiA 301: no SDO in NMT STOPPED. Re-subscribe the SDO server behind an NMT-state check."""
-    node, net = drive.node, drive._network
+    node, net = drive.node, drive.network
     server = node.sdo.on_request
 
     def on_request(can_id: int, data: bytearray, timestamp: float) -> None:
@@ -187,13 +187,13 @@ def apply_quirks(drive: Any, q: Quirks) -> None:
             if value not in allowed:
                 raise SdoAbortedError(_ABORT_VALUE_RANGE)
 
-        store._check[0x605A] = check_qs
+        store.write_checks[0x605A] = check_qs
     if q.no_bit10:
         plain = axis.statusword
         axis.statusword = lambda: plain() & ~c4.SW_TARGET_REACHED
     if q.static_pdo:
         for index in [i for i in store.pdo_indices() if 0x1600 <= i < 0x1800 or 0x1A00 <= i < 0x1C00]:
-            store._check[index] = _read_only(store, index)
+            store.write_checks[index] = _read_only(store, index)
     if q.no_1016 and 0x1016 in store.od:
         del store.od[0x1016]
         store.stored = {k: v for k, v in store.stored.items() if k[0] != 0x1016}
@@ -206,9 +206,9 @@ def apply_quirks(drive: Any, q: Quirks) -> None:
 
 
 def _late_mode(drive: Any, delay_s: float) -> None:
-    store, axis, clock = drive.store, drive.axis, drive._clock
+    store, axis, clock = drive.store, drive.axis, drive.clock
     state = {"shown": int(axis.settings.mode), "since": -1e9, "pending": int(axis.settings.mode)}
-    apply_mode = store._apply[0x6060]
+    apply_mode = store.write_effects[0x6060]
 
     def on_mode(sub: int, value: int) -> None:
         state["shown"] = display(0)
@@ -220,12 +220,12 @@ def _late_mode(drive: Any, delay_s: float) -> None:
             state["shown"] = state["pending"]
         return int(state["shown"])
 
-    store._apply[0x6060] = on_mode
-    store._live[0x6061] = display
+    store.write_effects[0x6060] = on_mode
+    store.live_readers[0x6061] = display
 
 
 def _slow_enable(axis: Any, delay_s: float) -> None:
-    enter, poll, sync = axis._enter, axis.poll, axis.sync
+    enter, poll, sync = axis.enter, axis.poll, axis.sync
     pending = {"at": None}
 
     def _enter(new: State) -> None:
@@ -254,7 +254,7 @@ def _slow_enable(axis: Any, delay_s: float) -> None:
         _due()
         return sync(now)
 
-    axis._enter, axis.poll, axis.sync = _enter, _poll, _sync
+    axis.enter, axis.poll, axis.sync = _enter, _poll, _sync
 
 
 def _read_only(store: Any, index: int) -> Any:
@@ -270,13 +270,13 @@ def _boot_emcy(drive: Any, q: Quirks) -> None:
 
     def _boot() -> None:
         boot()
-        with drive._lock:
+        with drive.lock:
             if q.boot_fault is not None:
                 from .axis import error_register_bits
 
                 drive.axis.fault(q.boot_fault, error_register_bits(q.boot_fault))
             elif q.boot_emcy is not None:
-                drive.axis.signal_error(q.boot_emcy, 0, drive._clock())
+                drive.axis.signal_error(q.boot_emcy, 0, drive.clock())
 
     drive.boot = _boot
 

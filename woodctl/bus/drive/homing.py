@@ -231,7 +231,7 @@ class HomingPhase:
                     FaultKind.DRIVE_STATE, i, f"drive left OPERATION_ENABLED: {s.name if s else '?'}", now_ns, k
                 )
         if not group:
-            logic._enter(Phase.FINISH, k)
+            logic.enter(Phase.FINISH, k)
             return
         elapsed = (k - self.k_group) * logic.cycle_s
         counting = k - self.k_group >= START_CYCLES

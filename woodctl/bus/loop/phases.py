@@ -96,7 +96,7 @@ class PhaseHandler(Protocol):
         """Every drive is OPERATION_ENABLED in cycle ``k``: the phase starts."""
 
     def step(self, logic: LoopLogic, k: int, now_ns: int) -> None:
-        """One cycle of the phase (sets ``logic.cw`` / ``logic.target``; ends with ``logic._enter``)."""
+        """One cycle of the phase (sets ``logic.cw`` / ``logic.target``; ends with ``logic.enter``)."""
 
 
 class LoopLogic:
@@ -202,8 +202,8 @@ class LoopLogic:
         self.missed_run = 0
         self.last_sync_ns = 0  # the SYNC before a run of missed cycles
         self.t0_ns = 0
-        self._max_missed = timeouts.max_missed(cycle_s)
-        self._stale = timeouts.stale_cycles(cycle_s)
+        self.max_missed = timeouts.max_missed(cycle_s)
+        self.stale = timeouts.stale_cycles(cycle_s)
         self._handlers = {
             Phase.START: self._start,
             Phase.WAIT_FEEDBACK: self._wait_feedback,
@@ -355,29 +355,29 @@ class LoopLogic:
         t = (k - self.k_stream0) * self.cycle_s if self.k_stream0 is not None else 0.0
         self.res.events.append((t, cmd, value))
 
-    def _enter(self, phase: Phase, k: int) -> None:
+    def enter(self, phase: Phase, k: int) -> None:
         self.phase, self.phase_k = phase, k
 
-    def _all_states(self, wanted: State) -> bool:
+    def all_states(self, wanted: State) -> bool:
         return all(s is wanted for s in self.track.states)
 
-    def _cw_all(self, target: State) -> None:
+    def cw_all(self, target: State) -> None:
         for i in range(self.n):
             self.cw[i] = cw_toward(self.track.states[i], target, self.last_cw[i])
 
-    def _nmt(self, command: int) -> None:
+    def send_nmt(self, command: int) -> None:
         import can
 
         for n in self.nodes:
             self.outbox.append(can.Message(arbitration_id=cia402.NMT_COB_ID, data=[command, n], is_extended_id=False))
 
-    def _elapsed(self, k: int) -> float:
+    def elapsed(self, k: int) -> float:
         return (k - self.phase_k) * self.cycle_s
 
     # ------------------------------------------------------------------ phases
     def _start(self, k: int, now_ns: int) -> None:
-        self._nmt(0x01)  # NMT start, right after the first executor heartbeat
-        self._enter(Phase.WAIT_FEEDBACK, k)
+        self.send_nmt(0x01)  # NMT start, right after the first executor heartbeat
+        self.enter(Phase.WAIT_FEEDBACK, k)
 
     def _wait_feedback(self, k: int, now_ns: int) -> None:
         track = self.track
@@ -385,8 +385,8 @@ class LoopLogic:
             far = self._start_check() if self.handler is None else []
             if far:
                 self.res.refusal = "; ".join(far)
-                self._nmt(0x80)  # back to pre-operational
-                self._enter(Phase.DONE, k)
+                self.send_nmt(0x80)  # back to pre-operational
+                self.enter(Phase.DONE, k)
                 return
             for i in range(self.n):
                 self.target[i] = track.pos[i]
@@ -404,7 +404,7 @@ class LoopLogic:
                 [a.a_max for a in self.axes],
                 self.cycle_s,
             )
-            self._enter(Phase.ENABLE, k)
+            self.enter(Phase.ENABLE, k)
         elif k - self.phase_k > self.timeouts.cycles(self.timeouts.feedback_s, self.cycle_s, at_least=50):
             missing = [str(self.nodes[i]) for i in range(self.n) if track.sync[i] < 0]
             self.fault(
@@ -415,7 +415,7 @@ class LoopLogic:
                 now_ns,
                 k,
             )
-            self._enter(Phase.STOP, k)
+            self.enter(Phase.STOP, k)
 
     def _start_check(self) -> list[str]:
         far = []
@@ -429,18 +429,18 @@ class LoopLogic:
         return far
 
     def _enable(self, k: int, now_ns: int) -> None:
-        if self._all_states(State.OPERATION_ENABLED) and self.track.all_fresh():
+        if self.all_states(State.OPERATION_ENABLED) and self.track.all_fresh():
             if self.handler is not None:
-                self._enter(Phase.HOMING, k)
+                self.enter(Phase.HOMING, k)
                 self.handler.begin(self, k)
                 self.handler.step(self, k, now_ns)
             elif self.preroll:
-                self._enter(Phase.PREROLL, k)
+                self.enter(Phase.PREROLL, k)
                 self.k_ref = k + len(self.preroll) + 1
                 self._preroll(k, now_ns)
             else:
                 self._begin_stream(k)
-        elif self._elapsed(k) > self.timeouts.enable_s:
+        elif self.elapsed(k) > self.timeouts.enable_s:
             bad = [
                 f"node {self.nodes[i]} {s.name if s else '?'}"
                 for i, s in enumerate(self.track.states)
@@ -453,10 +453,10 @@ class LoopLogic:
                 now_ns,
                 k,
             )
-            self._enter(Phase.STOP, k)
+            self.enter(Phase.STOP, k)
             stops.quick_stop(self, k, now_ns)
         else:
-            self._cw_all(State.OPERATION_ENABLED)
+            self.cw_all(State.OPERATION_ENABLED)
 
     def _preroll(self, k: int, now_ns: int) -> None:
         j = k - self.phase_k
@@ -470,7 +470,7 @@ class LoopLogic:
 
     def _begin_stream(self, k: int) -> None:
         """Streaming starts: row 0 (where the axes stand) goes out at SYNC k+1, stream time 0."""
-        self._enter(Phase.STREAM, k)
+        self.enter(Phase.STREAM, k)
         self.k_stream0 = k + 1
         self.k_ref = self.k_stream0
         self.res.stream_start_s = self.k_stream0 * self.cycle_s
@@ -481,7 +481,7 @@ class LoopLogic:
 
     def _stream(self, k: int, now_ns: int) -> None:
         if not self.setpoints.advance(self.target):
-            self._enter(Phase.SETTLE, k)
+            self.enter(Phase.SETTLE, k)
             self.settle_ok = 0
         for i in range(self.n):
             self.cw[i] = _CW[Command.ENABLE_OPERATION]
@@ -493,23 +493,23 @@ class LoopLogic:
             self.settle_ok += 1
         else:
             self.settle_ok = 0
-        t = self._elapsed(k)
+        t = self.elapsed(k)
         if (
             t >= self.timeouts.settle_min_s and self.settle_ok >= SETTLE_CONSECUTIVE
         ) or t >= self.timeouts.settle_max_s:
             self.res.final_error = [
                 abs(track.pos[i] - self.target[i]) / a.counts_per_unit for i, a in enumerate(self.axes)
             ]
-            self._enter(Phase.FINISH, k)
+            self.enter(Phase.FINISH, k)
             self._finish(k, now_ns)
 
     def _finish(self, k: int, now_ns: int) -> None:
         brake.end_step(self, k)  # transition 5, the brake delay, then disable voltage
-        if (self._all_states(State.SWITCH_ON_DISABLED) and k > self.phase_k + 1) or self._elapsed(
+        if (self.all_states(State.SWITCH_ON_DISABLED) and k > self.phase_k + 1) or self.elapsed(
             k
         ) > self.timeouts.disable_s + self.timeouts.brake_delay_s:
-            self._nmt(0x80)
-            self._enter(Phase.DONE, k)
+            self.send_nmt(0x80)
+            self.enter(Phase.DONE, k)
 
     # ------------------------------------------------------------------ end
     def finish(self, cycles: int) -> LoopResult:

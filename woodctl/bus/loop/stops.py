@@ -72,17 +72,17 @@ def on_faults(logic: Any, k: int) -> None:
         logic.res.stop_kind = "path"
         logic.stop_k = k
         logic.event(k, "stop")
-        logic._enter(Phase.PATH_STOP, k)
+        logic.enter(Phase.PATH_STOP, k)
         return
     logic.res.stop_kind = "quick"
     logic.stop_k = k
-    logic._enter(Phase.STOP, k)
+    logic.enter(Phase.STOP, k)
 
 
 def _escalate(logic: Any, k: int) -> None:
     logic.res.stop_kind = "quick"
     logic.res.path_stop_escalated = True
-    logic._enter(Phase.STOP, k)
+    logic.enter(Phase.STOP, k)
 
 
 def path_stop(logic: Any, k: int, now_ns: int) -> None:
@@ -91,7 +91,7 @@ def path_stop(logic: Any, k: int, now_ns: int) -> None:
     for i in range(logic.n):
         logic.cw[i] = _CW[Command.ENABLE_OPERATION]
     track = logic.track
-    stale2 = 2 * logic._stale
+    stale2 = 2 * logic.stale
     blind = [i for i in range(logic.n) if track.age[i] >= stale2 and track.sync[i] >= 0]
     if blind:
         logic.fault(
@@ -107,13 +107,13 @@ def path_stop(logic: Any, k: int, now_ns: int) -> None:
     moving = [not _standing(logic, i) for i in range(logic.n)]
     still = logic.path.stopped and not any(moving) and all(track.fresh)
     logic.still_cycles = logic.still_cycles + 1 if still else 0
-    t = logic._elapsed(k)
+    t = logic.elapsed(k)
     if logic.still_cycles >= STANDSTILL_CYCLES:
         logic.stopped_ns = now_ns
         logic.res.standstill_s = (now_ns - (logic.faults.first_ns or now_ns)) / 1e9
         logic.res.stop_duration_s = t
         _states_at_stop(logic)
-        logic._enter(Phase.STOP_DISABLE, k)
+        logic.enter(Phase.STOP_DISABLE, k)
     elif t > logic.path.stop_bound_s:
         logic.fault(
             FaultKind.PATH_STOP_OVERRUN,
@@ -128,7 +128,7 @@ def path_stop(logic: Any, k: int, now_ns: int) -> None:
 
 def quick_stop(logic: Any, k: int, now_ns: int) -> None:
     """QUICK_STOP to every axis; disable only once every axis stands still (or the time is up)."""
-    logic._cw_all(State.QUICK_STOP_ACTIVE)
+    logic.cw_all(State.QUICK_STOP_ACTIVE)
     poll_blind(logic, k, resets=False)
     states = logic.track.states
     all_stopped = all(s in _STOPPED for s in states)
@@ -146,9 +146,9 @@ def quick_stop(logic: Any, k: int, now_ns: int) -> None:
         s is State.QUICK_STOP_ACTIVE and logic.track.sw[i] & cia402.SW_TARGET_REACHED for i, s in enumerate(states)
     )
     need = BIT10_STANDSTILL_CYCLES if bit10 else STANDSTILL_CYCLES
-    if logic.still_cycles >= need or logic._elapsed(k) > logic.timeouts.quick_stop_s:
+    if logic.still_cycles >= need or logic.elapsed(k) > logic.timeouts.quick_stop_s:
         _states_at_stop(logic)
-        logic._enter(Phase.STOP_DISABLE, k)
+        logic.enter(Phase.STOP_DISABLE, k)
 
 
 def _states_at_stop(logic: Any) -> None:
@@ -171,20 +171,20 @@ def stop_disable(logic: Any, k: int, now_ns: int) -> None:
     pre-operational."""
     brake.end_step(logic, k)  # transition 5 (16 then 5 after a quick stop), the brake delay, disable voltage
     poll_blind(logic, k, resets=True)
-    done = logic._all_states(State.SWITCH_ON_DISABLED) and k > logic.phase_k + 1
+    done = logic.all_states(State.SWITCH_ON_DISABLED) and k > logic.phase_k + 1
     if (
         done
-        or logic._elapsed(k) > logic.timeouts.disable_s + logic.timeouts.fault_reset_s + logic.timeouts.brake_delay_s
+        or logic.elapsed(k) > logic.timeouts.disable_s + logic.timeouts.fault_reset_s + logic.timeouts.brake_delay_s
     ):
-        logic._nmt(0x80)
-        logic._enter(Phase.DONE, k)
+        logic.send_nmt(0x80)
+        logic.enter(Phase.DONE, k)
 
 
 def poll_blind(logic: Any, k: int, resets: bool) -> None:
     """Drives whose TPDOs stopped: read 0x6041 by SDO; in FAULT, reset by SDO (0x6040 = 0, then 0x80)."""
     j = k - logic.phase_k
     for i in range(logic.n):
-        if logic.track.age[i] < logic._stale or logic.track.sync[i] < 0:
+        if logic.track.age[i] < logic.stale or logic.track.sync[i] < 0:
             continue
         node = logic.nodes[i]
         if resets and logic.track.states[i] is State.FAULT and j % 25 in (1, 3):

@@ -24,7 +24,7 @@ def check(logic: Any, k: int, now: int) -> None:
     """Every watchdog for cycle ``k`` at ``now`` (ns); ``logic`` is the LoopLogic, faults go to ``logic.fault``."""
     if logic.send_error is not None:
         logic.fault(FaultKind.SEND_ERROR, None, logic.send_error, now, k)
-    if logic.missed_run > logic._max_missed:
+    if logic.missed_run > logic.max_missed:
         gap = logic.missed_run + 1
         # the gap passed the limit at (last SYNC + ride-through), before the loop could notice it
         at = min(now, logic.last_sync_ns + int(logic.timeouts.ride_through_s * 1e9)) if logic.last_sync_ns else now
@@ -57,7 +57,7 @@ def check(logic: Any, k: int, now: int) -> None:
     if logic.phase in WATCHED_PHASES:
         track = logic.track
         for i in range(logic.n):
-            if track.age[i] >= logic._stale and track.sync[i] >= 0:
+            if track.age[i] >= logic.stale and track.sync[i] >= 0:
                 logic.fault(
                     FaultKind.TPDO_STALE,
                     i,
@@ -89,7 +89,7 @@ def _following(logic: Any, i: int, k: int, now: int) -> None:
         nf[i] = 0
     elif nf[i] >= 0:
         nf[i] += 1
-    if nf[i] == logic._stale:
+    if nf[i] == logic.stale:
         logic.fault(
             FaultKind.NOT_FOLLOWING,
             i,
