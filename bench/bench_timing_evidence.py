@@ -43,7 +43,7 @@ def main() -> int:
     decisions: Counter = Counter()
     for k in range(a.runs):
         with tempfile.TemporaryDirectory() as d, ControlLoop() as ctl:
-            out, _ = Rig("localcan", pathlib.Path(d)).run(p, task, PAPER_TASK, cyc)
+            out = Rig("localcan", pathlib.Path(d)).run(p, task, PAPER_TASK, cyc)
         try:
             T._assert_timing(out, ctl)
             verdict = "pass"

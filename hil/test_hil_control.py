@@ -9,8 +9,8 @@ the probes recorded nothing.
 Self-test: the short plan at 1 ms and 2 ms beside a hog that takes the loop's CPU in bursts (1.3 ms every
 20 ms: host stalls all through the window; the loop runs on the last CPU of the affinity).  With the real
 loop the rule passes (or excuses with per-deadline evidence); with the test-only hook ``WOODCTL_TEST_LOOP_STALL=3:97`` (the loop sleeps 3 ms every 97 cycles)
-it must fail.  ``test_timing_beside_a_hog`` is the rule as the timing tests apply it: run with that variable
-set, it fails.
+it must fail.  ``test_timing_beside_a_hog`` is the rule on the real loop: it passes when every late cycle has
+its record; run with that variable set, it fails.
 """
 
 from __future__ import annotations
@@ -22,7 +22,7 @@ import sys
 
 import pytest
 
-from _hil import SHORT_TASK, VM, ControlLoop, assert_timing, cycle_deadlines, drives_silence, events, judge
+from _hil import SHORT_TASK, VM, ControlLoop, cycle_deadlines, drives_silence, events, judge
 from woodctl.bus.loop.cyclic import TEST_STALL_ENV
 from woodctl.bus.host.hostwatch import FreezeProbe, Stall
 from woodctl.bus.loop.phases import LoopResult
@@ -217,10 +217,13 @@ _MS = [pytest.param(1.0, marks=pytest.mark.rt1ms), 2.0]  # 1 ms: `make timing` (
 
 @pytest.mark.parametrize("ms", _MS)
 def test_timing_beside_a_hog(short_plan, short_task, tmp_path, ms):
-    """The rule on the real loop: the hog's stalls are excused deadline by deadline (pass or expected failure)."""
+    """The rule on the real loop: every late cycle the hog made is excused deadline by deadline, and nothing
+    else is late.  What this tests is the rule, so a run whose every event has its record passes (an expected
+    failure here would only say that the hog did its job)."""
     out, ctl, cpu, line = _beside_a_hog(short_plan, short_task, tmp_path, ms * 1e-3)
-    print(f"\n  {line} | {judge(out.loop, ctl, cpu, out.report['lateness_us']['p99'], 100.0)[2]}")
-    assert_timing(out.loop, ctl, cpu, out.report["lateness_us"]["p99"], 100.0, line)
+    unexcused, excused, figures = judge(out.loop, ctl, cpu, out.report["lateness_us"]["p99"], 100.0)
+    print(f"\n  {line} | {'; '.join(excused) or 'nothing to excuse'} | {figures}")
+    assert not unexcused, f"not met, no host stall at those deadlines: {'; '.join(unexcused)} | {figures} | {line}"
 
 
 @pytest.mark.parametrize("ms", _MS)

@@ -29,7 +29,7 @@ import sys
 import threading
 from collections.abc import Sequence
 
-from ..cia402 import profile as c4
+from ..cia402 import profile
 from ..errors import UsageError, WoodctlError, one_line
 from . import switches
 
@@ -154,7 +154,7 @@ def _config(ns: argparse.Namespace) -> dict:
     for f in faults:
         if f.on_drive and f.node not in nodes:
             raise UsageError(f"--inject: bad value {f.spec()!r}: node {f.node} is not one of --nodes {nodes}")
-    factor = c4.SYNC_TIMEOUT_FACTOR if ns.sync_timeout_factor is None else ns.sync_timeout_factor
+    factor = profile.SYNC_TIMEOUT_FACTOR if ns.sync_timeout_factor is None else ns.sync_timeout_factor
     if not (math.isfinite(factor) and factor >= 1.0):
         raise UsageError(f"--sync-timeout-factor: bad value {ns.sync_timeout_factor!r}: must be >= 1 (cycles)")
     if not 0 <= ns.rt_priority <= 99:

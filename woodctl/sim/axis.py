@@ -17,7 +17,7 @@ from collections.abc import Callable, Iterable
 from dataclasses import dataclass, replace
 from typing import NamedTuple
 
-from ..cia402 import profile as c4
+from ..cia402 import profile
 from ..cia402.profile import Command, State
 from . import homing as hm
 from .faults import Injection
@@ -60,9 +60,9 @@ def error_register_bits(code: int) -> int:
     if 0x40 <= hi <= 0x43:
         return 1 << 3  # temperature
     if hi in (0x81, 0x82, 0x87):
-        return c4.ERR_REG_COMMUNICATION  # communication, protocol, sync controller
+        return profile.ERR_REG_COMMUNICATION  # communication, protocol, sync controller
     if 0x83 <= hi <= 0x8A:
-        return c4.ERR_REG_PROFILE  # CiA 402 control monitoring
+        return profile.ERR_REG_PROFILE  # CiA 402 control monitoring
     if hi == 0xFF:
         return 1 << 7  # manufacturer specific
     return 0
@@ -129,7 +129,7 @@ class Axis:
         *,
         clock: Callable[[], float],
         injections: Iterable[Injection] = (),
-        sync_timeout_factor: float = c4.SYNC_TIMEOUT_FACTOR,
+        sync_timeout_factor: float = profile.SYNC_TIMEOUT_FACTOR,
         on_emcy: Callable[[int, int], bool] = lambda code, reg: True,
         on_heartbeat_lost: Callable[[], None] = lambda: None,
         switches: SwitchConfig | None = None,
@@ -197,25 +197,25 @@ class Axis:
     def statusword(self) -> int:
         """Statusword 0x6041 of the current state."""
         st = self.state
-        extra = c4.SW_REMOTE
+        extra = profile.SW_REMOTE
         if st is not State.QUICK_STOP_ACTIVE:
-            extra |= c4.SW_QUICK_STOP
+            extra |= profile.SW_QUICK_STOP
         if st in _VOLTAGE_BITS:
-            extra |= c4.SW_VOLTAGE_ENABLED
+            extra |= profile.SW_VOLTAGE_ENABLED
         if st is State.OPERATION_ENABLED:
-            if self.settings.mode == c4.MODE_CSP and not self.stalled:
-                extra |= c4.SW_CSP_FOLLOWING
-            if self.settings.mode == c4.MODE_HOMING:
+            if self.settings.mode == profile.MODE_CSP and not self.stalled:
+                extra |= profile.SW_CSP_FOLLOWING
+            if self.settings.mode == profile.MODE_HOMING:
                 extra |= hm.homing_status(self)
             elif self.fe_flag:
-                extra |= c4.SW_CSP_FOLLOWING_ERROR
+                extra |= profile.SW_CSP_FOLLOWING_ERROR
             if self.limit_active:
-                extra |= c4.SW_INTERNAL_LIMIT
+                extra |= profile.SW_INTERNAL_LIMIT
         elif st is State.QUICK_STOP_ACTIVE and self.halted:
-            extra |= c4.SW_TARGET_REACHED
+            extra |= profile.SW_TARGET_REACHED
         if self.error_register and st not in _FAULTY:
-            extra |= c4.SW_WARNING
-        return c4.encode_statusword(st, extra)
+            extra |= profile.SW_WARNING
+        return profile.encode_statusword(st, extra)
 
     def set_dt(self, interp_value: int, interp_index: int, cycle_us: int, default_s: float) -> None:
         """Cycle of the servo model: 0x60C2 (value x 10^index s), else 0x1006, else ``default_s``."""
@@ -258,7 +258,7 @@ class Axis:
         """Act on an RPDO now (asynchronous RPDO, or at SYNC for a kept one)."""
         if cw is not None and (cw != self.cw or self.state is not State.OPERATION_ENABLED):
             self.controlword(cw)
-        if target is not None and self.state is State.OPERATION_ENABLED and self.settings.mode == c4.MODE_CSP:
+        if target is not None and self.state is State.OPERATION_ENABLED and self.settings.mode == profile.MODE_CSP:
             t, self.limit_active = clamp_target(float(target), self.settings.sw_min, self.settings.sw_max)
             self.model.set_target(t)
 
@@ -273,9 +273,9 @@ class Axis:
             if self.pending and self.fault_syncs * self.model.dt >= self.pending[0].at - 1e-9:
                 self._inject_due(now)
         if self.state is State.OPERATION_ENABLED:
-            if self.settings.mode == c4.MODE_HOMING and not self.stalled:
+            if self.settings.mode == profile.MODE_HOMING and not self.stalled:
                 hm.homing_cycle(self)
-            elif not self.stalled and self.settings.mode == c4.MODE_CSP:
+            elif not self.stalled and self.settings.mode == profile.MODE_CSP:
                 self.model.advance()
                 self._check_limit_switches()
             self._check_following_error()
@@ -301,13 +301,13 @@ class Axis:
 
     def _check_following_error(self) -> None:
         window = self.settings.fe_window
-        if window == FE_OFF or self.settings.mode == c4.MODE_HOMING:
+        if window == FE_OFF or self.settings.mode == profile.MODE_HOMING:
             return
         if abs(self.model.target - self.model.position) > window:
             self.fe_flag = True
             self.fe_count += 1  # cycles outside the window
             if self.fe_count * self.model.dt > self.settings.fe_timeout_s + 1e-9:
-                self.fault(c4.EMCY_FOLLOWING_ERROR, c4.ERR_REG_PROFILE)
+                self.fault(profile.EMCY_FOLLOWING_ERROR, profile.ERR_REG_PROFILE)
         else:
             self.fe_count = 0
             self.fe_flag = False
@@ -318,20 +318,20 @@ class Axis:
         """Apply a controlword 0x6040 (RPDO or SDO write)."""
         prev, self.cw = self.cw, cw
         state = self.state
-        cmd = c4.controlword_command(cw, prev, state)
+        cmd = profile.controlword_command(cw, prev, state)
         if cmd is Command.FAULT_RESET:
             if state is State.FAULT:
                 self.clear_errors(send=True)
                 self.enter(State.SWITCH_ON_DISABLED)  # transition 15
                 return
-            cmd = c4.controlword_command(cw & ~c4.CW_FAULT_RESET, None, state)
-        new = c4.TRANSITIONS.get((state, cmd)) if cmd is not None else None
+            cmd = profile.controlword_command(cw & ~profile.CW_FAULT_RESET, None, state)
+        new = profile.TRANSITIONS.get((state, cmd)) if cmd is not None else None
         if new is None or new is state:
             return
         if (
             state is State.QUICK_STOP_ACTIVE
             and cmd is Command.ENABLE_OPERATION
-            and not c4.quick_stop_stays_active(self.settings.qs_option)
+            and not profile.quick_stop_stays_active(self.settings.qs_option)
         ):
             return  # transition 16 only with option 5..8
         self.enter(new)
@@ -388,7 +388,7 @@ class Axis:
         self.halted = True
         if self.state is State.FAULT_REACTION_ACTIVE:
             self.state = State.FAULT  # transition 14
-        elif self.state is State.QUICK_STOP_ACTIVE and not c4.quick_stop_stays_active(self.settings.qs_option):
+        elif self.state is State.QUICK_STOP_ACTIVE and not profile.quick_stop_stays_active(self.settings.qs_option):
             self.state = State.SWITCH_ON_DISABLED  # transition 12 (option 1..4)
 
     # ------------------------------------------------------------------ errors
@@ -413,7 +413,7 @@ class Axis:
     def signal_error(self, code: int, register_bits: int, now: float) -> None:
         """Record an error (0x603F, 0x1001, 0x1003) and send its EMCY, without a state change."""
         self.error_code = code
-        self.error_register |= register_bits | c4.ERR_REG_GENERIC
+        self.error_register |= register_bits | profile.ERR_REG_GENERIC
         self.error_history.append(code)
         del self.error_history[:-8]
         self._send_emcy(code, self.error_register, now)
@@ -425,7 +425,7 @@ class Axis:
         self.error_register = 0
         self.fe_count, self.fe_flag = 0, False
         if send and had:
-            self._send_emcy(c4.EMCY_NO_ERROR, 0, self.clock())
+            self._send_emcy(profile.EMCY_NO_ERROR, 0, self.clock())
 
     def _send_emcy(self, code: int, register: int, now: float) -> None:
         self.emcy.append(EmcyRecord(now, code, register))
@@ -439,7 +439,7 @@ class Axis:
         self._last_hb = now
         if self._hb_error:
             self._hb_error = False
-            if self.state not in _FAULTY and self.error_code == c4.EMCY_HEARTBEAT:
+            if self.state not in _FAULTY and self.error_code == profile.EMCY_HEARTBEAT:
                 self.clear_errors(send=True)
 
     def poll(self, now: float) -> None:
@@ -448,7 +448,7 @@ class Axis:
         if self.state is State.OPERATION_ENABLED and s.cycle_us:
             last = self._oe_at if self._last_sync is None else max(self._last_sync, self._oe_at)
             if now - last > self.sync_timeout_factor * s.cycle_us * 1e-6:
-                self.fault(c4.EMCY_SYNC, c4.ERR_REG_COMMUNICATION)
+                self.fault(profile.EMCY_SYNC, profile.ERR_REG_COMMUNICATION)
         if self._last_hb is not None and s.hb_timeout_s and now - self._last_hb > s.hb_timeout_s:
             self._last_hb = None  # one event per loss; re-armed by the next heartbeat
             self._heartbeat_lost(now)
@@ -461,14 +461,14 @@ class Axis:
         powered = state in (State.SWITCHED_ON, State.OPERATION_ENABLED, State.QUICK_STOP_ACTIVE)
         option = self.settings.abort_option if powered else 0
         if option == 1:
-            self.fault(c4.EMCY_HEARTBEAT, c4.ERR_REG_COMMUNICATION)
+            self.fault(profile.EMCY_HEARTBEAT, profile.ERR_REG_COMMUNICATION)
             return
-        self.signal_error(c4.EMCY_HEARTBEAT, c4.ERR_REG_COMMUNICATION, now)
+        self.signal_error(profile.EMCY_HEARTBEAT, profile.ERR_REG_COMMUNICATION, now)
         new = state
         if option == 2:
-            new = c4.apply_command(state, Command.DISABLE_VOLTAGE)
+            new = profile.apply_command(state, Command.DISABLE_VOLTAGE)
         elif option == 3:
-            new = c4.apply_command(state, Command.QUICK_STOP)
+            new = profile.apply_command(state, Command.QUICK_STOP)
         if new is not state:
             self.enter(new)
 

@@ -23,7 +23,7 @@ import can
 import canopen
 from canopen.sdo.exceptions import SdoAbortedError
 
-from ..cia402 import profile as c4
+from ..cia402 import profile
 from ..cia402.compat import nmt_state_code, od_object
 from ..cia402.profile import State
 from ..errors import UsageError
@@ -164,7 +164,7 @@ class SimDrive:
         injections: Iterable[Injection] = (),
         clock: Callable[[], float] = time.monotonic,
         od: Any = None,
-        sync_timeout_factor: float = c4.SYNC_TIMEOUT_FACTOR,
+        sync_timeout_factor: float = profile.SYNC_TIMEOUT_FACTOR,
         switches: SwitchConfig | None = None,
     ) -> None:
         _check_args(node_id, cycle_s, counts_per_unit, quick_stop_decel, heartbeat_ms)
@@ -194,7 +194,7 @@ class SimDrive:
         )
         interp_value, interp_index = _interp_period(cycle_s)
         stored = {
-            (0x1006, 0): c4.cycle_us(cycle_s),
+            (0x1006, 0): profile.cycle_us(cycle_s),
             (0x1017, 0): int(heartbeat_ms),
             (0x60C2, 1): interp_value,
             (0x60C2, 2): interp_index,
@@ -208,8 +208,8 @@ class SimDrive:
         self._send_lock = network.send_lock
         self.node.add_read_callback(self._on_read)
         self.node.add_write_callback(self._on_write)
-        network.subscribe(c4.SYNC_COB_ID, self.on_sync)
-        network.subscribe(c4.NMT_COB_ID, self.on_nmt)  # after canopen's own NMT handler
+        network.subscribe(profile.SYNC_COB_ID, self.on_sync)
+        network.subscribe(profile.NMT_COB_ID, self.on_nmt)  # after canopen's own NMT handler
         try:
             self.store.restore(comm_only=False)
         except SdoAbortedError as exc:
@@ -340,7 +340,7 @@ class SimDrive:
 
     def heartbeat_consumer_changed(self, node: int | None) -> None:
         """Subscribe the heartbeat COB-ID of the node 0x1016:1 watches."""
-        cob = c4.heartbeat_cob_id(node) if node is not None else None
+        cob = profile.heartbeat_cob_id(node) if node is not None else None
         if cob != self._hb_cob:
             if self._hb_cob is not None:
                 self.network.unsubscribe(self._hb_cob, self.on_heartbeat)
@@ -405,7 +405,7 @@ class SimDrive:
 
     def on_rpdo(self, can_id: int, data: bytearray, timestamp: float) -> None:
         """An RPDO frame: kept for the next SYNC (synchronous types) or acted on at once (NMT OPERATIONAL only)."""
-        if nmt_state_code(self.node.nmt) != c4.NMT_OPERATIONAL:
+        if nmt_state_code(self.node.nmt) != profile.NMT_OPERATIONAL:
             return
         with self.lock:
             pdo = self.store.rpdos.get(can_id)
@@ -419,11 +419,11 @@ class SimDrive:
             else:
                 self.axis.apply_rpdo(cw, target)
 
-    def on_sync(self, can_id: int = c4.SYNC_COB_ID, data: bytearray | None = None, timestamp: float = 0.0) -> None:
+    def on_sync(self, can_id: int = profile.SYNC_COB_ID, data: bytearray | None = None, timestamp: float = 0.0) -> None:
         """SYNC: step the axis, apply the RPDO kept since the last SYNC, send the TPDOs due."""
         now = self.clock()
         with self.lock:
-            if not self.axis.sync(now) or nmt_state_code(self.node.nmt) != c4.NMT_OPERATIONAL:
+            if not self.axis.sync(now) or nmt_state_code(self.node.nmt) != profile.NMT_OPERATIONAL:
                 return
             due = [p for p in self.store.tpdos if p.due()]
             if not due or not self.axis.take_tpdo():
@@ -470,7 +470,11 @@ class SimDrive:
         """Stop the heartbeat and detach from the network."""
         self.node.nmt.stop_heartbeat()
         net = self.network
-        subs = [(c4.SYNC_COB_ID, self.on_sync), (c4.NMT_COB_ID, self.on_nmt), (self._hb_cob, self.on_heartbeat)]
+        subs = [
+            (profile.SYNC_COB_ID, self.on_sync),
+            (profile.NMT_COB_ID, self.on_nmt),
+            (self._hb_cob, self.on_heartbeat),
+        ]
         subs += [(cob, self.on_rpdo) for cob in self._rpdo_cobs]
         for cob, cb in subs:
             if cob is not None and cb in net.subscribers.get(cob, ()):

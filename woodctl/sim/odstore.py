@@ -22,7 +22,7 @@ from typing import Any, Protocol
 from canopen.objectdictionary import datatypes as dt
 from canopen.sdo.exceptions import SdoAbortedError
 
-from ..cia402 import profile as c4
+from ..cia402 import profile
 from ..cia402.compat import od_object
 from .axis import DEFAULT_FE_TIMEOUT_S, FE_OFF, Axis, wrap_i32
 
@@ -267,7 +267,7 @@ class ObjectStore:
         s.abort_option = int(v(0x6007, 0, 1))
         s.decel = float(v(0x6085, 0, self.decel_fallback))
         mode = int(v(0x6060, 0, 0))
-        s.mode = mode if mode in (0, c4.MODE_CSP, c4.MODE_HOMING) else 0
+        s.mode = mode if mode in (0, profile.MODE_CSP, profile.MODE_HOMING) else 0
         s.home_method = int(v(0x6098, 0, 35))
         s.home_speed_switch, s.home_speed_zero = float(v(0x6099, 1, 0)), float(v(0x6099, 2, 0))
         s.home_accel, s.home_offset = float(v(0x609A, 0, 0)), int(v(0x607C, 0, 0))
@@ -286,12 +286,12 @@ class ObjectStore:
 
     @staticmethod
     def _check_mode(sub: int, value: int) -> None:
-        if value not in (0, c4.MODE_CSP, c4.MODE_HOMING):
+        if value not in (0, profile.MODE_CSP, profile.MODE_HOMING):
             raise _abort(ABORT_VALUE_RANGE)  # CSP and homing only
 
     @staticmethod
     def _check_sync_cob(sub: int, value: int) -> None:
-        if value & 0x7FF != c4.SYNC_COB_ID or value & 0x40000000:
+        if value & 0x7FF != profile.SYNC_COB_ID or value & 0x40000000:
             raise _abort(ABORT_VALUE_RANGE)  # fixed SYNC COB-ID, consumer only
 
     @staticmethod

@@ -28,7 +28,7 @@ from typing import Any
 
 from canopen.sdo.exceptions import SdoAbortedError
 
-from ..cia402 import profile as c4
+from ..cia402 import profile
 from ..cia402.compat import nmt_state_code
 from ..cia402.profile import State
 from ..errors import UsageError
@@ -190,7 +190,7 @@ def apply_quirks(drive: Any, q: Quirks) -> None:
         store.write_checks[0x605A] = check_qs
     if q.no_bit10:
         plain = axis.statusword
-        axis.statusword = lambda: plain() & ~c4.SW_TARGET_REACHED
+        axis.statusword = lambda: plain() & ~profile.SW_TARGET_REACHED
     if q.static_pdo:
         for index in [i for i in store.pdo_indices() if 0x1600 <= i < 0x1800 or 0x1A00 <= i < 0x1C00]:
             store.write_checks[index] = _read_only(store, index)
@@ -242,8 +242,8 @@ def _slow_enable(axis: Any, delay_s: float) -> None:
         at = pending["at"]
         if at is not None and axis.clock() >= at:
             pending["at"] = None
-            enter_cw = c4.controlword_command(axis.cw, None, State.SWITCHED_ON)
-            if axis.state is State.SWITCHED_ON and enter_cw is c4.Command.ENABLE_OPERATION:
+            enter_cw = profile.controlword_command(axis.cw, None, State.SWITCHED_ON)
+            if axis.state is State.SWITCHED_ON and enter_cw is profile.Command.ENABLE_OPERATION:
                 enter(State.OPERATION_ENABLED)
 
     def _poll(now: float) -> None:

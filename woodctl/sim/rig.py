@@ -22,7 +22,7 @@ from typing import Any
 import can
 import canopen
 
-from ..cia402 import profile as c4
+from ..cia402 import profile
 from ..cia402.profile import State
 from ..errors import UsageError
 from .faults import Injection
@@ -56,7 +56,7 @@ def sim_sync_timeout_factor(cycle_s: float) -> float:
     Simulated drives on the executor's host measure its thread hand-overs and
     host stalls, not the bus; sync-loss is still detected, only later.
     """
-    return max(c4.SYNC_TIMEOUT_FACTOR, SIM_SYNC_TIMEOUT_S / cycle_s)
+    return max(profile.SYNC_TIMEOUT_FACTOR, SIM_SYNC_TIMEOUT_S / cycle_s)
 
 
 def _open_bus(cfg: dict[str, Any]) -> can.BusABC:
@@ -110,7 +110,7 @@ class SimulatedDrives:
         clock: Callable[[], float] = time.monotonic,
         watchdog_period_s: float | None = None,
         eds: str | None = None,
-        sync_timeout_factor: float = c4.SYNC_TIMEOUT_FACTOR,
+        sync_timeout_factor: float = profile.SYNC_TIMEOUT_FACTOR,
         switches: Sequence[SwitchConfig | None] | None = None,
         quirks: Mapping[int, Any] | Sequence[str] | None = None,
     ) -> None:
@@ -213,7 +213,7 @@ class SimulatedDrives:
 
     def sync(self) -> None:
         """Deliver one SYNC to every drive (lock-step mode)."""
-        self.network.notify(c4.SYNC_COB_ID, bytearray(), 0.0)
+        self.network.notify(profile.SYNC_COB_ID, bytearray(), 0.0)
 
     def poll(self, now: float | None = None) -> None:
         """Run every drive's watchdog check once (lock-step mode)."""
