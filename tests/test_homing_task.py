@@ -185,3 +185,24 @@ def test_stream_home_without_homing_table_is_exit_2_naming_the_flag(tmp_path, ca
                  "--bitrate", "0"])
     err = capsys.readouterr().err
     assert code == 2 and "--home" in err and len(err.strip().splitlines()) == 1, err
+
+
+def test_woodctl_home_brings_the_drives_up_with_the_tasks_real_drive_keys():
+    """Homing brings the drives up as a job does: the [can] keys for real drives (mode-display timeout,
+    quick-stop preference, identity, heartbeat node, fault reset) reach its bring-up too (they once did not:
+    `woodctl home` waited 0.5 s for 0x6061 whatever the task said)."""
+    from woodctl.bus.drive.homing_run import prepare_homing
+    from woodctl.bus.executor import options_from_task, prepare
+    from woodctl.planner import plan_from_times
+
+    task = load_task(None)
+    o = options_from_task(task, interface="virtual", channel="x", bitrate=0, mode_timeout_s=2.5,
+                          quick_stop_options=(2, 1), identity=(0x1234, None, 7), heartbeat_node=0x70,
+                          fault_reset=True)
+    homing = prepare_homing(o).settings
+    assert len(homing) == task.n_joints
+    for s in homing:
+        assert (s.mode_timeout_s, s.qs_options, s.identity, s.heartbeat_node, s.fault_reset) == \
+            (2.5, (2, 1), (0x1234, None, 7), 0x70, True), s
+    job = prepare(plan_from_times(task, (20.0, 20.0, 20.0)), o).settings
+    assert homing == job

@@ -342,3 +342,14 @@ def test_every_benchmark_has_a_quick_mode():
     assert len(scripts) >= 10
     missing = [p.name for p in scripts if ra.quick_mode(p)[0] is None]
     assert missing == []
+
+
+def test_sim_names_nothing_of_the_executor():
+    """The simulated drives stand on woodctl/cia402/ alone: not even a comment of woodctl/sim/ points into
+    woodctl/bus/ (what the protocol layer's end state is checked by: a text search, not the import graph)."""
+    import re
+
+    pat = re.compile(r"from \.\.bus|woodctl\.bus")
+    hits = [f"{p.name}:{n}" for p in sorted((ROOT / "woodctl" / "sim").glob("*.py"))
+            for n, line in enumerate(p.read_text().splitlines(), 1) if pat.search(line)]
+    assert not hits, hits

@@ -34,7 +34,6 @@ from ..cia402 import busload
 from ..cia402 import profile as cia402
 from ..errors import BusError, Interrupted, TaskError, UsageError, VerificationError
 from .config import (
-    FE_TIMEOUT_CYCLES,
     AxisConfig,
     LoopTimeouts,
     heartbeat_period_ms,
@@ -42,7 +41,7 @@ from .config import (
     strict_timeouts,
 )
 from .drive import drivelimits
-from .drive.bringup import DriveSettings, configure_drive, describe, executor_od, interpolation_period
+from .drive.bringup import DriveSettings, configure_drive, describe, drive_settings, executor_od, interpolation_period
 from .drive.drivecheck import restore_consumers
 from .host.hostwatch import HostWatch
 from .host.realtime import RealtimeSetup
@@ -285,23 +284,7 @@ def prepare(plan: Any, options: StreamOptions, task_bitrate: int | None = None) 
     load = busload.check(J, o.cycle_s, o.bitrate, o.heartbeat_ms * 1e-3)
     ref_rate = o.bitrate or task_bitrate or 1_000_000
     load_ref = busload.estimate(J, o.cycle_s, ref_rate, o.heartbeat_ms * 1e-3)
-    fe_ms = max(1, math.ceil(FE_TIMEOUT_CYCLES * o.cycle_s * 1e3))
-    settings = [
-        DriveSettings(
-            cycle_us=cycle_us,
-            heartbeat_ms=o.heartbeat_ms,
-            heartbeat_timeout_ms=o.heartbeat_timeout_ms,
-            following_error_counts=round(a.fe_counts),
-            following_error_timeout_ms=fe_ms,
-            limits=drivelimits.limit_steps(a, a.range),
-            quick_stop_options=o.quick_stop_options,
-            heartbeat_node=o.heartbeat_node,
-            mode_timeout_s=o.mode_timeout_s,
-            identity=o.identity,
-            fault_reset=o.fault_reset,
-        )
-        for a in o.axes
-    ]
+    settings = drive_settings(o, cycle_us)
     clock = sampler = None
     if o.path_clock:
         # the stop bound (simulated stops, ~0.6 s at 2 ms) is computed here, off the bus

@@ -13,9 +13,8 @@ import os
 
 __all__ = ["fifo_every_thread", "DRIVES_RT_PRIORITY"]
 
-#: SCHED_FIFO priority of the simulated drives' process when it runs beside the executor: below the loop
-#: (``woodctl.bus.host.realtime.LOOP_PRIORITY``) and its receive thread (``HELPER_PRIORITY_BELOW`` under
-#: it); tests/test_priorities.py checks the order
+#: SCHED_FIFO priority of the simulated drives' process when it runs beside the executor: below the
+#: executor's loop and its receive thread (the order is checked by tests/test_priorities.py)
 DRIVES_RT_PRIORITY = 30
 
 

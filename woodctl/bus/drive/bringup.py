@@ -19,6 +19,7 @@ RPDO frame layout of the cyclic loop comes from the map read back (:class:`PdoLa
 
 from __future__ import annotations
 
+import math
 import struct
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -31,6 +32,7 @@ from canopen.objectdictionary import datatypes as dt
 from ...cia402 import profile as cia402
 from ...cia402.eds import OPTIONAL_OBJECTS, skipped_objects
 from ...errors import BusError
+from ..config import FE_TIMEOUT_CYCLES
 from . import drivecheck, drivelimits
 from .drywrites import pdo_writes
 
@@ -38,6 +40,7 @@ __all__ = [
     "executor_od",
     "PdoLayout",
     "DriveSettings",
+    "drive_settings",
     "configure_drive",
     "interpolation_period",
     "describe",
@@ -188,6 +191,30 @@ class DriveSettings:
     def qs_options(self) -> tuple[int, ...]:
         """The 0x605A preference list."""
         return self.quick_stop_options or (self.quick_stop_option,)
+
+
+def drive_settings(o: Any, cycle_us: int) -> list[DriveSettings]:
+    """What bring-up writes and checks per drive (a job, a move and homing alike), one per axis.
+
+    ``o`` is the executor's ``StreamOptions``; ``cycle_us`` the checked cycle (``executor.check_cycle``).
+    """
+    fe_ms = max(1, math.ceil(FE_TIMEOUT_CYCLES * o.cycle_s * 1e3))
+    return [
+        DriveSettings(
+            cycle_us=cycle_us,
+            heartbeat_ms=o.heartbeat_ms,
+            heartbeat_timeout_ms=o.heartbeat_timeout_ms,
+            following_error_counts=round(a.fe_counts),
+            following_error_timeout_ms=fe_ms,
+            limits=drivelimits.limit_steps(a, a.range),
+            quick_stop_options=o.quick_stop_options,
+            heartbeat_node=o.heartbeat_node,
+            mode_timeout_s=o.mode_timeout_s,
+            identity=o.identity,
+            fault_reset=o.fault_reset,
+        )
+        for a in o.axes
+    ]
 
 
 def interpolation_period(cycle_us: int) -> tuple[int, int]:

@@ -10,7 +10,6 @@ anything is enabled.  The sequence is in :mod:`woodctl.bus.drive.homing`.
 
 from __future__ import annotations
 
-import math
 import threading
 import time
 from collections.abc import Callable, Sequence
@@ -204,25 +203,11 @@ def home(prep: Any, cfg: HomingConfig) -> tuple[HomingResult | None, dict[str, A
 
 def prepare_homing(options: Any) -> Any:
     """The bus-free checks of ``woodctl home`` (cycle, heartbeats) and its drive settings: a ``Prepared``."""
-    from ..config import FE_TIMEOUT_CYCLES
     from ..executor import Prepared, check_cycle, loop_timeouts
-    from .bringup import DriveSettings
-    from .drivelimits import limit_steps
+    from .bringup import drive_settings
 
     o = options
-    cycle_us = check_cycle(o)
-    fe_ms = max(1, math.ceil(FE_TIMEOUT_CYCLES * o.cycle_s * 1e3))
-    settings = [
-        DriveSettings(
-            cycle_us=cycle_us,
-            heartbeat_ms=o.heartbeat_ms,
-            heartbeat_timeout_ms=o.heartbeat_timeout_ms,
-            following_error_counts=round(a.fe_counts),
-            following_error_timeout_ms=fe_ms,
-            limits=limit_steps(a, a.range),
-        )
-        for a in o.axes
-    ]
+    settings = drive_settings(o, check_cycle(o))
     return Prepared(None, o, hold_table(o.axes, o.cycle_s), None, None, settings, loop_timeouts(o))
 
 
