@@ -313,7 +313,7 @@ def slowed_before(probe: FreezeProbe, deadline_ns: int, wake_ns: int, cycle_ns: 
 
     A slowed sample explains a miss when it lies in the cycle before the deadline (the cycle whose work
     overran) and the miss is at most that many cycles long: a CPU slowed 20 x stretches a cycle's work 20 x,
-    not a stall of 60 cycles (an injected 123 ms stall had a slowed sample 19 x somewhere inside it).
+    not a stall of 60 cycles (docs/executor.md, "A slowed CPU").
     """
     f = probe.slow_factor(deadline_ns - cycle_ns, deadline_ns)
     return f if f > 0.0 and wake_ns - deadline_ns <= f * cycle_ns else 0.0
